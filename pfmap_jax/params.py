@@ -1,0 +1,164 @@
+"""Tunable parameters (array pytree) and static configuration of the feature map.
+
+``MapParams`` holds every number of section 3.2 that could be tuned (Table 1 and the
+text), as float arrays, so it is a pytree that ``optax`` can update. ``MapConfig`` holds
+what fixes shapes or switches code paths (grid, horizon, number of candidates, which terms
+of eq. 13 are on, the readings of ambiguous rules); it is hashable and meant to be a static
+argument of ``jax.jit``.
+
+Candidates beyond the paper's three (Table 3 ablates 1..5 candidates, but only
+30, 15, 10 and 0.30, 0.15, 0.10 are given): both weight lists follow the harmonic
+pattern that reproduces the paper's three exactly, ``w_c = w_1 / c``:
+candidate weights 30, 15, 10, 7.5, 6 and destination weights 0.30, 0.15, 0.10, 0.075, 0.06.
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from pfmap_jax.grid import GridConfig
+
+K_MAX = 5  # most candidates any configuration may use (Table 3 goes to 5)
+
+TERM_NAMES = (
+    "neighbours",  # phi_in (with Imp of eqs. 1-2)
+    "obstacles",  # phi_o = -inf (carried by ``FeatureMap.passable``)
+    "candidates",  # phi_c
+    "destination",  # phi_d = +inf (carried by ``FeatureMap.target_ij``)
+    "linearity",  # phi_l (P-factor)
+    "speed",  # phi_v (E-factor)
+    "min_distance",  # phi_dmin (N-factor)
+)
+ALL_TERMS = frozenset(TERM_NAMES)
+PERSONALITY_TERMS = frozenset({"linearity", "speed", "min_distance"})
+
+
+class MapParams(NamedTuple):
+    """Every tunable number of the feature map; all leaves are float arrays.
+
+    Shapes: scalars ``[]`` except ``cand_w [K_MAX]`` and ``dest_w [K_MAX + 1]``.
+    """
+
+    w0: jax.Array  # []  initial cell value (Table 1: 5; the worked example's 10 loses)
+    cand_w: jax.Array  # [K_MAX]  phi_c weight of candidate c (30, 15, 10, then 30/c)
+    nbr_scale: jax.Array  # []  the 3 of phi_in
+    nbr_decay: jax.Array  # []  the 0.1 of phi_in (weight 0.1^(f-t) of step t)
+    dest_w: jax.Array  # [K_MAX + 1]  ws_1..ws_K_MAX then wcs (eq. 14)
+    mu: jax.Array  # []  phi_l value (+20)
+    nu: jax.Array  # []  phi_v value (+10)
+    eta: jax.Array  # []  phi_dmin value (-10)
+    cost_scale: jax.Array  # []  scale of the weight -> step cost transform (path stage)
+
+
+def default_params(dtype=jnp.float32) -> MapParams:
+    """The paper's values (Table 1), with the documented harmonic extension to 5 candidates."""
+    c = jnp.arange(1, K_MAX + 1, dtype=dtype)
+    cand_w = (30.0 / c).at[:3].set(jnp.array([30.0, 15.0, 10.0], dtype))
+    ws = (0.30 / c).at[:3].set(jnp.array([0.30, 0.15, 0.10], dtype))
+    f = lambda x: jnp.asarray(x, dtype)  # noqa: E731
+    return MapParams(
+        w0=f(5.0),
+        cand_w=cand_w.astype(dtype),
+        nbr_scale=f(3.0),
+        nbr_decay=f(0.1),
+        dest_w=jnp.concatenate([ws, jnp.array([0.80], dtype)]).astype(dtype),
+        mu=f(20.0),
+        nu=f(10.0),
+        eta=f(-10.0),
+        cost_scale=f(1.0),
+    )
+
+
+def paper_params(dtype=jnp.float32) -> MapParams:
+    """Alias of ``default_params``: the defaults are the paper's values."""
+    return default_params(dtype)
+
+
+@dataclasses.dataclass(frozen=True)
+class MapConfig:
+    """Static (hashable) configuration of the feature map.
+
+    Attributes:
+      grid: cell geometry (35 x 18 cells of 0.2 m by default).
+      horizon: p, predicted steps (8 or 12); sets ``D_cs`` and the phi_v radius ``v * p``.
+      n_candidates: k, how many candidates phi_c and eq. 14 use (1..K_MAX; paper 3).
+      terms: which terms of eq. 13 are on (names in ``TERM_NAMES``).
+      normalise_destination: eq. 14 divided by the sum of the weights used (METHOD
+        reading; the paper's weights sum to 1.35). ``False`` gives the literal sum,
+        taken in the agent frame (origin at the current position), where it scales the
+        weighted displacement by the weight sum.
+      dt: seconds per step (2.5 Hz data: 0.4); ``Imp`` uses speeds in m/s.
+      obstacle_rule: "touch" (default) blocks every cell whose square, grown by
+        ``obstacle_margin``, meets a segment or a circle, so that an 8-connected path can
+        never slip diagonally through a wall; "centre" blocks cells whose centre lies
+        within ``cell/2 + obstacle_margin`` of a segment or inside a circle grown by
+        ``obstacle_margin``.
+      obstacle_margin: metres added around obstacles (default 0).
+      linearity_rule: how ``Linearity(i, j)`` of phi_l is measured against the line from
+        the start to the destination (length ``L``): "band" (default) is the lateral
+        deviation divided by ``L`` (the paper's ``dx = |desx - orix|``, the same chord
+        measure as the personality ``l``), so the +mu cells form a band of half-width
+        ``l * L / 100`` along the segment; "cone" divides by the cell's own distance along
+        the line, a wedge of half-angle ``atan(l / 100)``. In both the deviation is that
+        of the nearest point of the cell (0 for the cells the line crosses).
+      dmin_reference: "neighbours" (default; figure 5f: cells within ``d`` of a
+        neighbour's last seen position get eta) or "agent" (the paper's phi_d formula literally: cells within
+        ``d`` of the central agent's current position).
+    """
+
+    grid: GridConfig = GridConfig()
+    horizon: int = 12
+    n_candidates: int = 3
+    terms: frozenset = ALL_TERMS
+    normalise_destination: bool = True
+    dt: float = 0.4
+    obstacle_rule: str = "touch"
+    obstacle_margin: float = 0.0
+    linearity_rule: str = "band"
+    dmin_reference: str = "neighbours"
+
+    def __post_init__(self):
+        terms = frozenset(self.terms)
+        unknown = terms - ALL_TERMS
+        if unknown:
+            raise ValueError(f"unknown map terms {sorted(unknown)}; known: {TERM_NAMES}")
+        object.__setattr__(self, "terms", terms)
+        if not 1 <= self.n_candidates <= K_MAX:
+            raise ValueError(f"n_candidates must be in 1..{K_MAX}, got {self.n_candidates}")
+        if self.horizon < 1:
+            raise ValueError(f"horizon must be >= 1, got {self.horizon}")
+        if self.obstacle_rule not in ("touch", "centre"):
+            raise ValueError(f"obstacle_rule must be 'touch' or 'centre', got {self.obstacle_rule!r}")
+        if self.linearity_rule not in ("band", "cone"):
+            raise ValueError(f"linearity_rule must be 'band' or 'cone', got {self.linearity_rule!r}")
+        if self.dmin_reference not in ("neighbours", "agent"):
+            raise ValueError(
+                f"dmin_reference must be 'neighbours' or 'agent', got {self.dmin_reference!r}"
+            )
+
+    def on(self, name: str) -> bool:
+        """Whether term ``name`` is switched on."""
+        if name not in ALL_TERMS:
+            raise ValueError(f"unknown map term {name!r}; known: {TERM_NAMES}")
+        return name in self.terms
+
+    def without(self, *names: str) -> "MapConfig":
+        """This configuration with terms ``names`` switched off (for ablations).
+
+        ``"personality"`` stands for linearity, speed and min_distance together (Table 4).
+        """
+        drop = set()
+        for n in names:
+            if n == "personality":
+                drop |= PERSONALITY_TERMS
+            elif n in ALL_TERMS:
+                drop.add(n)
+            else:
+                raise ValueError(f"unknown map term {n!r}; known: {TERM_NAMES} or 'personality'")
+        return dataclasses.replace(self, terms=self.terms - drop)
+
+    def replace(self, **changes) -> "MapConfig":
+        return dataclasses.replace(self, **changes)
