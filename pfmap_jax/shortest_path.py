@@ -1,0 +1,306 @@
+"""Shortest path through the probabilistic feature map (paper section 3.3, METHOD.md s.5).
+
+The predicted trajectory is the cheapest 8-connected path from the agent's cell to the
+destination cell, walked in ``p`` steps. Everything here is written for ONE grid and
+vmapped once at the boundary (``batched_shortest_path``).
+
+Cost transform (``cell_cost``)
+------------------------------
+The cost of *entering* cell ``b`` is::
+
+    c(w_b) = floor + scale * softplus(-w_b / temperature)      (defaults 0.05, 1.0, 10.0)
+
+and the step from cell ``a`` into its 8-neighbour ``b`` costs ``|a - b| * c(w_b)`` with
+``|a - b|`` in metres (``cell`` or ``cell * sqrt(2)``). Why this form:
+
+* smooth, positive and strictly decreasing in ``w`` (``d c / d w = -scale/temperature *
+  sigmoid(-w/temperature) < 0``);
+* bounded below by ``floor > 0``, so even a path through very likely cells pays for its
+  length and the shortest of equally likely paths wins;
+* well scaled for the map's range ``w in [-50, 100]``: ``c(-50) ~ 5.05``, ``c(-10) ~ 1.36``,
+  ``c(5) ~ 0.52`` (the initial weight), ``c(25) ~ 0.13``, ``c(35) ~ 0.08`` (a first-candidate
+  visit), ``c(100) ~ 0.05``; it grows only linearly for very negative weights, so nothing
+  overflows, and ``+inf`` (the destination cell) gives exactly ``floor``;
+* only ``scale / floor`` changes which path wins (the total cost is homogeneous), so
+  ``scale`` is the single array leaf to tune; ``temperature`` and ``floor`` are keywords.
+
+Impassable cells (``passable`` False, weight ``-inf`` or NaN) cost ``+inf``: they cannot be
+entered. A path may still *leave* such a cell, but ``extract_path`` reports ``reached=False``
+when the start cell is impassable (the caller decides what to do; see the fallback below).
+
+Distances (``distance_to_target``) are Bellman-Ford / value iteration on shifted arrays,
+run with ``lax.while_loop`` until no value changes (bounded by ``H*W`` sweeps). Because every
+step costs ``> 0``, greedy descent on the converged distances (``extract_path``) strictly
+decreases ``dist`` and follows a shortest path.
+
+Fallback: when the target is unreachable or the start cell is impassable, ``extract_path``
+returns the start cell alone (``length = 1``, ``reached = False``), which ``walk_path`` turns
+into the straight line from the start point to the end point walked in ``p`` steps.
+"""
+from __future__ import annotations
+
+import functools
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+
+from pfmap_jax.grid import GridConfig
+
+# The 8-neighbourhood as (di, dj) offsets; index d is shared by every function here.
+OFFSETS = np.array(
+    [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)], dtype=np.int32
+)  # [8, 2]
+STEP_UNITS = np.hypot(OFFSETS[:, 0], OFFSETS[:, 1])  # [8] in cells
+
+
+def step_lengths(cell: float) -> np.ndarray:
+    """Step lengths in metres per direction (host constant, float32). -> [8]"""
+    return (cell * STEP_UNITS).astype(np.float32)
+
+DEFAULT_TEMPERATURE = 10.0
+DEFAULT_FLOOR = 0.05
+
+
+class PathResult(NamedTuple):
+    """Output of ``shortest_path_predict`` (leading ``[B]`` when batched)."""
+
+    traj: jax.Array  # [p, 2] predicted positions, agent frame
+    reached: jax.Array  # [] bool  the path reached the target (False: straight-line fallback)
+    iterations: jax.Array  # [] int32  Bellman-Ford sweeps until convergence
+
+
+def impassable_mask(weights, passable):
+    """Cells that cannot be entered. weights [H, W], passable [H, W] bool -> [H, W] bool."""
+    return (~passable) | jnp.isneginf(weights) | jnp.isnan(weights)
+
+
+def cell_cost(
+    weights,
+    passable,
+    scale,
+    *,
+    temperature: float = DEFAULT_TEMPERATURE,
+    floor: float = DEFAULT_FLOOR,
+    blocked: float = float("inf"),
+):
+    """Per-cell entering cost (per metre). weights [H, W], passable [H, W] bool -> [H, W].
+
+    ``floor + scale * softplus(-w / temperature)``; impassable cells get ``blocked``
+    (``+inf`` for the hard path; ``soft_path`` passes a large finite number). ``scale`` is an
+    array leaf (``[]``). Weights are clipped to +-1e4 before the transform so ``+-inf`` give
+    finite values and finite gradients (``+inf`` -> exactly ``floor``).
+    """
+    w = jnp.clip(jnp.nan_to_num(weights, nan=0.0), -1e4, 1e4)
+    c = floor + scale * jax.nn.softplus(-w / temperature)
+    return jnp.where(impassable_mask(weights, passable), blocked, c)
+
+
+def shift_from(x, di: int, dj: int, fill):
+    """``out[i, j] = x[i + di, j + dj]`` (``fill`` outside the grid). x [H, W] -> [H, W]."""
+    h, w = x.shape
+    padded = jnp.pad(x, 1, constant_values=fill)
+    return lax.dynamic_slice(padded, (1 + di, 1 + dj), (h, w))
+
+
+def neighbour_step_values(dist, cost, cell: float, fill):
+    """For every cell a and direction d: ``|d| * cost[a+d] + dist[a+d]``. -> [8, H, W]."""
+    lengths = step_lengths(cell)
+    out = []
+    for d, (di, dj) in enumerate(OFFSETS):
+        c_b = shift_from(cost, int(di), int(dj), fill)
+        v_b = shift_from(dist, int(di), int(dj), fill)
+        out.append(lengths[d] * c_b + v_b)
+    return jnp.stack(out)
+
+
+def _target_mask(shape, target_ij):
+    i = jnp.arange(shape[0])[:, None]
+    j = jnp.arange(shape[1])[None, :]
+    return (i == target_ij[0]) & (j == target_ij[1])  # [H, W]
+
+
+class _RelaxCarry(NamedTuple):
+    dist: jax.Array  # [H, W]
+    changed: jax.Array  # [] bool
+    it: jax.Array  # [] int32
+
+
+def relax_once(dist, cost, cell: float):
+    """One Bellman-Ford sweep: ``min(dist, min_d step + dist[nbr])``. -> [H, W]."""
+    return jnp.minimum(dist, neighbour_step_values(dist, cost, cell, jnp.inf).min(axis=0))
+
+
+@functools.partial(jax.jit, static_argnames=("cell",))
+def distance_to_target(cost, target_ij, *, cell: float = 0.2):
+    """Cost-to-go to ``target_ij`` from every cell, by value iteration until convergence.
+
+    cost [H, W] entering cost per metre (``+inf`` impassable), target_ij [2] int.
+    Returns (dist [H, W], iterations [] int32): ``dist = +inf`` where the target cannot be
+    reached; ``dist[target] = 0``. ``iterations`` counts sweeps including the final one that
+    changed nothing (at most ``H*W``).
+    """
+    h, w = cost.shape
+    is_t = _target_mask(cost.shape, target_ij)
+    dist0 = jnp.where(is_t, 0.0, jnp.inf).astype(cost.dtype)
+
+    def cond(c: _RelaxCarry):
+        return c.changed & (c.it < h * w)
+
+    def body(c: _RelaxCarry):
+        new = relax_once(c.dist, cost, cell)
+        return _RelaxCarry(new, jnp.any(new != c.dist), c.it + 1)
+
+    out = lax.while_loop(cond, body, _RelaxCarry(dist0, jnp.array(True), jnp.array(0, jnp.int32)))
+    return out.dist, out.it
+
+
+class _DescentCarry(NamedTuple):
+    buf: jax.Array  # [H*W, 2] int32
+    k: jax.Array  # [] int32  cells written so far
+    cur: jax.Array  # [2] int32
+
+
+@functools.partial(jax.jit, static_argnames=("cell",))
+def extract_path(dist, cost, start_ij, target_ij, *, cell: float = 0.2):
+    """Greedy descent on converged distances from ``start_ij`` to ``target_ij``.
+
+    dist [H, W], cost [H, W], start_ij [2], target_ij [2] int.
+    Returns (cells [H*W, 2] int32 (i, j), length [] int32, reached [] bool): ``cells[:length]``
+    is the path from start to target inclusive; entries past ``length`` repeat the last cell.
+    If the start cell is impassable or ``dist[start]`` is ``inf``: ``reached = False`` and the
+    path is the start cell alone (``length = 1``).
+    """
+    h, w = dist.shape
+    n = h * w
+    start_ij = jnp.asarray(start_ij, jnp.int32)
+    target_ij = jnp.asarray(target_ij, jnp.int32)
+    ok = jnp.isfinite(dist[start_ij[0], start_ij[1]]) & jnp.isfinite(cost[start_ij[0], start_ij[1]])
+    offsets = jnp.asarray(OFFSETS)
+    lengths = jnp.asarray(step_lengths(cell))
+
+    def cond(c: _DescentCarry):
+        return ok & jnp.any(c.cur != target_ij) & (c.k < n)
+
+    def body(c: _DescentCarry):
+        nbr = c.cur + offsets  # [8, 2]
+        inside = (nbr[:, 0] >= 0) & (nbr[:, 0] < h) & (nbr[:, 1] >= 0) & (nbr[:, 1] < w)
+        ni, nj = jnp.clip(nbr[:, 0], 0, h - 1), jnp.clip(nbr[:, 1], 0, w - 1)
+        vals = jnp.where(inside, lengths * cost[ni, nj] + dist[ni, nj], jnp.inf)  # [8]
+        nxt = nbr[jnp.argmin(vals)]
+        return _DescentCarry(c.buf.at[c.k].set(nxt), c.k + 1, nxt)
+
+    buf0 = jnp.zeros((n, 2), jnp.int32).at[0].set(start_ij)
+    out = lax.while_loop(cond, body, _DescentCarry(buf0, jnp.array(1, jnp.int32), start_ij))
+    reached = ok & jnp.all(out.cur == target_ij)
+    length = jnp.where(ok, out.k, 1)
+    last = out.buf[length - 1]
+    cells = jnp.where((jnp.arange(n) < length)[:, None], out.buf, last)
+    return cells, length, reached
+
+
+def _safe_norm(v):
+    """Euclidean norm over the last axis with a finite gradient at 0."""
+    sq = jnp.sum(v * v, axis=-1)
+    pos = sq > 0
+    return jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1.0)), 0.0)
+
+
+def resample_polyline(verts, p: int):
+    """Points at arc fractions 1/p .. p/p along a polyline. verts [M, 2] -> [p, 2].
+
+    Zero-length segments are allowed (padding). The last point is ``verts[-1]`` exactly; a
+    zero-length polyline gives ``verts[0]`` everywhere. Differentiable in ``verts`` almost everywhere.
+    """
+    seg = _safe_norm(verts[1:] - verts[:-1])  # [M-1]
+    s = jnp.concatenate([jnp.zeros((1,), verts.dtype), jnp.cumsum(seg)])  # [M]
+    total = s[-1]
+    t = total * (jnp.arange(1, p + 1, dtype=verts.dtype) / p)  # [p]
+    # First vertex with s >= t: then s[idx-1] < t <= s[idx], a segment of positive length.
+    idx = jnp.clip(jnp.searchsorted(s, t, side="left"), 1, verts.shape[0] - 1)  # [p]
+    s0, s1 = s[idx - 1], s[idx]
+    span = s1 - s0
+    frac = jnp.where(span > 0, (t - s0) / jnp.where(span > 0, span, 1.0), 1.0)[:, None]
+    pts = (1.0 - frac) * verts[idx - 1] + frac * verts[idx]
+    pts = pts.at[-1].set(verts[-1])  # exact end point (no rounding from the interpolation)
+    return jnp.where(total > 0, pts, verts[0])
+
+
+@functools.partial(jax.jit, static_argnames=("grid", "p"))
+def walk_path(path_cells, length, start_xy, end_xy, grid: GridConfig, p: int):
+    """The path walked in ``p`` steps at uniform arc length.
+
+    path_cells [M, 2] int (i, j), length [] int (>= 1), start_xy [2], end_xy [2] agent frame.
+    The polyline is ``start_xy``, the centres of ``path_cells[1:length-1]``, ``end_xy`` (the
+    start and end cells are replaced by the exact points). Returns [p, 2], the points at arc
+    fractions 1/p .. p/p (the last is ``end_xy``); all ``start_xy`` for a zero-length polyline.
+    """
+    m = path_cells.shape[0]
+    start_xy = jnp.asarray(start_xy, jnp.float32)
+    end_xy = jnp.asarray(end_xy, jnp.float32)
+    n_vert = jnp.maximum(length, 2)
+    k = jnp.arange(m + 1)
+    cells = path_cells[jnp.minimum(k, m - 1)]
+    centres = grid.centre_of(cells[:, 0], cells[:, 1]).astype(jnp.float32)  # [M+1, 2]
+    verts = jnp.where((k == 0)[:, None], start_xy, centres)
+    verts = jnp.where((k >= n_vert - 1)[:, None], end_xy, verts)
+    return resample_polyline(verts, p)
+
+
+@functools.partial(jax.jit, static_argnames=("grid", "p", "temperature", "floor"))
+def shortest_path_predict(
+    weights,
+    passable,
+    start_xy,
+    target_xy,
+    grid: GridConfig,
+    p: int,
+    scale=1.0,
+    *,
+    temperature: float = DEFAULT_TEMPERATURE,
+    floor: float = DEFAULT_FLOOR,
+) -> PathResult:
+    """Predicted trajectory for one agent: cheapest path from start to target, walked in p steps.
+
+    weights [H, W] (may hold -inf obstacles and +inf at the destination), passable [H, W] bool,
+    start_xy [2], target_xy [2] agent frame (cells via ``grid.cell_of``, clipped into the grid),
+    scale [] array. Returns ``PathResult(traj [p, 2], reached [], iterations [])``. When not
+    reached (unreachable target or impassable start cell) ``traj`` is the straight line from
+    ``start_xy`` to ``target_xy`` walked in ``p`` uniform steps.
+    """
+    cost = cell_cost(weights, passable, scale, temperature=temperature, floor=floor)
+    si, sj, _ = grid.cell_of(jnp.asarray(start_xy))
+    ti, tj, _ = grid.cell_of(jnp.asarray(target_xy))
+    start_ij, target_ij = jnp.stack([si, sj]), jnp.stack([ti, tj])
+    dist, iters = distance_to_target(cost, target_ij, cell=grid.cell)
+    cells, length, reached = extract_path(dist, cost, start_ij, target_ij, cell=grid.cell)
+    traj = walk_path(cells, length, start_xy, target_xy, grid, p)
+    return PathResult(traj, reached, iters)
+
+
+@functools.partial(jax.jit, static_argnames=("grid", "p", "temperature", "floor"))
+def batched_shortest_path(
+    weights,
+    passable,
+    start_xy,
+    target_xy,
+    grid: GridConfig,
+    p: int,
+    scale=1.0,
+    *,
+    temperature: float = DEFAULT_TEMPERATURE,
+    floor: float = DEFAULT_FLOOR,
+) -> PathResult:
+    """``shortest_path_predict`` over a batch.
+
+    weights [B, H, W], passable [B, H, W], start_xy [B, 2], target_xy [B, 2], scale [] shared.
+    Returns ``PathResult(traj [B, p, 2], reached [B], iterations [B])``.
+    """
+    def one(w, ok, s, t, sc):
+        return shortest_path_predict(
+            w, ok, s, t, grid, p, sc, temperature=temperature, floor=floor
+        )
+
+    return jax.vmap(one, in_axes=(0, 0, 0, 0, None))(weights, passable, start_xy, target_xy, scale)

@@ -1,0 +1,213 @@
+"""Hard shortest path: against the heapq Dijkstra reference, batching, edge cases, walking."""
+from __future__ import annotations
+
+import os
+import sys
+
+import hypothesis.extra.numpy as hnp
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from pfmap_jax import shortest_path as sp
+from pfmap_jax.grid import GridConfig
+
+sys.path.insert(0, os.path.dirname(__file__))
+import dijkstra_ref as ref  # noqa: E402
+
+GRID = GridConfig()
+CELL = GRID.cell
+# A few fixed small shapes so hypothesis does not recompile for every example.
+SMALL_SHAPES = [(3, 4), (5, 5), (6, 3), (7, 6)]
+
+
+@st.composite
+def grids(draw):
+    h, w = draw(st.sampled_from(SMALL_SHAPES))
+    weights = draw(
+        hnp.arrays(np.float32, (h, w), elements=st.floats(-50, 100, width=32))
+    )
+    p_block = draw(st.sampled_from([0.0, 0.2, 0.4, 0.6]))
+    blocked = draw(hnp.arrays(np.float64, (h, w), elements=st.floats(0, 1))) < p_block
+    start = (draw(st.integers(0, h - 1)), draw(st.integers(0, w - 1)))
+    target = (draw(st.integers(0, h - 1)), draw(st.integers(0, w - 1)))
+    scale = draw(st.sampled_from([0.3, 1.0, 4.0]))
+    return weights, ~blocked, start, target, scale
+
+
+def _check_path(cells, length, reached, dist, cost_np, start, target):
+    cells = np.asarray(cells)[: int(length)]
+    assert tuple(cells[0]) == tuple(start)
+    if not reached:
+        assert int(length) == 1
+        return
+    assert tuple(cells[-1]) == tuple(target)
+    steps = np.abs(np.diff(cells, axis=0))
+    assert np.all(steps.max(axis=1) == 1), "path must be 8-connected without stays"
+    assert np.all(np.isfinite(cost_np[cells[1:, 0], cells[1:, 1]])), "entered impassable cell"
+    assert len({tuple(c) for c in cells}) == len(cells), "path revisits a cell"
+    np.testing.assert_allclose(
+        ref.path_cost(cells, cost_np, CELL), dist[start], rtol=1e-5, atol=1e-6
+    )
+
+
+def test_cell_cost_transform():
+    w = jnp.array([-jnp.inf, -50.0, -10.0, 0.0, 5.0, 35.0, 100.0, jnp.inf, jnp.nan])
+    passable = jnp.ones(w.shape, bool).at[3].set(False)
+    c = np.asarray(sp.cell_cost(w, passable, jnp.asarray(1.0)))
+    np.testing.assert_allclose(c, ref.cell_cost_np(np.asarray(w), np.asarray(passable)), rtol=1e-6)
+    assert np.isinf(c[[0, 3, 8]]).all() and (c[[0, 3, 8]] > 0).all()
+    finite = c[[1, 2, 4, 5, 6, 7]]
+    assert np.all(np.diff(finite) < 0), "cost must fall strictly as the weight rises"
+    assert np.all(finite >= sp.DEFAULT_FLOOR) and c[7] == pytest.approx(sp.DEFAULT_FLOOR)
+    g = jax.grad(lambda s: jnp.sum(jnp.where(jnp.isfinite(c), sp.cell_cost(w, passable, s), 0.0)))(1.0)
+    assert np.isfinite(g) and g > 0
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(grids())
+def test_matches_dijkstra_reference(case):
+    weights, passable, start, target, scale = case
+    cost = sp.cell_cost(jnp.asarray(weights), jnp.asarray(passable), jnp.asarray(scale))
+    cost_np = ref.cell_cost_np(weights, passable, scale)
+    np.testing.assert_allclose(np.asarray(cost), cost_np, rtol=1e-6)
+    dist, iters = sp.distance_to_target(cost, jnp.array(target))
+    dist = np.asarray(dist)
+    want = ref.dijkstra_to_target(cost_np, target, CELL)
+    np.testing.assert_array_equal(np.isinf(dist), np.isinf(want))
+    fin = np.isfinite(want)
+    np.testing.assert_allclose(dist[fin], want[fin], rtol=1e-5, atol=1e-6)
+    h, w = weights.shape
+    assert 1 <= int(iters) <= h * w
+    # Converged: one more sweep changes nothing.
+    np.testing.assert_array_equal(np.asarray(sp.relax_once(jnp.asarray(dist), cost, CELL)), dist)
+    cells, length, reached = sp.extract_path(jnp.asarray(dist), cost, jnp.array(start), jnp.array(target))
+    assert bool(reached) == (np.isfinite(want[start]) and np.isfinite(cost_np[start]))
+    _check_path(cells, length, bool(reached), want, cost_np, start, target)
+    if reached:
+        assert int(iters) >= int(length) - 1  # the path's edges need that many sweeps
+
+
+def _wall_case():
+    """Full 35 x 18 grid: a wall across x = 3 m with one gap at the far left."""
+    rng = np.random.default_rng(0)
+    weights = rng.uniform(-10, 40, GRID.shape).astype(np.float32)
+    passable = np.ones(GRID.shape, bool)
+    passable[15, 2:] = False
+    weights[20:24, 5:8] = -np.inf
+    return weights, passable
+
+
+def test_full_grid_wall_against_reference():
+    weights, passable = _wall_case()
+    start_xy, target_xy = np.array([0.0, 0.0]), np.array([6.5, 1.5])
+    si, sj, _ = GRID.cell_of(jnp.asarray(start_xy))
+    ti, tj, _ = GRID.cell_of(jnp.asarray(target_xy))
+    start, target = (int(si), int(sj)), (int(ti), int(tj))
+    weights[target] = np.inf  # the destination term
+    cost = sp.cell_cost(jnp.asarray(weights), jnp.asarray(passable), jnp.asarray(1.0))
+    cost_np = ref.cell_cost_np(weights, passable)
+    dist, iters = sp.distance_to_target(cost, jnp.array(target))
+    want = ref.dijkstra_to_target(cost_np, target, CELL)
+    np.testing.assert_array_equal(np.isinf(np.asarray(dist)), np.isinf(want))
+    fin = np.isfinite(want)
+    np.testing.assert_allclose(np.asarray(dist)[fin], want[fin], rtol=1e-5)
+    assert int(iters) < GRID.rows * GRID.cols
+    cells, length, reached = sp.extract_path(dist, cost, jnp.array(start), jnp.array(target))
+    assert bool(reached)
+    _check_path(cells, length, True, want, cost_np, start, target)
+    assert (15, 0) in {tuple(c) for c in np.asarray(cells)[: int(length)]} or (
+        15, 1) in {tuple(c) for c in np.asarray(cells)[: int(length)]}, "must pass the gap"
+    res = sp.shortest_path_predict(jnp.asarray(weights), jnp.asarray(passable), start_xy, target_xy, GRID, 12)
+    assert bool(res.reached) and int(res.iterations) == int(iters)
+    np.testing.assert_allclose(np.asarray(res.traj[-1]), target_xy, atol=0)
+
+
+def test_batch_independence():
+    """Different obstacle masks per element: each batched row equals its unbatched result."""
+    rng = np.random.default_rng(1)
+    b = 4
+    weights = rng.uniform(-20, 60, (b,) + GRID.shape).astype(np.float32)
+    passable = rng.uniform(size=(b,) + GRID.shape) > np.array([0.0, 0.15, 0.3, 0.45])[:, None, None]
+    passable[3, 8:12, 5:14] = False
+    start = np.array([[0.0, 0.0], [0.1, -0.3], [0.0, 0.0], [0.0, 0.0]], np.float32)
+    target = np.array([[6.0, 1.0], [4.0, -1.5], [6.8, 0.0], [2.0, 0.0]], np.float32)
+    # Element 3's target is boxed in by obstacles: unreachable.
+    passable[3, 9:12, 8:11] = False
+    passable[3, 10, 9] = True
+    out = sp.batched_shortest_path(
+        jnp.asarray(weights), jnp.asarray(passable), jnp.asarray(start), jnp.asarray(target), GRID, 8,
+        jnp.asarray(1.0))
+    assert out.traj.shape == (b, 8, 2) and out.reached.shape == (b,)
+    for k in range(b):
+        one = sp.shortest_path_predict(weights[k], passable[k], start[k], target[k], GRID, 8, 1.0)
+        np.testing.assert_array_equal(np.asarray(out.traj[k]), np.asarray(one.traj))
+        assert bool(out.reached[k]) == bool(one.reached)
+        assert int(out.iterations[k]) == int(one.iterations)
+    assert not bool(out.reached[3]) and bool(out.reached[0])
+    assert len({int(i) for i in out.iterations}) > 1  # per-element convergence counts
+
+
+def test_no_nan_with_infinite_weights_and_unreachable_fallback():
+    weights, passable = _wall_case()
+    start_xy, target_xy = np.array([0.0, 0.0]), np.array([5.0, -1.0])
+    ti, tj, _ = GRID.cell_of(jnp.asarray(target_xy))
+    weights[int(ti), int(tj)] = np.inf
+    w_closed = weights.copy()
+    w_closed[15, :] = -np.inf  # close the gap: target unreachable
+    with jax.debug_nans(True):
+        ok = sp.shortest_path_predict(jnp.asarray(weights), jnp.asarray(passable), start_xy, target_xy, GRID, 8)
+        bad = sp.shortest_path_predict(jnp.asarray(w_closed), jnp.asarray(passable), start_xy, target_xy, GRID, 8)
+    assert bool(ok.reached) and np.isfinite(np.asarray(ok.traj)).all()
+    assert not bool(bad.reached)
+    line = start_xy + (np.arange(1, 9)[:, None] / 8) * (target_xy - start_xy)
+    np.testing.assert_allclose(np.asarray(bad.traj), line, atol=1e-6)
+
+
+def test_impassable_start_is_not_reached():
+    weights = np.full(GRID.shape, 5.0, np.float32)
+    si, sj, _ = GRID.cell_of(jnp.zeros(2))
+    weights[int(si), int(sj)] = -np.inf
+    res = sp.shortest_path_predict(jnp.asarray(weights), jnp.ones(GRID.shape, bool), np.zeros(2), np.array([3.0, 0.5]), GRID, 8)
+    assert not bool(res.reached) and np.isfinite(np.asarray(res.traj)).all()
+
+
+def test_walk_path_exact_ends_and_uniform_spacing():
+    # An L-shaped path: up column 9 then along row 6.
+    cells = [(i, 9) for i in range(0, 7)] + [(6, j) for j in range(10, 15)]
+    n = len(cells)
+    buf = np.array(cells + [cells[-1]] * 20, np.int32)
+    start_xy, end_xy = np.array([0.05, 0.02]), np.array([1.33, 1.07])
+    traj = np.asarray(sp.walk_path(jnp.asarray(buf), n, start_xy, end_xy, GRID, 12))
+    centres = np.asarray(GRID.centre_of(np.array(cells)[:, 0], np.array(cells)[:, 1]))
+    verts = np.concatenate([start_xy[None], centres[1:-1], end_xy[None]])
+    np.testing.assert_allclose(traj, ref.resample_np(verts, 12), atol=1e-5)
+    np.testing.assert_array_equal(traj[-1], end_xy.astype(np.float32))
+    # Uniform arc-length spacing on a straight path is uniform Euclidean spacing.
+    straight = np.array([(i, 9) for i in range(10)] + [(9, 9)] * 5, np.int32)
+    tr = np.asarray(sp.walk_path(jnp.asarray(straight), 10, np.array([0.0, 0.1]), np.array([1.95, 0.1]), GRID, 8))
+    pts = np.concatenate([[[0.0, 0.1]], tr])
+    gaps = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    np.testing.assert_allclose(gaps, gaps.mean(), rtol=1e-5)
+
+
+def test_walk_path_zero_length_and_single_cell():
+    buf = np.tile(np.array([[0, 9]], np.int32), (5, 1))
+    z = np.asarray(sp.walk_path(jnp.asarray(buf), 1, np.array([0.03, 0.04]), np.array([0.03, 0.04]), GRID, 8))
+    np.testing.assert_allclose(z, np.tile([0.03, 0.04], (8, 1)), atol=0)
+    assert np.isfinite(z).all()
+    one = np.asarray(sp.walk_path(jnp.asarray(buf), 1, np.array([0.0, 0.0]), np.array([0.1, 0.1]), GRID, 4))
+    np.testing.assert_allclose(one, np.outer(np.arange(1, 5) / 4, [0.1, 0.1]), atol=1e-7)
+
+
+def test_same_without_jit():
+    weights, passable = _wall_case()
+    args = (jnp.asarray(weights), jnp.asarray(passable), np.zeros(2), np.array([6.0, 0.0]))
+    jitted = sp.shortest_path_predict(*args, GRID, 8)
+    with jax.disable_jit():
+        plain = sp.shortest_path_predict(*args, GRID, 8)
+    np.testing.assert_allclose(np.asarray(plain.traj), np.asarray(jitted.traj), atol=1e-6)
+    assert int(plain.iterations) == int(jitted.iterations)
