@@ -47,6 +47,7 @@ class Batch(NamedTuple):
     scene: np.ndarray  # [B] str  source file stem
     start_frame: np.ndarray  # [B] int  first observed frame number
     agent_id: np.ndarray  # [B] int/float  agent id in the source file
+    obs_steps: np.ndarray  # [B] int  real observed steps (< f only for front-padded short tracks)
 
     @property
     def size(self) -> int:

@@ -100,29 +100,58 @@ def _local(world, origin, rot):
     return np.einsum("bji,btj->bti", rot, w).reshape(shape)
 
 
-def windows_from_frame(df: pd.DataFrame, cfg: WindowConfig, *, name: str = "", obstacles=None) -> Batch:
+def windows_from_frame(
+    df: pd.DataFrame, cfg: WindowConfig, *, name: str = "", obstacles=None, future: bool = True
+) -> Batch:
     """All samples of one trajectory table under ``cfg.protocol``. Host-side.
 
     ``obstacles`` is ``(segments [S, 4], circles [C, 3])`` in world coordinates, or None.
+
+    ``future=False`` is the prediction mode of ``pfmap predict``: windows span only the
+    ``f`` observed frames, every agent fully present in one is a sample (a lone agent
+    too), ``fut`` is zeros and ``fut_known`` False. An agent seen in fewer than ``f``
+    consecutive frames is never dropped: it gets one sample ending at its last frame,
+    its track front-padded with its first position (so an agent seen once is predicted
+    to stand still); ``Batch.obs_steps`` counts its real observed steps.
     """
-    f, p = cfg.obs_len, cfg.obs_len + cfg.pred_len
+    f = cfg.obs_len
+    p = f + cfg.pred_len if future else f
     frames, agents, pos, present = _dense(df)
     F, A = present.shape
-    if F < p:
+    if future and F < p:
         return empty_batch(cfg)
     csum = np.concatenate([np.zeros((1, A), int), np.cumsum(present, axis=0)])
     full = (csum[p:] - csum[:-p]) == p  # [F - p + 1, A] fully present in window starting at w
     counts = full.sum(axis=1)
-    wins = np.flatnonzero(counts >= PROTOCOLS[cfg.protocol])
+    wins = np.flatnonzero(counts >= (PROTOCOLS[cfg.protocol] if future else 1))
     w_idx, a_idx = np.nonzero(full[wins])
     w_idx = wins[w_idx]
-    B = len(w_idx)
+    last_idx = w_idx + f - 1  # frame index of the last observed step
+    steps = w_idx[:, None] + np.arange(p)  # [B, f+p]
+    track = pos[steps, a_idx[:, None]]  # [B, f+p, 2]
+    obs_w = track[:, :f]
+    fut_w = track[:, f:] if future else np.zeros((len(w_idx), cfg.pred_len, 2))
+    obs_steps = np.full(len(w_idx), f)
+    if not future:
+        short = np.flatnonzero(~full.any(axis=0)) if full.size else np.arange(A)
+        extra_obs, extra_last, extra_n = [], [], []
+        for a in short:
+            rows = np.flatnonzero(present[:, a])[-f:]
+            tr = pos[rows, a]
+            extra_obs.append(np.concatenate([np.repeat(tr[:1], f - len(rows), axis=0), tr]))
+            extra_last.append(rows[-1])
+            extra_n.append(len(rows))
+        if short.size:
+            a_idx = np.concatenate([a_idx, short])
+            last_idx = np.concatenate([last_idx, extra_last])
+            w_idx = np.concatenate([w_idx, np.array(extra_last) - np.array(extra_n) + 1])
+            obs_w = np.concatenate([obs_w, np.stack(extra_obs)])
+            fut_w = np.zeros((len(a_idx), cfg.pred_len, 2))
+            obs_steps = np.concatenate([obs_steps, extra_n])
+    B = len(a_idx)
     if B == 0:
         return empty_batch(cfg)
     nn = _nearest_other(pos, present)
-    steps = w_idx[:, None] + np.arange(p)  # [B, f+p]
-    track = pos[steps, a_idx[:, None]]  # [B, f+p, 2]
-    obs_w, fut_w = track[:, :f], track[:, f:]
 
     # long-term history: the agent's positions at frames <= last observed frame
     L = cfg.history_len
@@ -130,8 +159,7 @@ def windows_from_frame(df: pd.DataFrame, cfg: WindowConfig, *, name: str = "", o
     hist_mask = np.zeros((B, L), dtype=bool)
     hist_nn = np.full((B, L), np.inf)
     for b in range(B):
-        last = w_idx[b] + f - 1
-        rows = np.flatnonzero(present[: last + 1, a_idx[b]])[-L:]
+        rows = np.flatnonzero(present[: last_idx[b] + 1, a_idx[b]])[-L:]
         n = len(rows)
         hist_w[b, L - n :] = pos[rows, a_idx[b]]
         hist_mask[b, L - n :] = True
@@ -142,15 +170,17 @@ def windows_from_frame(df: pd.DataFrame, cfg: WindowConfig, *, name: str = "", o
     nbr_w = np.zeros((B, K, f, 2))
     nbr_mask = np.zeros((B, K, f), dtype=bool)
     for b in range(B):
-        obs_rows = slice(w_idx[b], w_idx[b] + f)
+        raw_rows = np.arange(last_idx[b] - f + 1, last_idx[b] + 1)  # short tracks may start < 0
+        obs_rows = raw_rows.clip(0)
         seen = present[obs_rows].copy()  # [f, A]
+        seen[raw_rows < 0] = False
         seen[:, a_idx[b]] = False
         cand = np.flatnonzero(seen.any(axis=0))
         if len(cand) == 0:
             continue
         # distance at each neighbour's latest observed step
         last_t = f - 1 - np.argmax(seen[::-1, cand], axis=0)
-        dist = np.linalg.norm(pos[w_idx[b] + last_t, cand] - obs_w[b, last_t], axis=-1)
+        dist = np.linalg.norm(pos[obs_rows[last_t], cand] - obs_w[b, last_t], axis=-1)
         keep = cand[np.argsort(dist, kind="stable")[:K]]
         nbr_w[b, : len(keep)] = np.transpose(pos[obs_rows][:, keep], (1, 0, 2))
         nbr_mask[b, : len(keep)] = seen[:, keep].T
@@ -178,7 +208,7 @@ def windows_from_frame(df: pd.DataFrame, cfg: WindowConfig, *, name: str = "", o
     return Batch(
         obs=_local(obs_w, origin, rot),
         fut=_local(fut_w, origin, rot),
-        fut_known=np.ones(B, dtype=bool),
+        fut_known=np.full(B, future),
         nbr=nbr_local,
         nbr_mask=nbr_mask,
         hist=hist_local,
@@ -193,6 +223,7 @@ def windows_from_frame(df: pd.DataFrame, cfg: WindowConfig, *, name: str = "", o
         scene=np.full(B, name, dtype=object),
         start_frame=frames[w_idx].astype(np.int64),
         agent_id=agents[a_idx],
+        obs_steps=obs_steps.astype(np.int64),
     )
 
 
@@ -204,7 +235,7 @@ def empty_batch(cfg: WindowConfig) -> Batch:
         z((0, f, 2)), z((0, p, 2)), z(0, bool), z((0, K, f, 2)), z((0, K, f), bool),
         z((0, L, 2)), z((0, L), bool), z((0, L)), z((0, cfg.max_segments, 4)),
         z((0, cfg.max_segments), bool), z((0, cfg.max_circles, 3)), z((0, cfg.max_circles), bool),
-        z((0, 2)), z((0, 2, 2)), np.zeros(0, dtype=object), z(0, np.int64), z(0),
+        z((0, 2)), z((0, 2, 2)), np.zeros(0, dtype=object), z(0, np.int64), z(0), z(0, np.int64),
     )
 
 
