@@ -1,0 +1,107 @@
+"""The crowd database (section 3.1): one trajectory database structure per training window.
+
+A structure is a sample of the training windows (``windows.load_file``): the central
+agent's observed track, its neighbours' observed tracks (masked, at most K), and its true
+future, all in the structure's own agent frame, plus the similarity descriptor
+(``similarity``). Obstacles are not part of the descriptor (the bundled obstacle maps
+cover only two scenes) and are not stored.
+
+Which data joins (leave-one-out): ``build_database(scene, ...)`` uses the files of the
+scene's **training** split (``io.split_files(scene, "train")``), so the test scene never
+contributes. The validation split does **not** join the database: it is kept for tuning
+(``part="val"`` builds a database from it, for experiments only). ``scene=None`` uses
+every bundled training file (``data_root()/"train"/*.txt``); that is the database of
+``pfmap predict``.
+
+Host-side module: file I/O and NumPy; the descriptor is computed by the jitted
+``similarity.descriptors``.
+"""
+from __future__ import annotations
+
+import functools
+from typing import NamedTuple
+
+import numpy as np
+
+from . import similarity
+from .io import DataError, data_root, split_files
+from .windows import WindowConfig, concat, empty_batch, load_file
+
+
+class Database(NamedTuple):
+    """Fixed-shape structures, agent frames, metres.
+
+    The array fields are a pytree that jitted code may take; ``scene``, ``start_frame``
+    and ``agent_id`` are host-side bookkeeping (NumPy, ``scene`` holds strings) and must
+    not be passed to ``jax.jit``.
+    """
+
+    descriptor: np.ndarray  # [N, D] float32  similarity descriptor
+    obs: np.ndarray  # [N, f, 2]  central agent's observed track
+    nbr: np.ndarray  # [N, K, f, 2]  neighbours' observed tracks
+    nbr_mask: np.ndarray  # [N, K, f] bool
+    fut: np.ndarray  # [N, p, 2]  true future
+    scene: np.ndarray  # [N] str  source sequence
+    start_frame: np.ndarray  # [N] int  first observed frame
+    agent_id: np.ndarray  # [N]  agent id in the source file
+
+    @property
+    def size(self) -> int:
+        return int(self.descriptor.shape[0])
+
+    def take(self, idx) -> "Database":
+        """Rows ``idx`` of every field (host-side)."""
+        return Database(*(np.asarray(a)[idx] for a in self))
+
+
+def database_files(scene: str | None, part: str = "train") -> list:
+    """Files a database is built from (see the module docstring)."""
+    if part not in ("train", "val"):
+        raise DataError(f"a database is built from 'train' (or 'val' for tuning), not {part!r}")
+    if scene is None:
+        files = sorted((data_root() / part).glob("*.txt"))
+        if not files:
+            raise DataError(f"{data_root() / part}: no bundled {part} files")
+        return files
+    return split_files(scene, part)
+
+
+@functools.lru_cache(maxsize=64)
+def _windows(path: str, window: WindowConfig):
+    return load_file(path, window)
+
+
+def from_batch(batch, desc_cfg: similarity.DescriptorConfig = similarity.DescriptorConfig()) -> Database:
+    """Database of the samples of a ``Batch`` (host-side; futures must be known)."""
+    if batch.size and not np.all(batch.fut_known):
+        raise DataError("database structures need their true futures")
+    desc = np.asarray(similarity.batch_descriptors(batch, desc_cfg), np.float32) if batch.size else np.zeros(
+        (0, similarity.descriptor_dim(batch.obs.shape[1], desc_cfg)), np.float32
+    )
+    return Database(
+        descriptor=desc,
+        obs=np.asarray(batch.obs, np.float32),
+        nbr=np.asarray(batch.nbr, np.float32),
+        nbr_mask=np.asarray(batch.nbr_mask, bool),
+        fut=np.asarray(batch.fut, np.float32),
+        scene=np.asarray(batch.scene, dtype=object),
+        start_frame=np.asarray(batch.start_frame, np.int64),
+        agent_id=np.asarray(batch.agent_id),
+    )
+
+
+@functools.lru_cache(maxsize=32)
+def build_database(
+    scene: str | None,
+    window: WindowConfig,
+    part: str = "train",
+    desc_cfg: similarity.DescriptorConfig = similarity.DescriptorConfig(),
+) -> Database:
+    """One structure per window of the scene's training split (cached in-process).
+
+    ``scene=None``: all bundled training files. The validation split never joins the
+    training database (``part="val"`` builds the validation one, for tuning only).
+    """
+    batches = [_windows(str(p), window) for p in database_files(scene, part)]
+    batch = concat(batches) if batches else empty_batch(window)
+    return from_batch(batch, desc_cfg)
