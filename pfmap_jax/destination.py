@@ -22,22 +22,35 @@ import jax.numpy as jnp
 from pfmap_jax.params import MapConfig, MapParams
 
 
-def constant_speed_point(obs, p: int):
-    """D_cs: obs [f, 2] -> [2], the observed displacement continued for p steps."""
+def constant_speed_point(obs, p: int, obs_steps=None):
+    """D_cs: obs [f, 2] -> [2], the observed displacement continued for p steps.
+
+    ``obs_steps`` [] (optional): real observed steps of a front-padded short track (the
+    padding repeats the first position), so the step rate is taken over
+    ``obs_steps - 1`` steps instead of ``f - 1``; with fewer than 2 real steps D_cs is the
+    current position.
+    """
     f = obs.shape[0]
     if f < 2:
         raise ValueError(f"need at least 2 observed steps, got {f}")
     now = obs[-1]
-    return now + (now - obs[0]) * (p / (f - 1))
+    if obs_steps is None:
+        return now + (now - obs[0]) * (p / (f - 1))
+    n = jnp.asarray(obs_steps)
+    rate = jnp.where(n >= 2, p / jnp.maximum(n - 1, 1).astype(obs.dtype), 0.0)
+    return now + (now - obs[0]) * rate
 
 
-def predict_destination(params: MapParams, cfg: MapConfig, obs, cand, cand_mask):
-    """Eq. 14. obs [f, 2], cand [k, p', 2], cand_mask [k] bool -> D [2] (agent frame)."""
+def predict_destination(params: MapParams, cfg: MapConfig, obs, cand, cand_mask, obs_steps=None):
+    """Eq. 14. obs [f, 2], cand [k, p', 2], cand_mask [k] bool -> D [2] (agent frame).
+
+    ``obs_steps`` []: optional count of real observed steps (``Batch.obs_steps``).
+    """
     n = min(cand.shape[0], cfg.n_candidates)
     ends = cand[:n, -1]  # [n, 2]
     w = params.dest_w[:n] * jnp.asarray(cand_mask[:n], params.dest_w.dtype)  # [n]
     wcs = params.dest_w[-1]
-    dcs = constant_speed_point(obs, cfg.horizon)
+    dcs = constant_speed_point(obs, cfg.horizon, obs_steps)
     total = jnp.sum(w[:, None] * ends, axis=0) + wcs * dcs
     if not cfg.normalise_destination:
         return total
@@ -46,6 +59,9 @@ def predict_destination(params: MapParams, cfg: MapConfig, obs, cand, cand_mask)
     return jnp.where(ok, total / jnp.where(ok, wsum, 1.0), dcs)
 
 
-def predict_destinations(params: MapParams, cfg: MapConfig, obs, cand, cand_mask):
-    """Batched eq. 14: obs [B, f, 2], cand [B, k, p, 2], cand_mask [B, k] -> [B, 2]."""
-    return jax.vmap(lambda o, c, m: predict_destination(params, cfg, o, c, m))(obs, cand, cand_mask)
+def predict_destinations(params: MapParams, cfg: MapConfig, obs, cand, cand_mask, obs_steps=None):
+    """Batched eq. 14: obs [B, f, 2], cand [B, k, p, 2], cand_mask [B, k], obs_steps [B] -> [B, 2]."""
+    if obs_steps is None:
+        return jax.vmap(lambda o, c, m: predict_destination(params, cfg, o, c, m))(obs, cand, cand_mask)
+    return jax.vmap(lambda o, c, m, n: predict_destination(params, cfg, o, c, m, n))(
+        obs, cand, cand_mask, obs_steps)

@@ -304,6 +304,10 @@ def test_destination_hand_values_and_masks():
     with jax.debug_nans(True):
         none = predict_destination(PARAMS, cfg, obs, cand, np.zeros(3, bool))
     np.testing.assert_allclose(none, dcs, rtol=1e-5)
+    # a front-padded short track (3 real steps, padding repeats the first): same rate
+    short = np.concatenate([np.tile(obs[-3], (F - 3, 1)), obs[-3:]]).astype(np.float32)
+    np.testing.assert_allclose(constant_speed_point(short, 12, 3), dcs, rtol=1e-5)
+    np.testing.assert_allclose(constant_speed_point(short, 12, 1), short[-1], atol=1e-6)
     # differentiable in the weights: dD/dwcs = (Dcs - D) / sum(w)
     g = jax.grad(lambda p: predict_destination(p, cfg, obs, cand, np.ones(3, bool))[0])(PARAMS)
     assert g.dest_w[-1] == pytest.approx((dcs[0] - full[0]) / 1.35, rel=1e-4)
@@ -389,3 +393,34 @@ def test_batch_matches_single_maps_with_different_masks():
 def test_horizon_mismatch_is_a_clear_error():
     with pytest.raises(ValueError, match="horizon"):
         run(cfg=MapConfig(horizon=12))
+
+
+def test_maps_for_batch_composes_the_stage():
+    from pfmap_jax.feature_map import maps_for_batch
+    from pfmap_jax.personality import personality
+    from pfmap_jax.types import Batch
+
+    a = _busy_scene()
+    B, L = 2, 12
+    rng = np.random.default_rng(1)
+    hist = np.concatenate([np.cumsum(rng.normal([0.3, 0], 0.05, (B, L - F, 2)), 1) - 6.0,
+                           np.stack([a["obs"]] * B)], axis=1).astype(np.float32)
+    batch = Batch(
+        obs=np.stack([a["obs"]] * B), fut=np.zeros((B, P, 2), np.float32), fut_known=np.zeros(B, bool),
+        nbr=np.stack([a["nbr"]] * B), nbr_mask=np.stack([a["nbr_mask"], np.zeros((K, F), bool)]),
+        hist=hist, hist_mask=np.ones((B, L), bool), hist_nn=np.full((B, L), 0.8, np.float32),
+        seg=np.stack([a["seg"]] * B), seg_mask=np.stack([a["seg_mask"]] * B),
+        circ=np.stack([a["circ"]] * B), circ_mask=np.stack([a["circ_mask"]] * B),
+        origin=np.zeros((B, 2)), rotation=np.tile(np.eye(2), (B, 1, 1)), scene=np.array(["x", "x"]),
+        start_frame=np.zeros(B, int), agent_id=np.arange(B), obs_steps=np.array([F, 4]),
+    )
+    cand = np.stack([a["cand"]] * B)
+    cm = np.array([[True, True, True], [True, False, False]])
+    fm, dest, person = maps_for_batch(PARAMS, CFG, batch, cand, cm)
+    for n in range(B):
+        pn = personality(hist[n], batch.hist_mask[n], batch.hist_nn[n], f=F)
+        np.testing.assert_allclose([x[n] for x in person], pn, rtol=1e-5)
+        dn = predict_destination(PARAMS, CFG, batch.obs[n], cand[n], cm[n], batch.obs_steps[n])
+        np.testing.assert_allclose(dest[n], dn, rtol=1e-5)
+        single = run(**dict(a, nbr_mask=batch.nbr_mask[n], person=tuple(pn), cand_mask=cm[n], dest=dn))
+        np.testing.assert_allclose(fm.weights[n], single.weights, rtol=1e-5, atol=1e-5)
