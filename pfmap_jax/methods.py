@@ -79,3 +79,4 @@ def _load_builtin():
     # Importing the modules registers their methods; kept lazy so the core never imports
     # methods it does not use.
     from . import methods_builtin  # noqa: F401
+    from . import methods_sim  # noqa: F401
