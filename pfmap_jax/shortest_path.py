@@ -224,8 +224,9 @@ def resample_polyline(verts, p: int):
     span = s1 - s0
     frac = jnp.where(span > 0, (t - s0) / jnp.where(span > 0, span, 1.0), 1.0)[:, None]
     pts = (1.0 - frac) * verts[idx - 1] + frac * verts[idx]
-    pts = pts.at[-1].set(verts[-1])  # exact end point (no rounding from the interpolation)
-    return jnp.where(total > 0, pts, verts[0])
+    # Exact end point (no rounding from the interpolation). A zero-length polyline has all
+    # vertices equal, so it needs no special case.
+    return pts.at[-1].set(verts[-1])
 
 
 @functools.partial(jax.jit, static_argnames=("grid", "p"))

@@ -204,10 +204,14 @@ def test_walk_path_zero_length_and_single_cell():
 
 
 def test_same_without_jit():
-    weights, passable = _wall_case()
-    args = (jnp.asarray(weights), jnp.asarray(passable), np.zeros(2), np.array([6.0, 0.0]))
-    jitted = sp.shortest_path_predict(*args, GRID, 8)
+    small = GridConfig(length=2.0, width=1.2)  # 10 x 6
+    rng = np.random.default_rng(5)
+    weights = rng.uniform(-10, 40, small.shape).astype(np.float32)
+    weights[5, 1:] = -np.inf
+    args = (jnp.asarray(weights), jnp.ones(small.shape, bool), np.zeros(2), np.array([1.9, 0.3]))
+    jitted = sp.shortest_path_predict(*args, small, 8)
     with jax.disable_jit():
-        plain = sp.shortest_path_predict(*args, GRID, 8)
+        plain = sp.shortest_path_predict(*args, small, 8)
+    assert bool(plain.reached)
     np.testing.assert_allclose(np.asarray(plain.traj), np.asarray(jitted.traj), atol=1e-6)
     assert int(plain.iterations) == int(jitted.iterations)
