@@ -80,3 +80,4 @@ def _load_builtin():
     # methods it does not use.
     from . import methods_builtin  # noqa: F401
     from . import methods_sim  # noqa: F401
+    from . import methods_pfmap  # noqa: F401

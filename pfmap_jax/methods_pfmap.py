@@ -1,0 +1,59 @@
+"""Registration of the full model (``pfmap``) and its named variants.
+
+Options (``Context.options``, from ``pfmap evaluate --set KEY=VALUE``):
+  ``terms_off``     comma list of map terms to switch off (ablation; see ``params.TERM_NAMES``)
+  ``n_candidates``  candidates used by the map and eq. 14 (1..5; paper 3)
+  ``match``         ``fast`` (paper's representatives + range search, default) or ``exact``
+  ``dest_w``        comma list ws_1..ws_k,wcs replacing eq. 14's weights (figure 11 sweep)
+  ``normalise_destination``  ``1`` (default reading) or ``0`` (the literal weighted sum)
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import jax.numpy as jnp
+
+from .io import DataError
+from .methods import Context, local_predictor, register
+from .model import ModelConfig, PFMap, params_from_json
+from .params import ALL_TERMS, K_MAX, MapConfig, default_params
+
+
+def model_from_context(ctx: Context, **overrides) -> PFMap:
+    """Build the full model the context asks for (database = the scene's training split)."""
+    from .database import build_database
+    from .methods_sim import matcher_for
+
+    opts = dict(ctx.options)
+    opts.update(overrides)
+    off = {t for t in str(opts.get("terms_off", "")).split(",") if t}
+    if off - ALL_TERMS:
+        raise DataError(f"unknown map terms {sorted(off - ALL_TERMS)}; known: {sorted(ALL_TERMS)}")
+    mcfg = MapConfig(
+        horizon=ctx.window.pred_len,
+        n_candidates=int(opts.get("n_candidates", 3)),
+        terms=ALL_TERMS - off,
+        normalise_destination=str(opts.get("normalise_destination", "1")) == "1",
+    )
+    for key in ("linearity_rule", "dmin_reference", "obstacle_rule"):
+        if key in opts:
+            mcfg = dataclasses.replace(mcfg, **{key: opts[key]})
+    cfg = ModelConfig(map=mcfg, match_mode=str(opts.get("match", "fast")))
+    params = params_from_json(ctx.params) if ctx.params else default_params()
+    if "dest_w" in opts:
+        w = [float(x) for x in str(opts["dest_w"]).split(",")]
+        if len(w) < 2 or len(w) > K_MAX + 1:
+            raise DataError("dest_w needs ws_1..ws_k and wcs (2 to 6 numbers)")
+        dest = jnp.zeros(K_MAX + 1).at[: len(w) - 1].set(jnp.asarray(w[:-1])).at[K_MAX].set(w[-1])
+        params = params._replace(dest_w=dest)
+    db = build_database(ctx.scene, ctx.window)
+    return PFMap(db, matcher_for(db), params, cfg)
+
+
+@register("pfmap", "the paper's full model: matched candidates, destination, personality map, shortest path")
+def _pfmap(ctx: Context):
+    model = model_from_context(ctx)
+    predictor = local_predictor(model.predict_local)
+    predictor.diagnostics = lambda: dict(model.last)
+    predictor.model = model
+    return predictor

@@ -1,0 +1,204 @@
+"""The full model: matching -> personality -> destination -> feature map -> shortest path.
+
+``PFMap`` binds a crowd database and its matcher (host-side, built once per scene) to the
+jitted, vmapped per-query stages. ``predict_local`` returns agent-frame trajectories and
+the diagnostics a user needs to trust them (unreached destinations, destinations outside
+the grid, matching overflow).
+
+Ablations switch map terms off by name (``MapConfig.terms``). Without the destination
+term the path still needs an end: eq. 14 is then taken with the candidate weights set to
+zero, i.e. the constant-speed point ``D_cs`` alone (documented, and reported as such).
+"""
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+from pathlib import Path
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .destination import predict_destination
+from .feature_map import FeatureMap, build_map
+from .io import DataError
+from .params import K_MAX, MapConfig, MapParams, default_params
+from .personality import personality
+from .shortest_path import DEFAULT_FLOOR, DEFAULT_TEMPERATURE, shortest_path_predict
+from .types import Batch
+
+
+@dataclasses.dataclass(frozen=True)
+class ModelConfig:
+    """Static configuration of the full model (hashable; a jit static argument)."""
+
+    map: MapConfig = MapConfig()
+    match_mode: str = "fast"  # "fast" (representatives + range search) or "exact"
+    chunk: int = 1024  # queries per jitted call (the last chunk is padded)
+    cost_temperature: float = DEFAULT_TEMPERATURE
+    cost_floor: float = DEFAULT_FLOOR
+
+
+class Prediction(NamedTuple):
+    """Output of the per-query stages for a chunk of B queries (agent frame)."""
+
+    traj: jax.Array  # [B, p, 2]
+    dest: jax.Array  # [B, 2]
+    reached: jax.Array  # [B] bool  the path reached the destination cell
+    target_inside: jax.Array  # [B] bool  the destination lies inside the grid
+    iterations: jax.Array  # [B] int  Bellman-Ford sweeps to convergence
+
+
+def _destination(params: MapParams, mcfg: MapConfig, obs, cand, cand_mask, obs_steps):
+    if not mcfg.on("destination"):
+        cand_mask = jnp.zeros_like(cand_mask)
+    return predict_destination(params, mcfg, obs, cand, cand_mask, obs_steps)
+
+
+def predict_one(params: MapParams, cfg: ModelConfig, q, cand, cand_mask):
+    """One query. q: a dict of one query's arrays (Batch fields without B); cand [k, p, 2],
+    cand_mask [k]. Returns (Prediction fields for one query, FeatureMap)."""
+    mcfg = cfg.map
+    f = q["obs"].shape[0]
+    person = personality(q["hist"], q["hist_mask"], q["hist_nn"], f=f)
+    dest = _destination(params, mcfg, q["obs"], cand, cand_mask, q["obs_steps"])
+    fm = build_map(
+        params, mcfg, q["obs"], q["nbr"], q["nbr_mask"], tuple(person), q["seg"], q["seg_mask"],
+        q["circ"], q["circ_mask"], cand, cand_mask, dest,
+    )
+    res = shortest_path_predict(
+        fm.weights, fm.passable, q["obs"][-1], dest, mcfg.grid, mcfg.horizon, params.cost_scale,
+        temperature=cfg.cost_temperature, floor=cfg.cost_floor,
+    )
+    return Prediction(res.traj, dest, res.reached, fm.target_inside, res.iterations), fm
+
+
+QUERY_FIELDS = ("obs", "nbr", "nbr_mask", "hist", "hist_mask", "hist_nn", "seg", "seg_mask", "circ", "circ_mask")
+
+
+def query_arrays(batch: Batch, dtype=jnp.float32) -> dict:
+    """The per-query arrays the jitted stages read (never the future). Host -> device."""
+    out = {}
+    for name in QUERY_FIELDS:
+        a = np.asarray(getattr(batch, name))
+        out[name] = jnp.asarray(a, bool if a.dtype == bool else dtype)
+    # inf (alone) stays inf: personality() masks non-finite distances itself
+    out["obs_steps"] = jnp.asarray(batch.obs_steps, jnp.int32)
+    return out
+
+
+@functools.partial(jax.jit, static_argnames=("cfg",))
+def predict_chunk(params: MapParams, cfg: ModelConfig, q: dict, cand, cand_mask) -> Prediction:
+    """Batched ``predict_one``: q fields [B, ...], cand [B, k, p, 2], cand_mask [B, k]."""
+    pred, _ = jax.vmap(lambda qq, c, m: predict_one(params, cfg, qq, c, m))(q, cand, cand_mask)
+    return pred
+
+
+@functools.partial(jax.jit, static_argnames=("cfg",))
+def maps_chunk(params: MapParams, cfg: ModelConfig, q: dict, cand, cand_mask) -> tuple[Prediction, FeatureMap]:
+    """Like ``predict_chunk`` but also returns every query's FeatureMap (for plots)."""
+    return jax.vmap(lambda qq, c, m: predict_one(params, cfg, qq, c, m))(q, cand, cand_mask)
+
+
+def pad_rows(tree, n: int):
+    """Pad every leaf's leading axis to n rows by repeating row 0 (host or device arrays)."""
+    def pad(a):
+        a = jnp.asarray(a)
+        if a.shape[0] == n:
+            return a
+        return jnp.concatenate([a, jnp.repeat(a[:1], n - a.shape[0], axis=0)], axis=0)
+
+    return jax.tree.map(pad, tree)
+
+
+def params_to_json(params: MapParams, path) -> None:
+    Path(path).write_text(json.dumps({k: np.asarray(v).tolist() for k, v in params._asdict().items()}, indent=1))
+
+
+def params_from_json(path) -> MapParams:
+    """Load weights written by ``params_to_json`` / ``pfmap tune``; one-line DataError if bad."""
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(f"{path}: no such parameter file")
+    try:
+        raw = json.loads(path.read_text())
+        if "params" in raw:
+            raw = raw["params"]
+        ref = default_params()
+        leaves = {}
+        for name, default in ref._asdict().items():
+            val = jnp.asarray(raw[name], default.dtype)
+            if val.shape != default.shape:
+                raise ValueError(f"{name} has shape {val.shape}, expected {default.shape}")
+            if not bool(jnp.all(jnp.isfinite(val))):
+                raise ValueError(f"{name} is not finite")
+            leaves[name] = val
+    except (ValueError, KeyError, TypeError) as err:
+        raise DataError(f"{path}: bad parameter file ({err})") from None
+    return MapParams(**leaves)
+
+
+class PFMap:
+    """The full predictor bound to one crowd database (host-side object, jitted inside).
+
+    ``predict_local(batch)`` -> agent-frame trajectories [B, p, 2]; the diagnostics of the
+    last call are in ``self.last``.
+    """
+
+    def __init__(self, db, matcher, params: MapParams | None = None, cfg: ModelConfig = ModelConfig()):
+        from .methods_sim import candidates
+
+        self.db, self.matcher = db, matcher
+        self.params = default_params() if params is None else params
+        self.cfg = cfg
+        self._candidates = candidates
+        self.last: dict = {}
+
+    def candidates(self, batch: Batch):
+        """(cand [B, k, p, 2], cand_mask [B, k], scored [B]) from the matcher."""
+        k = self.cfg.map.n_candidates
+        cand, mask, _res, scored = self._candidates(batch, self.db, self.matcher, k, mode=self.cfg.match_mode)
+        return np.asarray(cand), np.asarray(mask), np.asarray(scored)
+
+    def predict_local(self, batch: Batch, *, return_maps: bool = False):
+        B = batch.size
+        p = self.cfg.map.horizon
+        if B == 0:
+            self.last = {"n": 0}
+            return np.zeros((0, p, 2))
+        cand, cand_mask, scored = self.candidates(batch)
+        q = query_arrays(batch)
+        n = self.cfg.chunk
+        outs, maps = [], []
+        for lo in range(0, B, n):
+            hi = min(B, lo + n)
+            qc = pad_rows({k: v[lo:hi] for k, v in q.items()}, n)
+            cc = pad_rows((jnp.asarray(cand[lo:hi], jnp.float32), jnp.asarray(cand_mask[lo:hi])), n)
+            if return_maps:
+                pred, fm = maps_chunk(self.params, self.cfg, qc, *cc)
+                maps.append(jax.tree.map(lambda a: np.asarray(a)[: hi - lo], fm))
+            else:
+                pred = predict_chunk(self.params, self.cfg, qc, *cc)
+            outs.append(jax.tree.map(lambda a: np.asarray(a)[: hi - lo], pred))
+        pred = Prediction(*(np.concatenate(parts) for parts in zip(*outs)))
+        traj = pred.traj
+        if not np.isfinite(traj).all():  # never hand a NaN to a user: CVM fallback, counted
+            bad = ~np.isfinite(traj).all(axis=(1, 2))
+            vel = batch.obs[bad, -1] - batch.obs[bad, -2]
+            traj[bad] = batch.obs[bad, -1:] + vel[:, None] * np.arange(1, p + 1)[None, :, None]
+        else:
+            bad = np.zeros(B, bool)
+        self.last = {
+            "n": B,
+            "unreached": int((~pred.reached).sum()),
+            "dest_outside_grid": int((~pred.target_inside).sum()),
+            "nonfinite_fallback": int(bad.sum()),
+            "mean_scored": float(np.mean(scored)),
+            "max_iterations": int(pred.iterations.max()),
+        }
+        if return_maps:
+            fmaps = jax.tree.map(lambda *xs: np.concatenate(xs), *maps)
+            return traj, pred, fmaps, cand, cand_mask
+        return traj
