@@ -87,3 +87,7 @@ def main(argv=None):
         click.echo(f"error: {err}", err=True)
         sys.exit(2)
     sys.exit(0)
+
+
+from .cli_show import show  # noqa: E402
+cli.add_command(show)
