@@ -174,12 +174,14 @@ def _impassable_overlay(ax, passable, grid, *, label=False):
     return None
 
 
-def plot_sample(batch: Batch, i: int, model, predictors: dict | None, out_png, *, title: str = "", dpi: int = 110):
+def plot_sample(batch: Batch, i: int, model, predictors: dict | None, out_png, *, title: str = "", dpi: int = 110,
+                close: bool = True):
     """Figure 5 for sample ``i`` of ``batch``: one panel per map term and the final map.
 
     ``model``: a ``PFMap``; ``predictors``: name -> world-frame predictor (e.g. linear,
     cvm, simk from ``methods.make``), drawn on the final panel. Writes ``out_png`` and
-    returns the figure's data (``sample_outputs``) so callers and tests can check it.
+    returns the figure's data (``sample_outputs``, plus ``size_px`` (height, width)) so
+    callers and tests can check it; with ``close=False`` returns ``(data, figure)``.
     """
     s = sample_outputs(batch, i, model, predictors)
     grid = s["grid"]
@@ -235,7 +237,7 @@ def plot_sample(batch: Batch, i: int, model, predictors: dict | None, out_png, *
     ax.add_patch(plt.Rectangle((grid.x_min + ti * grid.cell, grid.y_min + tj * grid.cell), grid.cell, grid.cell,
                                fill=False, ec="gold", lw=2, zorder=7))
     truth = _with_start(one.fut[0])
-    ax.plot(truth[:, 0], truth[:, 1], "o-", color=METHOD_COLOURS["truth"], ms=4, lw=2.5, zorder=9,
+    ax.plot(truth[:, 0], truth[:, 1], "o-", color=METHOD_COLOURS["truth"], ms=4, lw=2.5, zorder=9.5,
             label="ground truth")
     for name, path in s["baselines"].items():
         p = _with_start(path)
@@ -271,6 +273,10 @@ def plot_sample(batch: Batch, i: int, model, predictors: dict | None, out_png, *
     out_png = Path(out_png)
     out_png.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out_png, dpi=dpi)
+    w_in, h_in = fig.get_size_inches()
+    s["size_px"] = (int(round(h_in * dpi)), int(round(w_in * dpi)))
+    if not close:
+        return s, fig
     plt.close(fig)
     return s
 
