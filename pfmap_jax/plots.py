@@ -152,7 +152,8 @@ def _heat(ax, fig, values, grid, *, cmap, norm, label, extend="neither"):
     # an inset in axes coordinates follows the aspect-shrunk box (a gridspec colourbar
     # would sit at the far edge of the cell)
     cax = ax.inset_axes([1.015, 0.0, 0.025, 1.0])
-    cb = fig.colorbar(im, cax=cax, extend=extend)
+    # "%.2g" ticks: no offset text (1e-7) floating over the panel title
+    cb = fig.colorbar(im, cax=cax, extend=extend, format=None if isinstance(norm, mcolors.SymLogNorm) else "%.2g")
     cb.set_label(label, fontsize=8)
     cb.ax.tick_params(labelsize=7)
     return im
@@ -344,7 +345,12 @@ def plot_scene(scene: str, batch: Batch, predictions: dict, out_png, *, idx=None
     idx = spread_samples(batch, n) if idx is None else np.asarray(idx, int)
     obs_w = to_world(batch.obs[idx], batch.origin[idx], batch.rotation[idx])
     fut_w = to_world(batch.fut[idx], batch.origin[idx], batch.rotation[idx])
-    fig, ax = plt.subplots(figsize=(12, 9), constrained_layout=True)
+    pts = np.concatenate([obs_w.reshape(-1, 2), fut_w.reshape(-1, 2)]
+                         + [np.asarray(p)[idx].reshape(-1, 2) for p in predictions.values()])
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    lo, hi = pts.min(axis=0) - 1.0, pts.max(axis=0) + 1.0
+    aspect = (hi[0] - lo[0]) / (hi[1] - lo[1])  # size the figure to the data (hotel is tall)
+    fig, ax = plt.subplots(figsize=(float(np.clip(9.0 * aspect, 6.0, 16.0)) + 4.0, 9.0), constrained_layout=True)
     for trk in background or []:
         ax.plot(trk[:, 0], trk[:, 1], "-", color="0.85", lw=0.5, zorder=0)
     if obstacles is not None:
@@ -363,7 +369,9 @@ def plot_scene(scene: str, batch: Batch, predictions: dict, out_png, *, idx=None
         t = np.concatenate([start, fut_w[r]])
         ax.plot(t[:, 0], t[:, 1], "-", color=METHOD_COLOURS["truth"], lw=2.4, zorder=4,
                 label="ground truth" if r == 0 else None)
-        ax.annotate(str(j), obs_w[r, -steps], fontsize=7, color="0.3", zorder=6)
+        ax.annotate(str(j), obs_w[r, -steps], fontsize=8, color="0.2", zorder=6,
+                    bbox=dict(boxstyle="round,pad=0.1", fc="w", ec="none", alpha=0.7))
+        ax.plot(*fut_w[r, -1], "o", color=METHOD_COLOURS["truth"], ms=4, zorder=4)
         for name, pred in predictions.items():
             pw = np.asarray(pred[j])
             if not np.isfinite(pw).all():
@@ -373,19 +381,18 @@ def plot_scene(scene: str, batch: Batch, predictions: dict, out_png, *, idx=None
             ax.plot(p[:, 0], p[:, 1], "--" if name != "pfmap" else "-", color=METHOD_COLOURS.get(name),
                     lw=2.0 if name == "pfmap" else 1.4, zorder=5 if name == "pfmap" else 4,
                     label=name if r == 0 else None)
+            ax.plot(*pw[-1], "o" if name == "pfmap" else "x", color=METHOD_COLOURS.get(name), ms=4,
+                    zorder=5)
     handles, labels = ax.get_legend_handles_labels()  # method labels get their mean ADE here
     labels = [f"{lb} (mean ADE of these {np.mean(ades[lb]):.2f} m)" if ades.get(lb) else lb for lb in labels]
     ax.legend(handles, labels, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=9)
-    pts = np.concatenate([obs_w.reshape(-1, 2), fut_w.reshape(-1, 2)]
-                         + [np.asarray(p)[idx].reshape(-1, 2) for p in predictions.values()])
-    pts = pts[np.isfinite(pts).all(axis=1)]
-    lo, hi = pts.min(axis=0) - 1.0, pts.max(axis=0) + 1.0
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
     ax.set_aspect("equal")
     ax.set_xlabel("world x [m]")
     ax.set_ylabel("world y [m]")
-    ax.set_title(f"{scene}: {len(idx)} test samples (numbers: sample index), p={batch.fut.shape[1]}"
+    ax.set_title(f"{scene}: {len(idx)} test samples (number: sample index at the track's start; "
+                 f"markers: final points), p={batch.fut.shape[1]}"
                  + (f"\n{title}" if title else ""))
     out_png = Path(out_png)
     out_png.parent.mkdir(parents=True, exist_ok=True)
