@@ -41,6 +41,19 @@ def constant_speed_point(obs, p: int, obs_steps=None):
     return now + (now - obs[0]) * rate
 
 
+def recent_velocity_point(obs, p: int, m: int, obs_steps=None):
+    """``D_cs`` under ``dcs_rule="recent"``: obs [f, 2] -> [2], the mean of the last m
+    observed displacements continued for p steps (m clipped to the real observed steps)."""
+    f = obs.shape[0]
+    m = min(m, f - 1)
+    n = jnp.asarray(f if obs_steps is None else obs_steps)
+    mm = jnp.clip(n - 1, 0, m)  # real displacements available, at most m
+    now = obs[-1]
+    back = obs[f - 1 - mm]  # dynamic index: the point mm steps back
+    rate = jnp.where(mm > 0, p / jnp.maximum(mm, 1).astype(obs.dtype), 0.0)
+    return now + (now - back) * rate
+
+
 def predict_destination(params: MapParams, cfg: MapConfig, obs, cand, cand_mask, obs_steps=None):
     """Eq. 14. obs [f, 2], cand [k, p', 2], cand_mask [k] bool -> D [2] (agent frame).
 
@@ -50,7 +63,10 @@ def predict_destination(params: MapParams, cfg: MapConfig, obs, cand, cand_mask,
     ends = cand[:n, -1]  # [n, 2]
     w = params.dest_w[:n] * jnp.asarray(cand_mask[:n], params.dest_w.dtype)  # [n]
     wcs = params.dest_w[-1]
-    dcs = constant_speed_point(obs, cfg.horizon, obs_steps)
+    if cfg.dcs_rule == "recent":
+        dcs = recent_velocity_point(obs, cfg.horizon, cfg.dcs_steps, obs_steps)
+    else:
+        dcs = constant_speed_point(obs, cfg.horizon, obs_steps)
     total = jnp.sum(w[:, None] * ends, axis=0) + wcs * dcs
     if not cfg.normalise_destination:
         return total

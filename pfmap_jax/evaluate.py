@@ -64,8 +64,13 @@ def evaluate(
     params: str | None = None,
     options: tuple = (),
     progress: bool = True,
+    part: str = "test",
 ) -> Evaluation:
-    """Score each method on each scene's test split at each horizon."""
+    """Score each method on each scene's test split at each horizon.
+
+    ``part="val"`` scores the validation split instead (for choosing settings without
+    looking at the test set; the database is always the training split).
+    """
     from tqdm.auto import tqdm
 
     rows, samples, prints, seconds, extra = [], {}, {}, {}, {}
@@ -74,7 +79,7 @@ def evaluate(
     for h, scene, method in bar:
         bar.set_postfix_str(f"{scene} p={h} {method}")
         window = WindowConfig(pred_len=h, protocol=protocol)
-        batch = scene_batch(scene, "test", window)
+        batch = scene_batch(scene, part, window)
         samples[(scene, h)] = batch.size
         prints[(scene, h)] = fingerprint(batch, window)
         ctx = _methods.Context(window=window, scene=scene, params=params, options=options)

@@ -35,11 +35,21 @@ def model_from_context(ctx: Context, **overrides) -> PFMap:
         terms=ALL_TERMS - off,
         normalise_destination=str(opts.get("normalise_destination", "1")) == "1",
     )
-    for key in ("linearity_rule", "dmin_reference", "obstacle_rule"):
+    for key in ("linearity_rule", "dmin_reference", "obstacle_rule", "dcs_rule"):
         if key in opts:
-            mcfg = dataclasses.replace(mcfg, **{key: opts[key]})
-    cfg = ModelConfig(map=mcfg, match_mode=str(opts.get("match", "fast")))
+            mcfg = dataclasses.replace(mcfg, **{key: str(opts[key])})
+    if "dcs_steps" in opts:
+        mcfg = dataclasses.replace(mcfg, dcs_steps=int(opts["dcs_steps"]))
+    cfg = ModelConfig(
+        map=mcfg,
+        match_mode=str(opts.get("match", "fast")),
+        cand_speed_match=str(opts.get("speed_match", "0")) == "1",
+        path_smoothing=str(opts.get("smoothing", "none")),
+        **({"cost_temperature": float(opts["cost_temperature"])} if "cost_temperature" in opts else {}),
+    )
     params = params_from_json(ctx.params) if ctx.params else default_params()
+    if "cand_scale" in opts:  # multiplies phi_c's candidate weights
+        params = params._replace(cand_w=params.cand_w * float(opts["cand_scale"]))
     if "dest_w" in opts:
         w = [float(x) for x in str(opts["dest_w"]).split(",")]
         if len(w) < 2 or len(w) > K_MAX + 1:
@@ -50,6 +60,18 @@ def model_from_context(ctx: Context, **overrides) -> PFMap:
     return PFMap(db, matcher_for(db), params, cfg)
 
 
+# pfmap_plus: the measured deviations, chosen on the validation splits by
+# experiments/select_plus.py (see results/plus_selection.md and results/analysis.md).
+PLUS_OPTIONS = (
+    ("smoothing", "shortcut"),
+    ("dcs_rule", "recent"),
+    ("match", "exact"),
+    ("dcs_steps", "1"),
+    ("cand_scale", "0.25"),
+    ("speed_match", "0"),
+)
+
+
 @register("pfmap", "the paper's full model: matched candidates, destination, personality map, shortest path")
 def _pfmap(ctx: Context):
     model = model_from_context(ctx)
@@ -57,3 +79,9 @@ def _pfmap(ctx: Context):
     predictor.diagnostics = lambda: dict(model.last)
     predictor.model = model
     return predictor
+
+
+@register("pfmap_plus", "pfmap with the measured deviations: any-angle path, recent-velocity D_cs, exact matching, lighter candidates")
+def _pfmap_plus(ctx: Context):
+    ctx = dataclasses.replace(ctx, options=PLUS_OPTIONS + tuple(ctx.options))
+    return _pfmap(ctx)

@@ -26,7 +26,15 @@ from .feature_map import FeatureMap, build_map
 from .io import DataError
 from .params import K_MAX, MapConfig, MapParams, default_params
 from .personality import personality
-from .shortest_path import DEFAULT_FLOOR, DEFAULT_TEMPERATURE, shortest_path_predict
+from .shortest_path import (
+    DEFAULT_FLOOR,
+    DEFAULT_TEMPERATURE,
+    cell_cost,
+    distance_to_target,
+    extract_path,
+    shortest_path_predict,
+)
+from .smoothing import shortcut_walk
 from .types import Batch
 
 
@@ -39,6 +47,13 @@ class ModelConfig:
     chunk: int = 1024  # queries per jitted call (the last chunk is padded)
     cost_temperature: float = DEFAULT_TEMPERATURE
     cost_floor: float = DEFAULT_FLOOR
+    # Deviation (measured in results/): rescale each candidate future by the query's
+    # recent speed over the candidate's first-step speed, so that a well-shaped match at
+    # another walking speed still points at a reachable destination. Off in the paper.
+    cand_speed_match: bool = False
+    # Deviation (measured): "shortcut" replaces runs of the 8-connected path by straight
+    # segments that cost no more on the same map (smoothing.py); "none" is the paper's path.
+    path_smoothing: str = "none"
 
 
 class Prediction(NamedTuple):
@@ -68,11 +83,29 @@ def predict_one(params: MapParams, cfg: ModelConfig, q, cand, cand_mask):
         params, mcfg, q["obs"], q["nbr"], q["nbr_mask"], tuple(person), q["seg"], q["seg_mask"],
         q["circ"], q["circ_mask"], cand, cand_mask, dest,
     )
-    res = shortest_path_predict(
-        fm.weights, fm.passable, q["obs"][-1], dest, mcfg.grid, mcfg.horizon, params.cost_scale,
-        temperature=cfg.cost_temperature, floor=cfg.cost_floor,
-    )
-    return Prediction(res.traj, dest, res.reached, fm.target_inside, res.iterations), fm
+    start = q["obs"][-1]
+    if cfg.path_smoothing == "shortcut":
+        traj, reached, iters = _shortcut_path(params, cfg, fm, start, dest)
+    else:
+        res = shortest_path_predict(
+            fm.weights, fm.passable, start, dest, mcfg.grid, mcfg.horizon, params.cost_scale,
+            temperature=cfg.cost_temperature, floor=cfg.cost_floor,
+        )
+        traj, reached, iters = res.traj, res.reached, res.iterations
+    return Prediction(traj, dest, reached, fm.target_inside, iters), fm
+
+
+def _shortcut_path(params: MapParams, cfg: ModelConfig, fm: FeatureMap, start, dest):
+    """The hard shortest path with any-angle shortcutting (same fallback when unreached)."""
+    g, p = cfg.map.grid, cfg.map.horizon
+    cost = cell_cost(fm.weights, fm.passable, params.cost_scale, temperature=cfg.cost_temperature, floor=cfg.cost_floor)
+    si, sj, _ = g.cell_of(start)
+    ti, tj, _ = g.cell_of(dest)
+    start_ij, target_ij = jnp.stack([si, sj]), jnp.stack([ti, tj])
+    dist, iters = distance_to_target(cost, target_ij, cell=g.cell)
+    cells, length, reached = extract_path(dist, cost, start_ij, target_ij, cell=g.cell)
+    traj = shortcut_walk(cells, length, start, dest, cost, g, p)
+    return traj, reached, iters
 
 
 QUERY_FIELDS = ("obs", "nbr", "nbr_mask", "hist", "hist_mask", "hist_nn", "seg", "seg_mask", "circ", "circ_mask")
@@ -100,6 +133,20 @@ def predict_chunk(params: MapParams, cfg: ModelConfig, q: dict, cand, cand_mask)
 def maps_chunk(params: MapParams, cfg: ModelConfig, q: dict, cand, cand_mask) -> tuple[Prediction, FeatureMap]:
     """Like ``predict_chunk`` but also returns every query's FeatureMap (for plots)."""
     return jax.vmap(lambda qq, c, m: predict_one(params, cfg, qq, c, m))(q, cand, cand_mask)
+
+
+def speed_matched(cand, obs, m: int = 2, lo: float = 0.25, hi: float = 4.0):
+    """Candidates rescaled to the query's speed. cand [B, k, p, 2], obs [B, f, 2] -> [B, k, p, 2].
+
+    Query speed: mean of its last m observed displacements. Candidate speed: its first
+    future step (its own origin is its last observed position). The ratio is clipped to
+    [lo, hi]; a candidate that stands still keeps its future.
+    """
+    m = min(m, obs.shape[1] - 1)
+    vq = np.linalg.norm(obs[:, -1] - obs[:, -1 - m], axis=-1) / m  # [B]
+    vc = np.linalg.norm(cand[:, :, 0], axis=-1)  # [B, k]
+    ratio = np.where(vc > 1e-3, np.clip(vq[:, None] / np.maximum(vc, 1e-3), lo, hi), 1.0)
+    return cand * ratio[..., None, None]
 
 
 def pad_rows(tree, n: int):
@@ -160,7 +207,10 @@ class PFMap:
         """(cand [B, k, p, 2], cand_mask [B, k], scored [B]) from the matcher."""
         k = self.cfg.map.n_candidates
         cand, mask, _res, scored = self._candidates(batch, self.db, self.matcher, k, mode=self.cfg.match_mode)
-        return np.asarray(cand), np.asarray(mask), np.asarray(scored)
+        cand = np.asarray(cand)
+        if self.cfg.cand_speed_match:
+            cand = speed_matched(cand, batch.obs, self.cfg.map.dcs_steps)
+        return cand, np.asarray(mask), np.asarray(scored)
 
     def predict_local(self, batch: Batch, *, return_maps: bool = False):
         B = batch.size

@@ -107,6 +107,13 @@ class MapConfig:
       dmin_reference: "neighbours" (default; figure 5f: cells within ``d`` of a
         neighbour's last seen position get eta) or "agent" (the paper's phi_d formula literally: cells within
         ``d`` of the central agent's current position).
+      dcs_rule: how eq. 14's ``D_cs`` is read. "symmetric" (default, the paper's "symmetric
+        starting point"): the observed start reflected through the current position and
+        scaled to the horizon, i.e. the mean observed velocity continued for p steps.
+        "recent" (a measured deviation, see results/): the mean of the last ``dcs_steps``
+        observed displacements continued for p steps (``dcs_steps=1`` is the
+        constant-velocity end point).
+      dcs_steps: displacements averaged by ``dcs_rule="recent"``.
     """
 
     grid: GridConfig = GridConfig()
@@ -119,6 +126,8 @@ class MapConfig:
     obstacle_margin: float = 0.0
     linearity_rule: str = "band"
     dmin_reference: str = "neighbours"
+    dcs_rule: str = "symmetric"
+    dcs_steps: int = 2
 
     def __post_init__(self):
         terms = frozenset(self.terms)
@@ -134,6 +143,10 @@ class MapConfig:
             raise ValueError(f"obstacle_rule must be 'touch' or 'centre', got {self.obstacle_rule!r}")
         if self.linearity_rule not in ("band", "cone"):
             raise ValueError(f"linearity_rule must be 'band' or 'cone', got {self.linearity_rule!r}")
+        if self.dcs_rule not in ("symmetric", "recent"):
+            raise ValueError(f"dcs_rule must be 'symmetric' or 'recent', got {self.dcs_rule!r}")
+        if self.dcs_steps < 1:
+            raise ValueError(f"dcs_steps must be >= 1, got {self.dcs_steps}")
         if self.dmin_reference not in ("neighbours", "agent"):
             raise ValueError(
                 f"dmin_reference must be 'neighbours' or 'agent', got {self.dmin_reference!r}"

@@ -1,0 +1,92 @@
+"""Any-angle shortcutting, the recent-velocity D_cs and candidate speed matching."""
+import jax.numpy as jnp
+import numpy as np
+from hypothesis import given, settings, strategies as st
+
+from pfmap_jax.destination import recent_velocity_point
+from pfmap_jax.grid import GridConfig
+from pfmap_jax.model import speed_matched
+from pfmap_jax.shortest_path import cell_cost, distance_to_target, extract_path, walk_path
+from pfmap_jax.smoothing import path_vertices, segment_cost, shortcut, shortcut_walk
+
+GRID = GridConfig()
+
+
+def _path(weights, passable, start, end):
+    cost = cell_cost(weights, passable, 1.0)
+    si, sj, _ = GRID.cell_of(start)
+    ti, tj, _ = GRID.cell_of(end)
+    dist, _ = distance_to_target(cost, jnp.stack([ti, tj]), cell=GRID.cell)
+    cells, length, reached = extract_path(dist, cost, jnp.stack([si, sj]), jnp.stack([ti, tj]), cell=GRID.cell)
+    return cost, cells, length, reached
+
+
+def _dist_to_line(pts, a, b):
+    d = (b - a) / np.linalg.norm(b - a)
+    rel = pts - a
+    return np.abs(rel[:, 0] * d[1] - rel[:, 1] * d[0])
+
+
+def test_flat_map_gives_the_straight_line():
+    w = jnp.full(GRID.shape, 5.0)
+    ok = jnp.ones(GRID.shape, bool)
+    start, end = jnp.array([0.0, 0.0]), jnp.array([5.3, 1.45])
+    cost, cells, length, reached = _path(w, ok, start, end)
+    assert bool(reached)
+    traj = np.asarray(shortcut_walk(cells, length, start, end, cost, GRID, 12))
+    grid_traj = np.asarray(walk_path(cells, length, start, end, GRID, 12))
+    assert _dist_to_line(traj, np.zeros(2), np.asarray(end)).max() < 1e-4
+    assert _dist_to_line(grid_traj, np.zeros(2), np.asarray(end)).max() > 0.1  # the 8-connected path is not
+    np.testing.assert_allclose(traj[-1], end, atol=1e-6)
+    steps = np.linalg.norm(np.diff(np.vstack([[0, 0], traj]), axis=0), axis=1)
+    np.testing.assert_allclose(steps, steps.mean(), rtol=1e-4)
+
+
+@settings(max_examples=10, deadline=None)
+@given(seed=st.integers(0, 10_000))
+def test_shortcut_never_costs_more_and_avoids_obstacles(seed):
+    rng = np.random.default_rng(seed)
+    w = jnp.asarray(rng.uniform(-10, 60, GRID.shape), jnp.float32)
+    ok = rng.uniform(size=GRID.shape) > 0.15
+    ok[0, 9] = True
+    end_ij = (int(rng.integers(10, GRID.rows)), int(rng.integers(0, GRID.cols)))
+    ok[end_ij] = True
+    ok = jnp.asarray(ok)
+    start = jnp.array([0.0, 0.0])
+    end = GRID.centre_of(*end_ij)
+    cost, cells, length, reached = _path(w, ok, start, end)
+    if not bool(reached):
+        return
+    verts, n, fits = path_vertices(cells, length, start, end, GRID, 96)
+    assert bool(fits)
+    kept = np.asarray(shortcut(verts, n, cost, GRID))
+    orig = np.asarray(verts)[: int(n)]
+    seg = lambda v: np.asarray(segment_cost(jnp.asarray(v[:-1]), jnp.asarray(v[1:]), cost, GRID, 12))  # noqa: E731
+    # no segment the shortcut introduced crosses a blocked cell (the path's own edges may
+    # graze one at a cell corner: the exact start point lies on a cell border)
+    edges = {(tuple(a), tuple(b)) for a, b in zip(orig[:-1], orig[1:])}
+    for a, b, c in zip(kept[:-1], kept[1:], seg(kept)):
+        assert np.isfinite(c) or (tuple(a), tuple(b)) in edges or np.allclose(a, b)
+    fin = lambda c: np.where(np.isfinite(c), c, 0.0).sum()  # noqa: E731
+    assert fin(seg(kept)) <= fin(seg(orig)) * (1 + 1e-4) + 1e-5
+    np.testing.assert_allclose(kept[0], start)
+    np.testing.assert_allclose(kept[-1], end, atol=1e-6)
+
+
+def test_recent_velocity_point():
+    obs = jnp.array([[-7.0, 0.0], [-6.0, 0.0], [-5.0, 0.0], [-4.0, 0.0], [-3.0, 0.0], [-2.0, 0.0], [-1.2, 0.1], [0.0, 0.0]])
+    np.testing.assert_allclose(recent_velocity_point(obs, 12, 1), [12 * 1.2, -12 * 0.1], rtol=1e-6)
+    np.testing.assert_allclose(recent_velocity_point(obs, 12, 2), [12.0, 0.0], atol=1e-5)
+    # a front-padded track with one real step: no displacement, stays put
+    np.testing.assert_allclose(recent_velocity_point(obs * 0, 12, 2, obs_steps=1), [0.0, 0.0])
+
+
+def test_speed_matched_rescales_to_the_query_speed():
+    obs = np.zeros((1, 8, 2))
+    obs[0, :, 0] = np.arange(-7, 1) * 0.5  # 0.5 m per step
+    cand = np.zeros((1, 2, 3, 2))
+    cand[0, 0, :, 0] = [1.0, 2.0, 3.0]  # 1 m per step -> halved
+    cand[0, 1] = 0.0  # standing still: unchanged
+    out = speed_matched(cand, obs, m=2)
+    np.testing.assert_allclose(out[0, 0, :, 0], [0.5, 1.0, 1.5])
+    np.testing.assert_allclose(out[0, 1], 0.0)
