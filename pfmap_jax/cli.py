@@ -91,3 +91,6 @@ def main(argv=None):
 
 from .cli_show import show  # noqa: E402
 cli.add_command(show)
+
+from .cli_tune import tune  # noqa: E402
+cli.add_command(tune)
