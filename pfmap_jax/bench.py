@@ -1,0 +1,428 @@
+"""Benchmark harness: per-stage throughput of the full model and the shortest-path references.
+
+Host-side module (timing, NumPy, SciPy); nothing here is imported by the core.
+
+What is timed, for each batch size B (queries taken from one scene's test split, tiled
+when the split is smaller than B):
+
+``matching``       ``PFMap.candidates`` (descriptors + representative-tree top-k, host loop
+                   over fixed query chunks).
+``map``            personality, eq. 14 destination and eq. 13 map (``maps_for_batch``) for
+                   the whole batch in one jitted call.
+``relaxation``     Bellman-Ford to convergence (``distance_to_target`` vmapped) on the cost
+                   maps of that batch.
+``path``           greedy descent + arc-length walk (``extract_path``, ``walk_path``).
+``predictor``      the whole ``PFMap.predict_local`` (matching included, chunked as shipped).
+
+Compile time is reported apart from run time: a jitted stage is lowered and compiled
+ahead of time (``jit(...).lower(...).compile()``, timed) and the compiled executable is
+then run ``repeats`` times with ``block_until_ready``; the steady-state figure is the
+median. Host-loop stages (matching, predictor) report the first call (which compiles)
+and the median of later calls.
+
+References on the *same cost maps* as the relaxation stage:
+
+* ``scipy``: ``scipy.sparse.csgraph.dijkstra`` per query, one call per query, including
+  the time to build that query's sparse graph (all B queries are run).
+* ``numpy``: the heapq Dijkstra of ``tests/dijkstra_ref.py``, per query, on a subsample
+  of the batch (``numpy_sample`` queries), extrapolated per query.
+
+Both references must agree with the JAX distances to 1e-4 relative (same unreachable
+cells); the harness raises otherwise.
+
+Peak memory is the process's peak resident set size (``resource.getrusage`` max RSS),
+which is monotone over the run: the figure after a batch size is the peak of everything
+up to and including it.
+"""
+from __future__ import annotations
+
+import dataclasses
+import functools
+import importlib.util
+import json
+import platform
+import resource
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .grid import GridConfig
+from .shortest_path import OFFSETS, STEP_UNITS, cell_cost, distance_to_target, extract_path, walk_path
+from .types import Batch
+
+REL_TOL = 1e-4
+
+
+# ----------------------------------------------------------------------------- helpers
+
+
+def peak_rss_mib() -> float:
+    """Peak resident set size of this process so far (MiB; Linux reports KiB)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def _block(tree):
+    return jax.tree.map(lambda a: a.block_until_ready() if hasattr(a, "block_until_ready") else a, tree)
+
+
+def time_jitted(fn, args, repeats: int = 3) -> dict:
+    """AOT-compile ``fn(*args)`` (array arguments only; bind static ones beforehand) and time it.
+
+    Returns {"compile_s", "run_s" (median of ``repeats`` steady-state calls), "out"}.
+    """
+    t0 = time.perf_counter()
+    compiled = jax.jit(fn).lower(*args).compile()
+    compile_s = time.perf_counter() - t0
+    runs = []
+    out = None
+    for _ in range(max(1, repeats)):
+        t0 = time.perf_counter()
+        out = _block(compiled(*args))
+        runs.append(time.perf_counter() - t0)
+    return {"compile_s": compile_s, "run_s": float(np.median(runs)), "out": out}
+
+
+def time_host(fn, repeats: int = 2) -> dict:
+    """First call (includes any compilation) and the median of ``repeats`` later calls."""
+    t0 = time.perf_counter()
+    out = _block(fn())
+    first = time.perf_counter() - t0
+    runs = []
+    for _ in range(max(1, repeats)):
+        t0 = time.perf_counter()
+        out = _block(fn())
+        runs.append(time.perf_counter() - t0)
+    run_s = float(np.median(runs))
+    return {"first_s": first, "compile_s": max(first - run_s, 0.0), "run_s": run_s, "out": out}
+
+
+def tile_batch(batch: Batch, n: int) -> Batch:
+    """The first ``n`` queries of ``batch``, repeating it when it holds fewer (host-side)."""
+    idx = np.arange(n) % batch.size
+    return batch.take(idx)
+
+
+def _dijkstra_ref_module():
+    """``tests/dijkstra_ref.py`` (the independent heapq reference), loaded by path."""
+    path = Path(__file__).resolve().parents[1] / "tests" / "dijkstra_ref.py"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: the NumPy Dijkstra reference ships with the source tree only")
+    spec = importlib.util.spec_from_file_location("_pfmap_dijkstra_ref", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+# ----------------------------------------------------------------------------- references
+
+
+@functools.lru_cache(maxsize=8)
+def _edge_pattern(h: int, w: int):
+    """Reversed 8-connected edges of an H x W grid: (src b, dst a, unit length) over all d.
+
+    Stepping a -> b (b = a + offset) costs ``|a - b| * cost[b]``; the reversed edge
+    b -> a carries that weight, so Dijkstra *from the target* gives the cost-to-go.
+    """
+    ii, jj = np.meshgrid(np.arange(h), np.arange(w), indexing="ij")
+    src, dst, unit = [], [], []
+    for (di, dj), u in zip(OFFSETS, STEP_UNITS):
+        bi, bj = ii + di, jj + dj
+        ok = (bi >= 0) & (bi < h) & (bj >= 0) & (bj < w)
+        src.append((bi * w + bj)[ok])
+        dst.append((ii * w + jj)[ok])
+        unit.append(np.full(int(ok.sum()), u))
+    return np.concatenate(src), np.concatenate(dst), np.concatenate(unit)
+
+
+def scipy_distance(cost, target_ij, cell: float):
+    """Cost-to-go [H, W] by ``scipy.sparse.csgraph.dijkstra`` (graph built here, float64)."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    h, w = cost.shape
+    src, dst, unit = _edge_pattern(h, w)
+    c = np.asarray(cost, np.float64).reshape(-1)[src]
+    ok = np.isfinite(c)  # impassable b: no edge enters it (so none leaves it reversed)
+    g = csr_matrix((cell * unit[ok] * c[ok], (src[ok], dst[ok])), shape=(h * w, h * w))
+    t = int(target_ij[0]) * w + int(target_ij[1])
+    return dijkstra(g, directed=True, indices=t).reshape(h, w)
+
+
+def _assert_same(ref, got, what: str):
+    ref = np.asarray(ref, np.float64)
+    got = np.asarray(got, np.float64)
+    fin = np.isfinite(ref)
+    if not np.array_equal(fin, np.isfinite(got)):
+        raise AssertionError(f"{what}: reachable cells differ ({int((fin != np.isfinite(got)).sum())} cells)")
+    err = np.abs(ref[fin] - got[fin]) / np.maximum(np.abs(ref[fin]), 1e-12)
+    if err.size and err.max() > REL_TOL:
+        raise AssertionError(f"{what}: distances differ by {err.max():.2e} relative (tolerance {REL_TOL})")
+    return float(err.max()) if err.size else 0.0
+
+
+# ----------------------------------------------------------------------------- stages
+
+
+@functools.partial(jax.jit, static_argnames=("temperature", "floor"))
+def _costs(weights, passable, scale, *, temperature, floor):
+    return jax.vmap(lambda w, ok: cell_cost(w, ok, scale, temperature=temperature, floor=floor))(weights, passable)
+
+
+def _relax(cost, target_ij, *, cell: float):
+    return jax.vmap(lambda c, t: distance_to_target(c, t, cell=cell))(cost, target_ij)
+
+
+def _paths(dist, cost, obs_last, dest, *, grid: GridConfig, p: int):
+    def one(d, c, s_xy, t_xy):
+        si, sj, _ = grid.cell_of(s_xy)
+        ti, tj, _ = grid.cell_of(t_xy)
+        cells, length, reached = extract_path(d, c, jnp.stack([si, sj]), jnp.stack([ti, tj]), cell=grid.cell)
+        return walk_path(cells, length, s_xy, t_xy, grid, p), reached
+
+    return jax.vmap(one)(dist, cost, obs_last, dest)
+
+
+@dataclasses.dataclass
+class BenchConfig:
+    """What to run. ``batches``: batch sizes; ``scene``: whose test split and database."""
+
+    batches: tuple = (256, 1024, 4096)
+    scene: str = "univ"
+    horizon: int = 12
+    numpy_sample: int = 32  # queries the heapq reference runs per batch size
+    scipy_sample: int | None = None  # None: every query of the batch
+    repeats: int = 3
+
+
+def _per_query(seconds: float, n: int) -> float:
+    return seconds / max(n, 1)
+
+
+def bench_batch(model, batch: Batch, cfg: BenchConfig, dijkstra_ref) -> dict:
+    """All stages and both references for one batch (see the module docstring)."""
+    from .feature_map import _maps_from_arrays
+    from .model import query_arrays  # noqa: F401  (documented entry of the predictor)
+
+    B = batch.size
+    mcfg, params = model.cfg.map, model.params
+    grid = mcfg.grid
+    row = {"batch": B}
+
+    # matching
+    m = time_host(lambda: model.candidates(batch), repeats=max(1, cfg.repeats - 1))
+    cand, cand_mask, _ = m["out"]
+    row["matching"] = _stage(m, B)
+
+    # map construction (personality, destination, eq. 13)
+    cand_j = jnp.asarray(cand, jnp.float32)
+    mask_j = jnp.asarray(cand_mask)
+    f32 = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
+    args = (
+        params, f32(batch.obs), f32(batch.nbr), jnp.asarray(batch.nbr_mask), f32(batch.hist),
+        jnp.asarray(batch.hist_mask), f32(batch.hist_nn), f32(batch.seg), jnp.asarray(batch.seg_mask),
+        f32(batch.circ), jnp.asarray(batch.circ_mask), cand_j, mask_j, jnp.asarray(batch.obs_steps, jnp.int32),
+    )
+    mp = time_jitted(lambda prm, *a: _maps_from_arrays(prm, mcfg, *a), args, cfg.repeats)
+    fm, dest, _person = mp["out"]
+    row["map"] = _stage(mp, B)
+
+    # relaxation, on explicit cost maps that the references reuse
+    cost = _costs(fm.weights, fm.passable, params.cost_scale,
+                  temperature=model.cfg.cost_temperature, floor=model.cfg.cost_floor).block_until_ready()
+    target = fm.target_ij
+    rx = time_jitted(functools.partial(_relax, cell=grid.cell), (cost, target), cfg.repeats)
+    dist, iters = rx["out"]
+    row["relaxation"] = _stage(rx, B)
+    row["relaxation"]["max_iterations"] = int(np.max(iters))
+    row["relaxation"]["mean_iterations"] = float(np.mean(iters))
+
+    # path extraction + resampling
+    obs_last = f32(batch.obs[:, -1])
+    pt = time_jitted(functools.partial(_paths, grid=grid, p=mcfg.horizon), (dist, cost, obs_last, dest), cfg.repeats)
+    row["path"] = _stage(pt, B)
+
+    # references on the same cost maps
+    cost_np, target_np, dist_np = np.asarray(cost), np.asarray(target), np.asarray(dist)
+    n_sp = B if cfg.scipy_sample is None else min(B, cfg.scipy_sample)
+    t0 = time.perf_counter()
+    sp_d = [scipy_distance(cost_np[b], target_np[b], grid.cell) for b in range(n_sp)]
+    sp_s = time.perf_counter() - t0
+    err_sp = max(_assert_same(sp_d[b], dist_np[b], f"scipy query {b}") for b in range(n_sp))
+    n_np = min(B, cfg.numpy_sample)
+    t0 = time.perf_counter()
+    np_d = [dijkstra_ref.dijkstra_to_target(cost_np[b], target_np[b], cell=grid.cell) for b in range(n_np)]
+    np_s = time.perf_counter() - t0
+    err_np = max(_assert_same(np_d[b], dist_np[b], f"numpy query {b}") for b in range(n_np))
+    jax_pq = _per_query(rx["run_s"], B)
+    row["scipy"] = {"queries": n_sp, "s_per_query": _per_query(sp_s, n_sp), "max_rel_err": err_sp}
+    row["numpy"] = {"queries": n_np, "s_per_query": _per_query(np_s, n_np), "max_rel_err": err_np,
+                    "extrapolated_s": _per_query(np_s, n_np) * B}
+    row["speedup_vs_scipy"] = row["scipy"]["s_per_query"] / jax_pq
+    row["speedup_vs_numpy"] = row["numpy"]["s_per_query"] / jax_pq
+
+    # the whole predictor, as shipped (chunked)
+    pr = time_host(lambda: model.predict_local(batch), repeats=max(1, cfg.repeats - 1))
+    row["predictor"] = _stage(pr, B)
+    row["queries_per_s"] = row["predictor"]["queries_per_s"]
+    # the stages compose to the predictor (same maps, same paths)
+    traj_stages = np.asarray(pt["out"][0])
+    row["stages_match_predictor_max_abs"] = float(np.nanmax(np.abs(traj_stages - pr["out"])))
+    row["peak_rss_mib"] = peak_rss_mib()
+    return row
+
+
+def _stage(t: dict, B: int) -> dict:
+    return {
+        "compile_s": t["compile_s"],
+        "run_s": t["run_s"],
+        "s_per_query": _per_query(t["run_s"], B),
+        "queries_per_s": B / t["run_s"] if t["run_s"] > 0 else float("inf"),
+        **({"first_call_s": t["first_s"]} if "first_s" in t else {}),
+    }
+
+
+def run_bench(cfg: BenchConfig = BenchConfig(), progress=print) -> dict:
+    """Every batch size of ``cfg``; returns the JSON-able result."""
+    from .evaluate import scene_batch
+    from .methods import Context
+    from .methods_pfmap import model_from_context
+    from .windows import WindowConfig
+
+    window = WindowConfig(pred_len=cfg.horizon)
+    queries = scene_batch(cfg.scene, "test", window)
+    model = model_from_context(Context(window=window, scene=cfg.scene))
+    ref = _dijkstra_ref_module()
+    rows = []
+    for B in cfg.batches:
+        progress(f"bench: batch {B} ...")
+        rows.append(bench_batch(model, tile_batch(queries, int(B)), cfg, ref))
+        r = rows[-1]
+        progress(f"  relaxation {r['relaxation']['s_per_query'] * 1e6:.1f} us/query, "
+                 f"scipy {r['scipy']['s_per_query'] * 1e6:.1f} us/query ({r['speedup_vs_scipy']:.1f}x), "
+                 f"numpy x{r['speedup_vs_numpy']:.0f}, predictor {r['queries_per_s']:.0f} q/s")
+    return {
+        "config": dataclasses.asdict(cfg),
+        "database_size": int(model.db.descriptor.shape[0]),
+        "scene_test_queries": int(queries.size),
+        "grid": list(model.cfg.map.grid.shape),
+        "chunk": model.cfg.chunk,
+        "machine": machine_info(),
+        "memory_note": "peak_rss_mib: resource.getrusage(RUSAGE_SELF).ru_maxrss, process peak so far (monotone)",
+        "batches": {str(r["batch"]): r for r in rows},
+    }
+
+
+def machine_info() -> dict:
+    import os
+
+    return {
+        "platform": platform.platform(),
+        "cpus": os.cpu_count(),
+        "jax": jax.__version__,
+        "devices": [str(d) for d in jax.devices()],
+    }
+
+
+def time_evaluation(methods=("linear", "cvm", "sim1", "simk", "pfmap"), horizon: int = 12) -> dict:
+    """The whole five-scene evaluation, twice in this process: cold (compiles) and warm."""
+    from .evaluate import evaluate
+
+    out = {"methods": list(methods), "horizon": horizon}
+    for name in ("first_s", "second_s"):
+        t0 = time.perf_counter()
+        ev = evaluate(list(methods), horizons=[horizon], progress=False)
+        out[name] = time.perf_counter() - t0
+        out[name.replace("_s", "_per_method_s")] = _sum_by_method(ev.seconds)
+    out["samples"] = int(sum(ev.samples.values()))
+    out["peak_rss_mib"] = peak_rss_mib()
+    avg = ev.table[ev.table.scene == "avg"]
+    out["avg_ade"] = {r.method: float(r.ade) for r in avg.itertuples()}
+    out["avg_fde"] = {r.method: float(r.fde) for r in avg.itertuples()}
+    return out
+
+
+def _sum_by_method(seconds: dict) -> dict:
+    acc: dict = {}
+    for (_scene, method, _h), s in seconds.items():
+        acc[method] = acc.get(method, 0.0) + s
+    return {k: round(v, 3) for k, v in acc.items()}
+
+
+# ----------------------------------------------------------------------------- report
+
+
+def to_markdown(res: dict, gpu_note: str | None = None) -> str:
+    """results/bench.md from a ``run_bench`` result (plus ``evaluation`` when present)."""
+    mi = res["machine"]
+    lines = [
+        "# Benchmark",
+        "",
+        f"Machine: {mi['platform']}, {mi['cpus']} CPUs, JAX {mi['jax']}, devices {', '.join(mi['devices'])}.",
+        f"Queries: scene `{res['config']['scene']}` test split ({res['scene_test_queries']} queries, tiled when a "
+        f"batch is larger), horizon {res['config']['horizon']}; database {res['database_size']} structures; "
+        f"grid {res['grid'][0]} x {res['grid'][1]}; predictor chunk {res['chunk']}.",
+        "",
+        "Compile time is apart from run time (jitted stages: AOT `lower().compile()` timed; run = median of "
+        "steady-state calls with `block_until_ready`; host-loop stages: first call minus steady state).",
+        "Peak memory: `resource.getrusage` max RSS of the process (monotone: the peak of the run so far).",
+        "",
+        "## Stages (microseconds per query, steady state; compile seconds in brackets)",
+        "",
+        "| batch | matching | map | relaxation | path+resample | predictor | predictor q/s | peak RSS MiB |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    us = lambda s: f"{s * 1e6:.1f}"  # noqa: E731
+    for b, r in res["batches"].items():
+        cells = [f"{us(r[k]['s_per_query'])} ({r[k]['compile_s']:.1f})" for k in
+                 ("matching", "map", "relaxation", "path", "predictor")]
+        lines.append(f"| {b} | " + " | ".join(cells) + f" | {r['queries_per_s']:.0f} | {r['peak_rss_mib']:.0f} |")
+    lines += [
+        "",
+        "## Relaxation against the references (same cost maps)",
+        "",
+        "JAX: batched Bellman-Ford to convergence. SciPy: `scipy.sparse.csgraph.dijkstra`, one call per query, "
+        "graph build included, every query of the batch. NumPy: heapq Dijkstra of `tests/dijkstra_ref.py` on a "
+        "subsample, extrapolated per query. Distances asserted equal to 1e-4 relative (and the same "
+        "unreachable cells).",
+        "",
+        "| batch | JAX us/query | sweeps (max) | SciPy us/query | NumPy us/query (n) | speedup vs SciPy | "
+        "speedup vs NumPy | max rel err SciPy / NumPy |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for b, r in res["batches"].items():
+        lines.append(
+            f"| {b} | {us(r['relaxation']['s_per_query'])} | {r['relaxation']['max_iterations']} | "
+            f"{us(r['scipy']['s_per_query'])} | {us(r['numpy']['s_per_query'])} ({r['numpy']['queries']}) | "
+            f"{r['speedup_vs_scipy']:.1f}x | {r['speedup_vs_numpy']:.0f}x | "
+            f"{r['scipy']['max_rel_err']:.1e} / {r['numpy']['max_rel_err']:.1e} |"
+        )
+    ev = res.get("evaluation")
+    if ev:
+        lines += [
+            "",
+            f"## Whole evaluation (five scenes, horizon {ev['horizon']}, methods {', '.join(ev['methods'])})",
+            "",
+            "`evaluate(...)` timed twice in one process: the first run compiles and builds the databases, the "
+            "second is after compilation.",
+            "",
+            f"- first run: {ev['first_s']:.1f} s; **second run: {ev['second_s']:.1f} s** "
+            f"({ev['samples']} test samples)",
+            f"- per method, second run (prediction only): "
+            + ", ".join(f"{k} {v:.2f} s" for k, v in ev["second_per_method_s"].items()),
+            f"- peak RSS: {ev['peak_rss_mib']:.0f} MiB",
+            "- average ADE/FDE: " + ", ".join(
+                f"{k} {ev['avg_ade'][k]:.3f}/{ev['avg_fde'][k]:.3f}" for k in ev["avg_ade"]),
+        ]
+    if gpu_note:
+        lines += ["", "## GPU (optional)", "", gpu_note]
+    return "\n".join(lines) + "\n"
+
+
+def write(res: dict, out: Path, gpu_note: str | None = None) -> None:
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "bench.json").write_text(json.dumps(res, indent=1, default=float))
+    (out / "bench.md").write_text(to_markdown(res, gpu_note))
