@@ -94,3 +94,6 @@ cli.add_command(show)
 
 from .cli_tune import tune  # noqa: E402
 cli.add_command(tune)
+
+from .cli_bench import bench  # noqa: E402
+cli.add_command(bench)
