@@ -25,11 +25,21 @@ from pfmap_jax.windows import WindowConfig
 OUT = Path(__file__).resolve().parents[1] / "results"
 STRIDE = 3
 GRID = {
-    "dcs_steps": ["1", "2", "3"],
-    "cand_scale": ["0", "0.25", "0.5", "1"],
-    "speed_match": ["0", "1"],
+    "cand_scale": ["0", "0.25", "1"],
+    "dest_scale": ["0", "0.5", "1"],
+    "transform": ["none", "speed_match", "residual"],
 }
-FIXED = (("smoothing", "shortcut"), ("dcs_rule", "recent"), ("match", "exact"))
+# dcs_steps = 1 won over 2 and 3 for every other setting in an earlier, wider run of
+# this script on the same samples; fixed here to keep the grid small.
+FIXED = (("smoothing", "shortcut"), ("dcs_rule", "recent"), ("match", "exact"), ("dcs_steps", "1"))
+
+
+def as_options(values) -> tuple:
+    """Grid values -> method options (``transform`` names one of two boolean options)."""
+    d = dict(zip(GRID.keys(), values))
+    t = d.pop("transform")
+    extra = ((t, "1"),) if t != "none" else ()
+    return FIXED + tuple(d.items()) + extra
 
 
 def main():
@@ -39,7 +49,7 @@ def main():
     rows = []
     t0 = time.perf_counter()
     for values in itertools.product(*GRID.values()):
-        opts = FIXED + tuple(zip(GRID.keys(), values))
+        opts = as_options(values)
         per = {}
         for s, b in batches.items():
             pred = methods.make("pfmap", methods.Context(window=window, scene=s, options=opts))(b)
@@ -57,7 +67,7 @@ def main():
     OUT.mkdir(exist_ok=True)
     df.to_csv(OUT / "plus_selection.csv", index=False, float_format="%.4f")
     best = df.iloc[0]
-    chosen = FIXED + tuple((k, str(best[k])) for k in GRID)
+    chosen = as_options([str(best[k]) for k in GRID])
     agrees = dict(chosen) == dict(PLUS_OPTIONS)
     md = [
         "# Selecting pfmap_plus on the validation splits",

@@ -6,6 +6,13 @@ Options (``Context.options``, from ``pfmap evaluate --set KEY=VALUE``):
   ``match``         ``fast`` (paper's representatives + range search, default) or ``exact``
   ``dest_w``        comma list ws_1..ws_k,wcs replacing eq. 14's weights (figure 11 sweep)
   ``normalise_destination``  ``1`` (default reading) or ``0`` (the literal weighted sum)
+  Measured deviations (off in ``pfmap``; ``pfmap_plus`` sets them, see PLUS_OPTIONS):
+  ``smoothing``     ``none`` (cell-centre path) or ``shortcut`` (any-angle, smoothing.py)
+  ``dcs_rule``      ``symmetric`` (paper reading of D_cs) or ``recent``; ``dcs_steps`` m
+  ``speed_match``   ``1``: candidates rescaled to the query's speed
+  ``residual``      ``1``: candidates as the query's CVM plus each match's own deviation
+  ``cand_scale``    multiplies phi_c's candidate weights; ``dest_scale`` eq. 14's ws_i
+  ``cost_temperature``  temperature of the weight -> cost transform
 """
 from __future__ import annotations
 
@@ -45,11 +52,14 @@ def model_from_context(ctx: Context, **overrides) -> PFMap:
         match_mode=str(opts.get("match", "fast")),
         cand_speed_match=str(opts.get("speed_match", "0")) == "1",
         path_smoothing=str(opts.get("smoothing", "none")),
+        cand_residual=str(opts.get("residual", "0")) == "1",
         **({"cost_temperature": float(opts["cost_temperature"])} if "cost_temperature" in opts else {}),
     )
     params = params_from_json(ctx.params) if ctx.params else default_params()
     if "cand_scale" in opts:  # multiplies phi_c's candidate weights
         params = params._replace(cand_w=params.cand_w * float(opts["cand_scale"]))
+    if "dest_scale" in opts:  # multiplies eq. 14's candidate weights ws_i (not wcs)
+        params = params._replace(dest_w=params.dest_w.at[:K_MAX].multiply(float(opts["dest_scale"])))
     if "dest_w" in opts:
         w = [float(x) for x in str(opts["dest_w"]).split(",")]
         if len(w) < 2 or len(w) > K_MAX + 1:

@@ -47,8 +47,14 @@ def candidates(
     delta: float = 2.0,
     capacity: int | None = None,
     desc_cfg: similarity.DescriptorConfig = similarity.DescriptorConfig(),
+    residual: bool = False,
 ):
     """Top-k matched futures of every query (agent frames, best first).
+
+    ``residual=True`` (a measured deviation, off in the paper) hands the query each
+    match's deviation from its own constant-velocity extrapolation, added to the query's:
+    ``fut_i(t) - t * v_i + t * v_q`` with v the last observed displacement of the match
+    and of the query.
 
     Returns ``cand_fut [B, k, p, 2]`` (zeros where masked), ``cand_mask [B, k]`` (False
     where the database holds fewer than k structures), ``res [B, k]`` (Res units, inf
@@ -62,7 +68,14 @@ def candidates(
     q = similarity.batch_descriptors(batch, desc_cfg)
     r = matching.match(matcher, q, k, mode, delta=delta, capacity=capacity)
     ok = r.idx >= 0
-    fut = np.where(ok[..., None, None], db.fut[np.maximum(r.idx, 0)], 0.0)
+    idx = np.maximum(r.idx, 0)
+    fut = db.fut[idx]  # [B, k, p, 2]
+    if residual:
+        t = np.arange(1, p + 1)[:, None]  # [p, 1]
+        v_c = db.obs[idx, -1] - db.obs[idx, -2]  # [B, k, 2]
+        v_q = np.asarray(batch.obs[:, -1] - batch.obs[:, -2])  # [B, 2]
+        fut = fut + t * (v_q[:, None, None, :] - v_c[:, :, None, :])
+    fut = np.where(ok[..., None, None], fut, 0.0)
     return fut, ok, r.res, r.scored
 
 

@@ -54,6 +54,9 @@ class ModelConfig:
     # Deviation (measured): "shortcut" replaces runs of the 8-connected path by straight
     # segments that cost no more on the same map (smoothing.py); "none" is the paper's path.
     path_smoothing: str = "none"
+    # Deviation (measured): candidates as the query's constant-velocity future plus each
+    # match's deviation from its own constant velocity (methods_sim.candidates(residual=)).
+    cand_residual: bool = False
 
 
 class Prediction(NamedTuple):
@@ -206,7 +209,9 @@ class PFMap:
     def candidates(self, batch: Batch):
         """(cand [B, k, p, 2], cand_mask [B, k], scored [B]) from the matcher."""
         k = self.cfg.map.n_candidates
-        cand, mask, _res, scored = self._candidates(batch, self.db, self.matcher, k, mode=self.cfg.match_mode)
+        cand, mask, _res, scored = self._candidates(
+            batch, self.db, self.matcher, k, mode=self.cfg.match_mode, residual=self.cfg.cand_residual
+        )
         cand = np.asarray(cand)
         if self.cfg.cand_speed_match:
             cand = speed_matched(cand, batch.obs, self.cfg.map.dcs_steps)

@@ -90,3 +90,27 @@ def test_speed_matched_rescales_to_the_query_speed():
     out = speed_matched(cand, obs, m=2)
     np.testing.assert_allclose(out[0, 0, :, 0], [0.5, 1.0, 1.5])
     np.testing.assert_allclose(out[0, 1], 0.0)
+
+
+def test_residual_candidates_add_the_velocity_difference():
+    from pfmap_jax.database import from_batch
+    from pfmap_jax.evaluate import scene_batch
+    from pfmap_jax.matching import build_matcher
+    from pfmap_jax.methods_sim import candidates
+    from pfmap_jax.windows import WindowConfig
+
+    b = scene_batch("hotel", "test", WindowConfig(pred_len=8))
+    b = b.take(np.arange(0, b.size, 50))
+    db = from_batch(b)
+    m = build_matcher(db.descriptor, n_reps=4)
+    plain, ok, res, _ = candidates(b, db, m, 1, mode="exact")
+    resid, _, _, _ = candidates(b, db, m, 1, mode="exact", residual=True)
+    assert np.allclose(res[:, 0], 0.0, atol=1e-3)  # each query finds itself first
+    np.testing.assert_allclose(resid, plain, atol=1e-5)  # same velocity: no change
+    q = b._replace(obs=b.obs * 1.02)  # a slightly faster copy still matches itself
+    p2, _, _, _ = candidates(q, db, m, 1, mode="exact")
+    q2, _, _, _ = candidates(q, db, m, 1, mode="exact", residual=True)
+    np.testing.assert_allclose(p2, plain, atol=1e-6)  # same matches as before
+    v = b.obs[:, -1] - b.obs[:, -2]
+    t = np.arange(1, 9)[:, None]
+    np.testing.assert_allclose(q2[:, 0], plain[:, 0] + t * (0.02 * v)[:, None, :], atol=1e-4)
