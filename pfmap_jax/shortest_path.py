@@ -133,15 +133,8 @@ def relax_once(dist, cost, cell: float):
     return jnp.minimum(dist, neighbour_step_values(dist, cost, cell, jnp.inf).min(axis=0))
 
 
-@functools.partial(jax.jit, static_argnames=("cell",))
-def distance_to_target(cost, target_ij, *, cell: float = 0.2):
-    """Cost-to-go to ``target_ij`` from every cell, by value iteration until convergence.
-
-    cost [H, W] entering cost per metre (``+inf`` impassable), target_ij [2] int.
-    Returns (dist [H, W], iterations [] int32): ``dist = +inf`` where the target cannot be
-    reached; ``dist[target] = 0``. ``iterations`` counts sweeps including the final one that
-    changed nothing (at most ``H*W``).
-    """
+def _distance_one(cost, target_ij, cell: float):
+    """The single-grid value iteration (the definition; see ``distance_to_target``)."""
     h, w = cost.shape
     is_t = _target_mask(cost.shape, target_ij)
     dist0 = jnp.where(is_t, 0.0, jnp.inf).astype(cost.dtype)
@@ -155,6 +148,147 @@ def distance_to_target(cost, target_ij, *, cell: float = 0.2):
 
     out = lax.while_loop(cond, body, _RelaxCarry(dist0, jnp.array(True), jnp.array(0, jnp.int32)))
     return out.dist, out.it
+
+
+# ---------------------------------------------------------------- batched relaxation
+#
+# Under ``jax.vmap`` the plain while_loop above runs every grid of the batch until the
+# slowest one converges, on a [B, H, W] layout whose minor axis (W = 18) vectorises
+# poorly. The batch rule below computes the *same* sweeps (bit for bit: each update is
+# ``min(dist, len_d * cost[a+d] + dist[a+d])`` in the same precision, and ``min`` is exact)
+# and the *same* per-grid sweep counts, faster:
+#
+# * grids are sorted by a cheap proxy of their sweep count (the Chebyshev radius of the
+#   grid around the target) and relaxed in sub-blocks of ``_SUB_BLOCK`` grids, so a
+#   sub-block stops with its own slowest grid, not the batch's;
+# * a sub-block is laid out [H, W, b] (batch minor: shifts along H and W are plain
+#   offsets and the arithmetic vectorises over b) and small enough to stay in cache;
+# * convergence is tested every ``_SWEEPS_PER_CHECK`` sweeps, on the last sweep of the
+#   block only. A grid that converged inside a block is replayed once from the block's
+#   start to find the exact sweep at which it stopped changing, so ``iterations`` is
+#   exactly what the single-grid loop reports. Extra sweeps after convergence change
+#   nothing (a Jacobi sweep's fixed point is its fixed point).
+
+_SUB_BLOCK = 64
+_SWEEPS_PER_CHECK = 4
+
+
+def _sweep_batched(dist, step_straight, step_diag):
+    """One Jacobi sweep on [H, W, b]: step_* = ``len * cost`` of every cell, per kind."""
+    h, w = dist.shape[:2]
+    u = step_straight + dist  # [H, W, b]  value of stepping straight into each cell
+    v = step_diag + dist  # [H, W, b]  value of stepping diagonally into each cell
+    new = dist
+    for di, dj in OFFSETS:
+        src = v if (di != 0 and dj != 0) else u
+        padded = jnp.pad(src, ((1, 1), (1, 1), (0, 0)), constant_values=jnp.inf)
+        new = jnp.minimum(new, lax.slice(padded, (1 + int(di), 1 + int(dj), 0),
+                                         (1 + int(di) + h, 1 + int(dj) + w, dist.shape[2])))
+    return new
+
+
+def _relax_block(cost, target_ij, cell: float, k: int):
+    """Relax b grids together. cost [H, W, b], target_ij [b, 2] -> (dist [H, W, b], it [b])."""
+    h, w, b = cost.shape
+    lengths = step_lengths(cell)
+    straight = float(lengths[1])  # (-1, 0)
+    diag = float(lengths[0])  # (-1, -1)
+    assert all(float(lengths[d]) == (diag if (di != 0 and dj != 0) else straight)
+               for d, (di, dj) in enumerate(OFFSETS))
+    # the same float32 (or cost dtype) products as neighbour_step_values: lengths[d] * c_b
+    step_s = lengths[1] * cost
+    step_d = lengths[0] * cost
+    i = jnp.arange(h)[:, None, None]
+    j = jnp.arange(w)[None, :, None]
+    is_t = (i == target_ij[:, 0][None, None]) & (j == target_ij[:, 1][None, None])
+    dist0 = jnp.where(is_t, 0.0, jnp.inf).astype(cost.dtype)
+
+    def sweeps(d, n):
+        return lax.fori_loop(0, n, lambda _, x: _sweep_batched(x, step_s, step_d), d)
+
+    def cond(c):
+        _, active, _, _, s = c
+        return jnp.any(active) & (s < h * w)
+
+    def body(c):
+        d, active, snap, snap_s, s = c
+        prev = sweeps(d, k - 1)
+        new = _sweep_batched(prev, step_s, step_d)
+        changed = jnp.any(new != prev, axis=(0, 1))  # [b] the block's last sweep changed it
+        done = active & ~changed  # converged within this block: remember where it started
+        snap = jnp.where(done[None, None], d, snap)
+        snap_s = jnp.where(done, s, snap_s)
+        return new, active & changed, snap, snap_s, s + k
+
+    zero = jnp.zeros(b, jnp.int32)
+    init = (dist0, jnp.ones(b, bool), dist0, zero, jnp.array(0, jnp.int32))
+    dist, active, snap, snap_s, s = lax.while_loop(cond, body, init)
+    # still changing at the H*W cap (cannot happen with positive costs; kept exact anyway)
+    snap = jnp.where(active[None, None], dist, snap)
+    snap_s = jnp.where(active, s, snap_s)
+
+    def replay(r, c):
+        x, last = c
+        nx = _sweep_batched(x, step_s, step_d)
+        return nx, jnp.where(jnp.any(nx != x, axis=(0, 1)), r + 1, last)
+
+    _, last = lax.fori_loop(0, k - 1, replay, (snap, zero))
+    # sweeps = changing sweeps + the final one that changed nothing, capped like the loop
+    it = jnp.where(active, h * w, jnp.minimum(snap_s + last + 1, h * w))
+    return dist, it.astype(jnp.int32)
+
+
+def _distance_batched(cost, target_ij, cell: float):
+    """Batched ``_distance_one``. cost [B, H, W], target_ij [B, 2] -> ([B, H, W], [B])."""
+    B, h, w = cost.shape
+    sb = min(_SUB_BLOCK, B)
+    n = -(-B // sb)
+    ti, tj = target_ij[:, 0], target_ij[:, 1]
+    radius = jnp.maximum(jnp.maximum(ti, h - 1 - ti), jnp.maximum(tj, w - 1 - tj))
+    order = jnp.argsort(radius)  # similar sweep counts share a sub-block
+    pad = n * sb - B
+    order = jnp.concatenate([order, jnp.broadcast_to(order[-1:], (pad,))]) if pad else order
+    c = cost[order].reshape(n, sb, h, w).transpose(0, 2, 3, 1)  # [n, H, W, sb]
+    t = target_ij[order].reshape(n, sb, 2)
+    k = _SWEEPS_PER_CHECK
+    d, it = lax.map(lambda a: _relax_block(a[0], a[1], cell, k), (c, t))
+    d = d.transpose(0, 3, 1, 2).reshape(n * sb, h, w)[:B]
+    it = it.reshape(n * sb)[:B]
+    inv = jnp.zeros(B, order.dtype).at[order[:B]].set(jnp.arange(B, dtype=order.dtype))
+    return d[inv], it[inv]
+
+
+@functools.lru_cache(maxsize=None)
+def _relaxer(cell: float):
+    """``_distance_one`` for one cell size, with the fast batch rule attached."""
+
+    @jax.custom_batching.custom_vmap
+    def relax(cost, target_ij):
+        return _distance_one(cost, target_ij, cell)
+
+    @relax.def_vmap
+    def _rule(axis_size, in_batched, cost, target_ij):
+        cost_b, target_b = in_batched
+        if not cost_b:
+            cost = jnp.broadcast_to(cost, (axis_size,) + cost.shape)
+        if not target_b:
+            target_ij = jnp.broadcast_to(target_ij, (axis_size,) + target_ij.shape)
+        return _distance_batched(cost, jnp.asarray(target_ij, jnp.int32), cell), (True, True)
+
+    return relax
+
+
+@functools.partial(jax.jit, static_argnames=("cell",))
+def distance_to_target(cost, target_ij, *, cell: float = 0.2):
+    """Cost-to-go to ``target_ij`` from every cell, by value iteration until convergence.
+
+    cost [H, W] entering cost per metre (``+inf`` impassable), target_ij [2] int.
+    Returns (dist [H, W], iterations [] int32): ``dist = +inf`` where the target cannot be
+    reached; ``dist[target] = 0``. ``iterations`` counts sweeps including the final one that
+    changed nothing (at most ``H*W``). Under ``jax.vmap`` a batch rule computes the same
+    distances and counts faster (see the comment above ``_SUB_BLOCK``).
+    """
+    return _relaxer(float(cell))(cost, jnp.asarray(target_ij, jnp.int32))
 
 
 class _DescentCarry(NamedTuple):
