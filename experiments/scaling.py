@@ -1,0 +1,135 @@
+"""Cost against batch size and against database size; writes results/scaling_*.csv/png.
+
+    python experiments/scaling.py [--out results]
+
+Batch: every stage of ``pfmap_jax.bench`` (steady state, compile excluded) at growing
+batch sizes on the ``univ`` database; the predictor runs with ``chunk = min(1024, B)`` so a
+small batch is not padded to a full chunk. Database: the ``univ`` training database
+subsampled (every n-th structure), re-indexed, and matching plus the whole predictor timed
+at a fixed batch of 1024 queries.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from pfmap_jax import bench as b
+from pfmap_jax.database import Database
+from pfmap_jax.evaluate import scene_batch
+from pfmap_jax.methods import Context
+from pfmap_jax.methods_pfmap import model_from_context
+from pfmap_jax.methods_sim import matcher_for
+from pfmap_jax.model import PFMap
+from pfmap_jax.windows import WindowConfig
+
+SCENE = "univ"
+
+
+def _steady(fn, repeats=3):
+    fn()  # compile / warm
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t0)
+    return float(np.min(ts))
+
+
+def batch_scaling(model, queries, sizes, ref):
+    rows = []
+    cfg = b.BenchConfig(numpy_sample=4, scipy_sample=64, repeats=3)
+    for B in sizes:
+        print(f"batch {B}", file=sys.stderr, flush=True)
+        qb = b.tile_batch(queries, B)
+        m = PFMap(model.db, model.matcher, model.params, dataclasses.replace(model.cfg, chunk=min(1024, B)))
+        r = b.bench_batch(m, qb, cfg, ref)
+        rows.append({"batch": B, **{f"{k}_s": r[k]["run_s"] for k in ("matching", "map", "relaxation", "path", "predictor")}})
+    return pd.DataFrame(rows)
+
+
+def subsample(db: Database, step: int) -> Database:
+    idx = np.arange(0, db.descriptor.shape[0], step)
+    return Database(*(np.asarray(a)[idx] for a in db))
+
+
+def db_scaling(model, queries, steps, B=1024):
+    qb = b.tile_batch(queries, B)
+    rows = []
+    for step in steps:
+        db = subsample(model.db, step)
+        print(f"database {db.descriptor.shape[0]}", file=sys.stderr, flush=True)
+        t0 = time.perf_counter()
+        matcher = matcher_for(db)
+        index_s = time.perf_counter() - t0
+        m = PFMap(db, matcher, model.params, model.cfg)
+        match_s = _steady(lambda: m.candidates(qb))
+        pred_s = _steady(lambda: m.predict_local(qb), repeats=2)
+        scored = float(np.mean(m.candidates(qb)[2]))
+        rows.append({"database": int(db.descriptor.shape[0]), "batch": B, "index_build_s": index_s,
+                     "matching_s": match_s, "predictor_s": pred_s, "mean_scored": scored})
+    return pd.DataFrame(rows)
+
+
+def plot(df, x, cols, path, title):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4.2))
+    for c in cols:
+        ax.loglog(df[x], df[c], "o-", label=c.replace("_s", ""))
+    x0, x1 = df[x].min(), df[x].max()
+    y0 = df[cols[0]].iloc[0]
+    ax.loglog([x0, x1], [y0, y0 * x1 / x0], "k--", lw=0.8, label="linear (from first point)")
+    ax.set_xlabel(x)
+    ax.set_ylabel("seconds (steady state)")
+    ax.set_title(title)
+    ax.grid(True, which="both", lw=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def slope(df, x, y):
+    return float(np.polyfit(np.log(df[x]), np.log(df[y]), 1)[0])
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--out", default=str(Path(__file__).resolve().parents[1] / "results"))
+    ap.add_argument("--batches", default="256,512,1024,2048,4096")
+    ap.add_argument("--db-steps", default="16,8,4,2,1")
+    args = ap.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    window = WindowConfig(pred_len=12)
+    queries = scene_batch(SCENE, "test", window)
+    model = model_from_context(Context(window=window, scene=SCENE))
+    ref = b._dijkstra_ref_module()
+
+    bt = batch_scaling(model, queries, [int(x) for x in args.batches.split(",")], ref)
+    bt.to_csv(out / "scaling_batch.csv", index=False, float_format="%.5f")
+    cols = ["predictor_s", "matching_s", "map_s", "relaxation_s", "path_s"]
+    plot(bt, "batch", cols, out / "scaling_batch.png", f"cost vs batch size ({SCENE}, 2-core CPU)")
+    print("batch slopes (log-log):", {c: round(slope(bt, "batch", c), 2) for c in cols})
+
+    dt = db_scaling(model, queries, [int(x) for x in args.db_steps.split(",")])
+    dt.to_csv(out / "scaling_db.csv", index=False, float_format="%.5f")
+    plot(dt, "database", ["predictor_s", "matching_s", "index_build_s"], out / "scaling_db.png",
+         f"cost vs database size ({SCENE}, batch 1024)")
+    print("database slopes (log-log):", {c: round(slope(dt, "database", c), 2)
+                                         for c in ("predictor_s", "matching_s", "index_build_s", "mean_scored")})
+    print(bt.to_string(index=False))
+    print(dt.to_string(index=False))
+
+
+if __name__ == "__main__":
+    main()
