@@ -108,7 +108,30 @@ def main():
         paper_block(),
     ]
     (OUT / "table2.md").write_text("\n".join(md) + "\n")
+    update_readme(ev.table)
     print((OUT / "table2.md").read_text())
+
+
+def update_readme(table: pd.DataFrame) -> None:
+    """Rewrite the README's results block (between its markers) from this run's table."""
+    readme = OUT.parent / "README.md"
+    text = readme.read_text()
+    start, end = "<!-- table2:start -->", "<!-- table2:end -->"
+    if start not in text or end not in text:
+        return
+    avg = table[table.scene == "avg"]
+    lines = [start, "", "Five-scene average, ADE / FDE in metres (p = 8 | p = 12), written by `experiments/table2.py`:", "",
+             "| method | p = 8 | p = 12 |", "|---|---|---|"]
+    for m in METHODS:
+        cells = []
+        for h in (8, 12):
+            r = avg[(avg.method == m) & (avg.horizon == h)]
+            cells.append(f"{r.ade.iloc[0]:.3f} / {r.fde.iloc[0]:.3f}" if len(r) else "-")
+        lines.append(f"| {m} | " + " | ".join(cells) + " |")
+    lines += ["", "Per scene, GLMP success rates and the paper's own figures: `results/table2.md`.", "", end]
+    head, rest = text.split(start, 1)
+    tail = rest.split(end, 1)[1]
+    readme.write_text(head + "\n".join(lines) + tail)
 
 
 if __name__ == "__main__":

@@ -65,11 +65,14 @@ def evaluate(
     options: tuple = (),
     progress: bool = True,
     part: str = "test",
+    max_samples: int | None = None,
 ) -> Evaluation:
     """Score each method on each scene's test split at each horizon.
 
     ``part="val"`` scores the validation split instead (for choosing settings without
     looking at the test set; the database is always the training split).
+    ``max_samples``: a scene with more samples is scored on an even-stride subsample
+    (the printed counts and fingerprints say which samples were scored).
     """
     from tqdm.auto import tqdm
 
@@ -80,6 +83,8 @@ def evaluate(
         bar.set_postfix_str(f"{scene} p={h} {method}")
         window = WindowConfig(pred_len=h, protocol=protocol)
         batch = scene_batch(scene, part, window)
+        if max_samples is not None and batch.size > max_samples:
+            batch = batch.take(np.arange(0, batch.size, -(-batch.size // max_samples)))
         samples[(scene, h)] = batch.size
         prints[(scene, h)] = fingerprint(batch, window)
         ctx = _methods.Context(window=window, scene=scene, params=params, options=options)

@@ -78,7 +78,8 @@ PLUS_OPTIONS = (
     ("match", "exact"),
     ("dcs_steps", "1"),
     ("cand_scale", "0.25"),
-    ("speed_match", "0"),
+    ("dest_scale", "0"),
+    ("residual", "1"),
 )
 
 
@@ -91,7 +92,7 @@ def _pfmap(ctx: Context):
     return predictor
 
 
-@register("pfmap_plus", "pfmap with the measured deviations: any-angle path, recent-velocity D_cs, exact matching, lighter candidates")
+@register("pfmap_plus", "pfmap with measured deviations chosen on validation: any-angle path, CVM-point destination, light residual candidates")
 def _pfmap_plus(ctx: Context):
     ctx = dataclasses.replace(ctx, options=PLUS_OPTIONS + tuple(ctx.options))
     return _pfmap(ctx)
