@@ -66,7 +66,16 @@ def main(argv=None):
     ap.add_argument("--no-pooled", action="store_true")
     ap.add_argument("--keep", action="store_true",
                     help="keep the results of an earlier run for the horizons not run now")
+    ap.add_argument("--report-only", action="store_true",
+                    help="rebuild results/tuning.md from the CSVs of earlier runs (no fitting)")
     args = ap.parse_args(argv)
+    if args.report_only:
+        tcfg = T.TuneConfig(steps=args.steps, n_train=args.n_train, n_val=args.n_val, eval_every=15)
+        table = pd.read_csv(OUT / "tuning.csv").sort_values("horizon", ascending=False, kind="stable")
+        (OUT / "tuning.md").write_text(report(table, pd.read_csv(OUT / "tuning_params.csv"),
+                                              pd.read_csv(OUT / "tuning_fits.csv"), tcfg, _minutes(True)))
+        print((OUT / "tuning.md").read_text())
+        return
     scenes = [s for s in args.scenes.split(",") if s]
     tcfg = T.TuneConfig(steps=args.steps, n_train=args.n_train, n_val=args.n_val, eval_every=15)
     (OUT / "tuning").mkdir(parents=True, exist_ok=True)
@@ -108,11 +117,11 @@ def main(argv=None):
     avg = df.groupby("horizon", as_index=False).mean(numeric_only=True).assign(scene="avg")
     avg["n"] = df.groupby("horizon")["n"].sum().values
     table = pd.concat([df, avg[df.columns]], ignore_index=True).sort_values("horizon", ascending=False, kind="stable")
-    table.to_csv(OUT / "tuning.csv", index=False, float_format="%.4f")
+    table.to_csv(OUT / "tuning.csv", index=False, float_format="%.6f")
     vals_df = _merge(pd.DataFrame(vals), "tuning_params.csv", done, args.keep)
-    vals_df.to_csv(OUT / "tuning_params.csv", index=False, float_format="%.4f")
+    vals_df.to_csv(OUT / "tuning_params.csv", index=False, float_format="%.6f")
     fits_df = _merge(pd.DataFrame(fits), "tuning_fits.csv", done, args.keep)
-    fits_df.to_csv(OUT / "tuning_fits.csv", index=False, float_format="%.4f")
+    fits_df.to_csv(OUT / "tuning_fits.csv", index=False, float_format="%.6f")
     minutes = {**_minutes(args.keep), **{h: (time.perf_counter() - t_all) / 60 for h in done}}
     pd.Series(minutes, name="minutes").rename_axis("horizons").to_csv(OUT / "tuning_minutes.csv")
     (OUT / "tuning.md").write_text(report(table, vals_df, fits_df, tcfg, minutes))
@@ -134,6 +143,14 @@ def _minutes(keep: bool) -> dict:
         return {}
     s = pd.read_csv(path)
     return dict(zip(s.horizons.astype(str), s.minutes))
+
+
+TIE = 5e-4  # metres: closer than this to the paper's figure counts as a tie
+
+
+def _count(tuned, paper) -> str:
+    d = np.asarray(tuned) - np.asarray(paper)
+    return f"lower on {int((d < -TIE).sum())}, tied on {int((abs(d) <= TIE).sum())}, higher on {int((d > TIE).sum())}"
 
 
 def _fmt(x, d=3):
@@ -169,17 +186,15 @@ def report(table, vals, fits, tcfg, minutes: dict) -> str:
     for h, g in table.groupby("horizon"):
         per = g[g.scene != "avg"]
         av = g[g.scene == "avg"].iloc[0]
-        win_ade = int((per.tuned_ade < per.paper_ade).sum())
-        win_fde = int((per.tuned_fde < per.paper_fde).sum())
-        verdict = "beats" if av.tuned_ade < av.paper_ade else "does not beat"
+        verdict = "beats" if av.tuned_ade < av.paper_ade - TIE else "does not beat"
         lines.append(
             f"**p = {h}: per-scene tuning {verdict} the paper's weights on the five-scene average ADE "
-            f"({_fmt(av.tuned_ade)} vs {_fmt(av.paper_ade)}; FDE {_fmt(av.tuned_fde)} vs {_fmt(av.paper_fde)}), "
-            f"lower ADE on {win_ade} of {len(per)} scenes, lower FDE on {win_fde} of {len(per)}.**")
+            f"({_fmt(av.tuned_ade)} vs {_fmt(av.paper_ade)}; FDE {_fmt(av.tuned_fde)} vs {_fmt(av.paper_fde)}). "
+            f"ADE {_count(per.tuned_ade, per.paper_ade)}; FDE {_count(per.tuned_fde, per.paper_fde)} "
+            f"(of {len(per)} scenes).**")
         if has_pooled:
-            wp = int((per.pooled_ade < per.paper_ade).sum())
-            lines.append(f"Pooled weights: average ADE/FDE {_fmt(av.pooled_ade)}/{_fmt(av.pooled_fde)}, lower ADE "
-                         f"than the paper's on {wp} of {len(per)} scenes.")
+            lines.append(f"Pooled weights: average ADE/FDE {_fmt(av.pooled_ade)}/{_fmt(av.pooled_fde)}; ADE "
+                         f"{_count(per.pooled_ade, per.paper_ade)}; FDE {_count(per.pooled_fde, per.paper_fde)}.")
         lines.append("")
     lines += ["Fits (validation = hard ADE/FDE on the validation subsample; seconds of the fit including "
               "data preparation, and of the tuned test evaluation):", "",
@@ -201,7 +216,9 @@ def report(table, vals, fits, tcfg, minutes: dict) -> str:
               "file contains its sequence's training portion: the pooled row is not a leakage-free result "
               "for any scene (14 numbers were fitted, so the leak is small, but it is there).",
               "- Validation and training use subsamples; the tuned weights are the best on the validation "
-              "subsample, which includes step 0 (the paper's weights), so a fit that never helps returns them.",
+              "subsample, which includes step 0 (the paper's weights), so a fit that never helps returns them "
+              "(best step 0: the tuned row is the paper's model, a tie up to float rounding; ties are "
+              f"differences under {TIE * 1000:.1f} mm).",
               "- Wall time of the runs (development machine, 2 CPU cores shared with other work): "
               + ", ".join(f"p = {h}: {m:.1f} min" for h, m in minutes.items()) + ".", ""]
     return "\n".join(lines)

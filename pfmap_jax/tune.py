@@ -501,5 +501,7 @@ def fit(scene, horizon: int = 12, steps: int | None = None, *, tcfg: TuneConfig 
         "tune": {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(tcfg).items()},
         "reparametrisation": "w0=5*r; cand_w,nbr_scale,dest_w,mu,nu,cost_scale=exp(r); eta=-exp(r); nbr_decay=sigmoid(r)",
     }
-    return FitResult(constrain(best_raw), best_raw, best_step, b_ade, b_fde, paper[0], paper[1],
+    # best at step 0: hand back the initial weights bit for bit (not a float round trip)
+    best_params = init if best_step == 0 else constrain(best_raw)
+    return FitResult(best_params, best_raw, best_step, b_ade, b_fde, paper[0], paper[1],
                      history, seconds, done, meta)

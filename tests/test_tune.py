@@ -138,7 +138,8 @@ def test_leave_one_out_candidates():
     from pfmap_jax.windows import WindowConfig
 
     full = dbmod.build_database(SCENE, WindowConfig(pred_len=12))
-    stems = np.unique(full.scene)[:3]
+    names, counts = np.unique(full.scene, return_counts=True)
+    stems = names[counts >= 150][:3]  # equal parts: every leave-one-file-out database has one shape
     rows = np.concatenate([np.flatnonzero(full.scene == s)[:150] for s in stems])
     db = full.take(rows)
     train = ev_mod.scene_batch(SCENE, "train", WindowConfig(pred_len=12))
@@ -211,6 +212,11 @@ def test_fit_never_reads_test_and_keeps_best(fitted):
     assert fitted.val_ade == pytest.approx(best["val_ade"])
     assert fitted.val_ade <= fitted.paper_val_ade == pytest.approx(fitted.history[0]["val_ade"])
     assert fitted.meta["n_train"] == 16 and fitted.meta["scene"] == SCENE
+    if fitted.best_step == 0:  # the paper's weights come back bit for bit
+        for a, b in zip(fitted.params, default_params()):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    else:
+        assert not np.allclose(np.asarray(fitted.params.dest_w), np.asarray(default_params().dest_w))
 
 
 def test_params_json_round_trip(fitted, tmp_path):
