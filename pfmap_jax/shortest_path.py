@@ -173,6 +173,13 @@ _SUB_BLOCK = 64
 _SWEEPS_PER_CHECK = 4
 
 
+def _min(a, b):
+    # where(a < b, a, b) is the min for non-NaN values and compiles to one vector min
+    # instruction (jnp.minimum must propagate NaN and costs ~1.5x more). The batch rule
+    # only takes this path when every cost is >= 0 (so no NaN can arise).
+    return jnp.where(a < b, a, b)
+
+
 def _sweep_batched(dist, step_straight, step_diag):
     """One Jacobi sweep on [H, W, b]: step_* = ``len * cost`` of every cell, per kind."""
     h, w = dist.shape[:2]
@@ -182,7 +189,7 @@ def _sweep_batched(dist, step_straight, step_diag):
     for di, dj in OFFSETS:
         src = v if (di != 0 and dj != 0) else u
         padded = jnp.pad(src, ((1, 1), (1, 1), (0, 0)), constant_values=jnp.inf)
-        new = jnp.minimum(new, lax.slice(padded, (1 + int(di), 1 + int(dj), 0),
+        new = _min(new, lax.slice(padded, (1 + int(di), 1 + int(dj), 0),
                                          (1 + int(di) + h, 1 + int(dj) + w, dist.shape[2])))
     return new
 
@@ -195,9 +202,10 @@ def _relax_block(cost, target_ij, cell: float, k: int):
     diag = float(lengths[0])  # (-1, -1)
     assert all(float(lengths[d]) == (diag if (di != 0 and dj != 0) else straight)
                for d, (di, dj) in enumerate(OFFSETS))
-    # the same float32 (or cost dtype) products as neighbour_step_values: lengths[d] * c_b
-    step_s = lengths[1] * cost
-    step_d = lengths[0] * cost
+    # The same products as neighbour_step_values (lengths[d] * c_b, rounded on their own).
+    # The barrier keeps XLA from fusing them into the adds of a sweep, where LLVM would
+    # contract multiply + add into one FMA and round differently from the plain loop.
+    step_s, step_d = lax.optimization_barrier((lengths[1] * cost, lengths[0] * cost))
     i = jnp.arange(h)[:, None, None]
     j = jnp.arange(w)[None, :, None]
     is_t = (i == target_ij[:, 0][None, None]) & (j == target_ij[:, 1][None, None])
@@ -239,7 +247,18 @@ def _relax_block(cost, target_ij, cell: float, k: int):
 
 
 def _distance_batched(cost, target_ij, cell: float):
-    """Batched ``_distance_one``. cost [B, H, W], target_ij [B, 2] -> ([B, H, W], [B])."""
+    """Batched ``_distance_one``. cost [B, H, W], target_ij [B, 2] -> ([B, H, W], [B]).
+
+    Costs that are all >= 0 (every map ``cell_cost`` makes) take the fast sub-block path;
+    anything else (NaN, negative costs, which may not converge within the H*W cap) takes
+    the plain vmapped loop, so results stay identical to it for every input.
+    """
+    plain = jax.vmap(lambda c, t: _distance_one(c, t, cell))
+    return lax.cond(jnp.all(cost >= 0), lambda c, t: _distance_fast(c, t, cell), plain, cost, target_ij)
+
+
+def _distance_fast(cost, target_ij, cell: float):
+    """``_distance_batched`` for non-negative costs (see the comment above ``_SUB_BLOCK``)."""
     B, h, w = cost.shape
     sb = min(_SUB_BLOCK, B)
     n = -(-B // sb)
