@@ -22,6 +22,7 @@ import pandas as pd
 from pfmap_jax import bench as b
 from pfmap_jax.database import Database
 from pfmap_jax.evaluate import scene_batch
+from pfmap_jax.matching import build_matcher
 from pfmap_jax.methods import Context
 from pfmap_jax.methods_pfmap import model_from_context
 from pfmap_jax.methods_sim import matcher_for
@@ -64,9 +65,11 @@ def db_scaling(model, queries, steps, B=1024):
     for step in steps:
         db = subsample(model.db, step)
         print(f"database {db.descriptor.shape[0]}", file=sys.stderr, flush=True)
+        build_matcher(db.descriptor, 28)  # compiles for this N
         t0 = time.perf_counter()
-        matcher = matcher_for(db)
+        build_matcher(db.descriptor, 28)  # steady state
         index_s = time.perf_counter() - t0
+        matcher = matcher_for(db)
         m = PFMap(db, matcher, model.params, model.cfg)
         match_s = _steady(lambda: m.candidates(qb))
         pred_s = _steady(lambda: m.predict_local(qb), repeats=2)

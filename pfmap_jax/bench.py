@@ -50,7 +50,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from .grid import GridConfig
-from .shortest_path import OFFSETS, STEP_UNITS, cell_cost, distance_to_target, extract_path, walk_path
+from .shortest_path import (OFFSETS, STEP_UNITS, _distance_one, cell_cost, distance_to_target, extract_path,
+                            walk_path)
 from .types import Batch
 
 REL_TOL = 1e-4
@@ -71,32 +72,37 @@ def _block(tree):
 def time_jitted(fn, args, repeats: int = 3) -> dict:
     """AOT-compile ``fn(*args)`` (array arguments only; bind static ones beforehand) and time it.
 
-    Returns {"compile_s", "run_s" (median of ``repeats`` steady-state calls), "out"}.
+    Returns {"compile_s", "run_s" (best of ``repeats`` steady-state calls, wall),
+    "median_s", "cpu_s" (best process CPU time: all threads of this process), "out"}.
     """
     t0 = time.perf_counter()
     compiled = jax.jit(fn).lower(*args).compile()
     compile_s = time.perf_counter() - t0
-    runs = []
+    runs, cpus = [], []
     out = None
     for _ in range(max(1, repeats)):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         out = _block(compiled(*args))
         runs.append(time.perf_counter() - t0)
-    return {"compile_s": compile_s, "run_s": float(np.median(runs)), "out": out}
+        cpus.append(time.process_time() - c0)
+    return {"compile_s": compile_s, "run_s": float(np.min(runs)), "median_s": float(np.median(runs)),
+            "cpu_s": float(np.min(cpus)), "out": out}
 
 
 def time_host(fn, repeats: int = 2) -> dict:
-    """First call (includes any compilation) and the median of ``repeats`` later calls."""
+    """First call (includes any compilation) and the best of ``repeats`` later calls."""
     t0 = time.perf_counter()
     out = _block(fn())
     first = time.perf_counter() - t0
-    runs = []
+    runs, cpus = [], []
     for _ in range(max(1, repeats)):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         out = _block(fn())
         runs.append(time.perf_counter() - t0)
-    run_s = float(np.median(runs))
-    return {"first_s": first, "compile_s": max(first - run_s, 0.0), "run_s": run_s, "out": out}
+        cpus.append(time.process_time() - c0)
+    run_s = float(np.min(runs))
+    return {"first_s": first, "compile_s": max(first - run_s, 0.0), "run_s": run_s,
+            "median_s": float(np.median(runs)), "cpu_s": float(np.min(cpus)), "out": out}
 
 
 def tile_batch(batch: Batch, n: int) -> Batch:
@@ -194,7 +200,7 @@ class BenchConfig:
     horizon: int = 12
     numpy_sample: int = 32  # queries the heapq reference runs per batch size
     scipy_sample: int | None = None  # None: every query of the batch
-    repeats: int = 3
+    repeats: int = 5
 
 
 def _per_query(seconds: float, n: int) -> float:
@@ -236,6 +242,11 @@ def bench_batch(model, batch: Batch, cfg: BenchConfig, dijkstra_ref) -> dict:
     rx = time_jitted(functools.partial(_relax, cell=grid.cell), (cost, target), cfg.repeats)
     dist, iters = rx["out"]
     row["relaxation"] = _stage(rx, B)
+    # the vmap rule of distance_to_target against the plain vmapped while_loop: bit for bit
+    plain_d, plain_it = jax.jit(jax.vmap(lambda c, t: _distance_one(c, t, grid.cell)))(cost, target)
+    if not (np.array_equal(np.asarray(plain_d), np.asarray(dist)) and np.array_equal(np.asarray(plain_it), np.asarray(iters))):
+        raise AssertionError("batched relaxation differs from the plain vmapped loop")
+    row["relaxation"]["bitwise_equal_plain_loop"] = True
     row["relaxation"]["max_iterations"] = int(np.max(iters))
     row["relaxation"]["mean_iterations"] = float(np.mean(iters))
 
@@ -247,21 +258,23 @@ def bench_batch(model, batch: Batch, cfg: BenchConfig, dijkstra_ref) -> dict:
     # references on the same cost maps
     cost_np, target_np, dist_np = np.asarray(cost), np.asarray(target), np.asarray(dist)
     n_sp = B if cfg.scipy_sample is None else min(B, cfg.scipy_sample)
-    t0 = time.perf_counter()
-    sp_d = [scipy_distance(cost_np[b], target_np[b], grid.cell) for b in range(n_sp)]
-    sp_s = time.perf_counter() - t0
-    err_sp = max(_assert_same(sp_d[b], dist_np[b], f"scipy query {b}") for b in range(n_sp))
+    sp = _time_loop(lambda b: scipy_distance(cost_np[b], target_np[b], grid.cell), n_sp, cfg.repeats)
+    err_sp = max(_assert_same(sp["out"][b], dist_np[b], f"scipy query {b}") for b in range(n_sp))
     n_np = min(B, cfg.numpy_sample)
-    t0 = time.perf_counter()
-    np_d = [dijkstra_ref.dijkstra_to_target(cost_np[b], target_np[b], cell=grid.cell) for b in range(n_np)]
-    np_s = time.perf_counter() - t0
-    err_np = max(_assert_same(np_d[b], dist_np[b], f"numpy query {b}") for b in range(n_np))
+    npy = _time_loop(lambda b: dijkstra_ref.dijkstra_to_target(cost_np[b], target_np[b], cell=grid.cell),
+                     n_np, 1)
+    err_np = max(_assert_same(npy["out"][b], dist_np[b], f"numpy query {b}") for b in range(n_np))
     jax_pq = _per_query(rx["run_s"], B)
-    row["scipy"] = {"queries": n_sp, "s_per_query": _per_query(sp_s, n_sp), "max_rel_err": err_sp}
-    row["numpy"] = {"queries": n_np, "s_per_query": _per_query(np_s, n_np), "max_rel_err": err_np,
-                    "extrapolated_s": _per_query(np_s, n_np) * B}
+    row["scipy"] = {"queries": n_sp, "s_per_query": _per_query(sp["run_s"], n_sp),
+                    "cpu_s_per_query": _per_query(sp["cpu_s"], n_sp), "max_rel_err": err_sp}
+    row["numpy"] = {"queries": n_np, "s_per_query": _per_query(npy["run_s"], n_np),
+                    "cpu_s_per_query": _per_query(npy["cpu_s"], n_np), "max_rel_err": err_np,
+                    "extrapolated_s": _per_query(npy["run_s"], n_np) * B}
     row["speedup_vs_scipy"] = row["scipy"]["s_per_query"] / jax_pq
     row["speedup_vs_numpy"] = row["numpy"]["s_per_query"] / jax_pq
+    jax_cpu = _per_query(rx["cpu_s"], B)
+    row["speedup_vs_scipy_cpu"] = row["scipy"]["cpu_s_per_query"] / jax_cpu
+    row["speedup_vs_numpy_cpu"] = row["numpy"]["cpu_s_per_query"] / jax_cpu
 
     # the whole predictor, as shipped (chunked)
     pr = time_host(lambda: model.predict_local(batch), repeats=max(1, cfg.repeats - 1))
@@ -274,10 +287,23 @@ def bench_batch(model, batch: Batch, cfg: BenchConfig, dijkstra_ref) -> dict:
     return row
 
 
+def _time_loop(fn, n: int, repeats: int) -> dict:
+    """A per-query Python loop over n queries, best of ``repeats`` (wall and process CPU)."""
+    runs, cpus, out = [], [], None
+    for _ in range(max(1, repeats)):
+        t0, c0 = time.perf_counter(), time.process_time()
+        out = [fn(b) for b in range(n)]
+        runs.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+    return {"run_s": float(np.min(runs)), "cpu_s": float(np.min(cpus)), "out": out}
+
+
 def _stage(t: dict, B: int) -> dict:
     return {
         "compile_s": t["compile_s"],
         "run_s": t["run_s"],
+        "median_s": t["median_s"],
+        "cpu_s": t["cpu_s"],
         "s_per_query": _per_query(t["run_s"], B),
         "queries_per_s": B / t["run_s"] if t["run_s"] > 0 else float("inf"),
         **({"first_call_s": t["first_s"]} if "first_s" in t else {}),
@@ -365,8 +391,11 @@ def to_markdown(res: dict, gpu_note: str | None = None) -> str:
         f"batch is larger), horizon {res['config']['horizon']}; database {res['database_size']} structures; "
         f"grid {res['grid'][0]} x {res['grid'][1]}; predictor chunk {res['chunk']}.",
         "",
-        "Compile time is apart from run time (jitted stages: AOT `lower().compile()` timed; run = median of "
-        "steady-state calls with `block_until_ready`; host-loop stages: first call minus steady state).",
+        "Compile time is apart from run time (jitted stages: AOT `lower().compile()` timed; run = best of "
+        f"{res['config']['repeats']} steady-state calls with `block_until_ready`; host-loop stages: first call "
+        "minus steady state). The machine is shared with other jobs, so wall times are noisy: every timing is "
+        "best-of-n, and process CPU time (`time.process_time`, all threads) is recorded beside wall time in "
+        "bench.json.",
         "Peak memory: `resource.getrusage` max RSS of the process (monotone: the peak of the run so far).",
         "",
         "## Stages (microseconds per query, steady state; compile seconds in brackets)",
@@ -388,15 +417,16 @@ def to_markdown(res: dict, gpu_note: str | None = None) -> str:
         "subsample, extrapolated per query. Distances asserted equal to 1e-4 relative (and the same "
         "unreachable cells).",
         "",
-        "| batch | JAX us/query | sweeps (max) | SciPy us/query | NumPy us/query (n) | speedup vs SciPy | "
-        "speedup vs NumPy | max rel err SciPy / NumPy |",
+        "| batch | JAX us/query | sweeps (max) | SciPy us/query | NumPy us/query (n) | speedup vs SciPy "
+        "(wall / CPU) | speedup vs NumPy (wall / CPU) | max rel err SciPy / NumPy |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for b, r in res["batches"].items():
         lines.append(
             f"| {b} | {us(r['relaxation']['s_per_query'])} | {r['relaxation']['max_iterations']} | "
             f"{us(r['scipy']['s_per_query'])} | {us(r['numpy']['s_per_query'])} ({r['numpy']['queries']}) | "
-            f"{r['speedup_vs_scipy']:.1f}x | {r['speedup_vs_numpy']:.0f}x | "
+            f"{r['speedup_vs_scipy']:.1f}x / {r['speedup_vs_scipy_cpu']:.1f}x | "
+            f"{r['speedup_vs_numpy']:.0f}x / {r['speedup_vs_numpy_cpu']:.0f}x | "
             f"{r['scipy']['max_rel_err']:.1e} / {r['numpy']['max_rel_err']:.1e} |"
         )
     ev = res.get("evaluation")
