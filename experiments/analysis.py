@@ -70,6 +70,10 @@ def main():
     for r in tbl.itertuples(index=False):
         md_tbl.append("| " + " | ".join(f"{v:.3f}" if isinstance(v, float) else str(v) for v in r) + " |")
     md_tbl.append("| avg | - | " + " | ".join(f"{avg[c]:.3f}" for c in tbl.columns[2:]) + " |")
+    sel = pd.read_csv(OUT / "plus_selection.csv")  # written by experiments/select_plus.py
+    no_dest = sel[sel.dest_scale == 0]
+    map_gain = no_dest[no_dest.cand_scale == 0].ade.min() - no_dest[no_dest.cand_scale > 0].ade.min()
+    dest_loss = sel[sel.dest_scale > 0].ade.min() - no_dest.ade.min()
     disc = avg["ade_dest_only_grid_path"] - avg["ade_cvm"]
     disc_sc = avg["ade_dest_only_shortcut_path"] - avg["ade_cvm"]
     md = [
@@ -86,12 +90,14 @@ def main():
         f"{avg['fde_cvm']:.3f} m for the CVM end point. Eq. 14 with the paper's weights gives "
         f"{avg['fde_eq14_paper']:.3f} m; the paper's D_cs alone (mean observed velocity) {avg['fde_dcs_paper']:.3f} m. "
         "So the destination, which fixes the path's end and its speed, starts behind CVM; on the validation "
-        "splits every non-zero candidate weight we tried made it worse (results/plus_selection.md).",
+        f"splits every non-zero candidate weight in eq. 14 we tried made it worse (best by {dest_loss:.4f} m ADE; "
+        f"`dest_scale` in results/plus_selection.md), and candidates in the map itself changed ADE by at most "
+        f"{map_gain:+.4f} m (positive: better).",
         f"2. **The 8-connected path costs accuracy by itself.** With every term but the destination off and the "
         f"destination at the CVM end point, walking the cell-centre path gives ADE "
         f"{avg['ade_dest_only_grid_path']:.3f} m against {avg['ade_cvm']:.3f} m for the straight line to the same "
-        f"point (+{disc:.3f} m): moves in multiples of 45 degrees and cell-centre snapping. Any-angle shortcutting "
-        f"(`smoothing=shortcut`) brings it to {avg['ade_dest_only_shortcut_path']:.3f} m (+{disc_sc:.3f} m).",
+        f"point ({disc:+.3f} m): moves in multiples of 45 degrees and cell-centre snapping. Any-angle shortcutting "
+        f"(`smoothing=shortcut`) brings it to {avg['ade_dest_only_shortcut_path']:.3f} m ({disc_sc:+.3f} m).",
         f"3. **Outcome.** pfmap beats CVM on {avg['beats_cvm_pfmap'] * 100:.0f}% of samples, pfmap_plus on "
         f"{avg['beats_cvm_pfmap_plus'] * 100:.0f}%; mean ADE {avg['ade_pfmap']:.3f} and {avg['ade_pfmap_plus']:.3f} m "
         f"against {avg['ade_cvm']:.3f} m. Destinations outside the grid (clipped target cell, exact end point kept): "
