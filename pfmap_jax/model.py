@@ -24,7 +24,7 @@ import numpy as np
 from .destination import predict_destination
 from .feature_map import FeatureMap, build_map
 from .io import DataError
-from .params import K_MAX, MapConfig, MapParams, default_params
+from .params import MapConfig, MapParams, default_params
 from .personality import personality
 from .shortest_path import (
     DEFAULT_FLOOR,
@@ -75,10 +75,12 @@ def _destination(params: MapParams, mcfg: MapConfig, obs, cand, cand_mask, obs_s
     return predict_destination(params, mcfg, obs, cand, cand_mask, obs_steps)
 
 
-def predict_one(params: MapParams, cfg: ModelConfig, q, cand, cand_mask):
-    """One query. q: a dict of one query's arrays (Batch fields without B); cand [k, p, 2],
-    cand_mask [k]. Returns (Prediction fields for one query, FeatureMap)."""
-    mcfg = cfg.map
+def query_map(params: MapParams, mcfg: MapConfig, q, cand, cand_mask):
+    """Personality, destination (eq. 14) and feature map (eq. 13) of one query.
+
+    q: one query's arrays (``query_arrays`` without B), cand [k, p, 2], cand_mask [k].
+    Returns (dest [2], FeatureMap). Shared by the hard model and the soft relaxation.
+    """
     f = q["obs"].shape[0]
     person = personality(q["hist"], q["hist_mask"], q["hist_nn"], f=f)
     dest = _destination(params, mcfg, q["obs"], cand, cand_mask, q["obs_steps"])
@@ -86,6 +88,14 @@ def predict_one(params: MapParams, cfg: ModelConfig, q, cand, cand_mask):
         params, mcfg, q["obs"], q["nbr"], q["nbr_mask"], tuple(person), q["seg"], q["seg_mask"],
         q["circ"], q["circ_mask"], cand, cand_mask, dest,
     )
+    return dest, fm
+
+
+def predict_one(params: MapParams, cfg: ModelConfig, q, cand, cand_mask):
+    """One query. q: a dict of one query's arrays (Batch fields without B); cand [k, p, 2],
+    cand_mask [k]. Returns (Prediction fields for one query, FeatureMap)."""
+    mcfg = cfg.map
+    dest, fm = query_map(params, mcfg, q, cand, cand_mask)
     start = q["obs"][-1]
     if cfg.path_smoothing == "shortcut":
         traj, reached, iters = _shortcut_path(params, cfg, fm, start, dest)
@@ -153,14 +163,29 @@ def speed_matched(cand, obs, m: int = 2, lo: float = 0.25, hi: float = 4.0):
 
 
 def pad_rows(tree, n: int):
-    """Pad every leaf's leading axis to n rows by repeating row 0 (host or device arrays)."""
+    """Pad every leaf's leading axis to n rows by repeating row 0. NumPy leaves stay on
+    the host (NumPy), anything else becomes a JAX array."""
     def pad(a):
-        a = jnp.asarray(a)
+        xp = np if isinstance(a, np.ndarray) else jnp
+        a = xp.asarray(a)
         if a.shape[0] == n:
             return a
-        return jnp.concatenate([a, jnp.repeat(a[:1], n - a.shape[0], axis=0)], axis=0)
+        return xp.concatenate([a, xp.repeat(a[:1], n - a.shape[0], axis=0)], axis=0)
 
     return jax.tree.map(pad, tree)
+
+
+def cvm_fallback(obs, traj):
+    """Never hand a NaN to a user: constant velocity wherever a trajectory is non-finite.
+
+    obs [B, f, 2], traj [B, p, 2] (host) -> (traj [B, p, 2], bad [B] bool)."""
+    bad = ~np.isfinite(traj).all(axis=(1, 2))
+    if bad.any():
+        p = traj.shape[1]
+        vel = obs[bad, -1] - obs[bad, -2]
+        traj = np.array(traj)
+        traj[bad] = obs[bad, -1:] + vel[:, None] * np.arange(1, p + 1)[None, :, None]
+    return traj, bad
 
 
 def params_to_json(params: MapParams, path) -> None:
@@ -238,13 +263,7 @@ class PFMap:
                 pred = predict_chunk(self.params, self.cfg, qc, *cc)
             outs.append(jax.tree.map(lambda a: np.asarray(a)[: hi - lo], pred))
         pred = Prediction(*(np.concatenate(parts) for parts in zip(*outs)))
-        traj = pred.traj
-        if not np.isfinite(traj).all():  # never hand a NaN to a user: CVM fallback, counted
-            bad = ~np.isfinite(traj).all(axis=(1, 2))
-            vel = batch.obs[bad, -1] - batch.obs[bad, -2]
-            traj[bad] = batch.obs[bad, -1:] + vel[:, None] * np.arange(1, p + 1)[None, :, None]
-        else:
-            bad = np.zeros(B, bool)
+        traj, bad = cvm_fallback(batch.obs, pred.traj)  # counted below
         self.last = {
             "n": B,
             "unreached": int((~pred.reached).sum()),

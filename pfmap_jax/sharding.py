@@ -28,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
-from .model import ModelConfig, Prediction, predict_chunk, query_arrays
+from .model import ModelConfig, Prediction, cvm_fallback, pad_rows, predict_chunk, query_arrays
 from .types import Batch
 
 AXIS = "batch"
@@ -68,28 +68,6 @@ def sharded_predict_chunk(cfg: ModelConfig, mesh: Mesh):
         check_vma=False,  # the kernels' while_loops carry constants that are not per-device typed
     )
     return jax.jit(body, in_shardings=(rep, bs, bs, bs), out_shardings=bs)
-
-
-def _pad_to(tree, n: int):
-    """Pad every leaf's leading axis to n rows by repeating row 0 (host arrays)."""
-    def pad(a):
-        a = np.asarray(a)
-        if a.shape[0] == n:
-            return a
-        return np.concatenate([a, np.repeat(a[:1], n - a.shape[0], axis=0)], axis=0)
-
-    return jax.tree.map(pad, tree)
-
-
-def _cvm_fallback(batch: Batch, traj: np.ndarray) -> tuple[np.ndarray, int]:
-    """Never hand a NaN to a user: constant velocity where a path is non-finite (as PFMap)."""
-    bad = ~np.isfinite(traj).all(axis=(1, 2))
-    if bad.any():
-        p = traj.shape[1]
-        vel = batch.obs[bad, -1] - batch.obs[bad, -2]
-        traj = traj.copy()
-        traj[bad] = batch.obs[bad, -1:] + vel[:, None] * np.arange(1, p + 1)[None, :, None]
-    return traj, int(bad.sum())
 
 
 def _chunks(source, chunk: int) -> Iterator[Batch]:
@@ -144,14 +122,14 @@ def predict_stream(
     def dispatch(b: Batch):
         cand, cand_mask, _ = model.candidates(b)
         q = {k: np.asarray(v) for k, v in query_arrays(b).items()}
-        args = _pad_to((q, np.asarray(cand, np.float32), np.asarray(cand_mask)), size)
+        args = pad_rows((q, np.asarray(cand, np.float32), np.asarray(cand_mask)), size)
         if fn is None:
             return predict_chunk(model.params, model.cfg, *jax.tree.map(jnp.asarray, args))
         return fn(model.params, *args)
 
     def collect(b: Batch, out) -> tuple[Batch, np.ndarray, Prediction]:
         pred = Prediction(*(np.asarray(a)[: b.size] for a in out))
-        traj, _ = _cvm_fallback(b, np.array(pred.traj))
+        traj, _ = cvm_fallback(b.obs, np.array(pred.traj))
         return b, traj, pred
 
     in_flight = None

@@ -13,7 +13,6 @@ Written for one path; vmapped by the caller.
 """
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
 from jax import lax
 

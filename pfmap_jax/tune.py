@@ -74,10 +74,8 @@ from . import io as _io
 from . import matching, similarity
 from .database import Database, build_database, from_batch
 from .methods_sim import matcher_for
-from .model import ModelConfig, _destination, pad_rows, predict_chunk, query_arrays
+from .model import ModelConfig, pad_rows, predict_chunk, query_arrays, query_map
 from .params import MapConfig, MapParams, default_params
-from .personality import personality
-from .feature_map import build_map
 from .soft_path import SoftPathResult, soft_path_predict
 from .types import Batch
 from .windows import WindowConfig, concat, load_file
@@ -148,13 +146,7 @@ def predict_one_soft(
     """Differentiable ``model.predict_one``. q: one query's arrays (``query_arrays`` without
     B), cand [k, p, 2], cand_mask [k], tau []. -> SoftPathResult(traj [p, 2], value, arrived)."""
     mcfg = cfg.map
-    f = q["obs"].shape[0]
-    person = personality(q["hist"], q["hist_mask"], q["hist_nn"], f=f)
-    dest = _destination(params, mcfg, q["obs"], cand, cand_mask, q["obs_steps"])
-    fm = build_map(
-        params, mcfg, q["obs"], q["nbr"], q["nbr_mask"], tuple(person), q["seg"], q["seg_mask"],
-        q["circ"], q["circ_mask"], cand, cand_mask, dest,
-    )
+    dest, fm = query_map(params, mcfg, q, cand, cand_mask)
     return soft_path_predict(
         fm.weights, fm.passable, q["obs"][-1], dest, mcfg.grid, mcfg.horizon, params.cost_scale, tau,
         temperature=cfg.cost_temperature, floor=cfg.cost_floor, n_iter=n_iter, n_steps=n_steps,

@@ -7,7 +7,7 @@ from hypothesis import given, settings, strategies as st
 
 from pfmap_jax import methods
 from pfmap_jax.baselines import constant_velocity, linear
-from pfmap_jax.evaluate import evaluate, world_future
+from pfmap_jax.evaluate import evaluate
 from pfmap_jax.windows import WindowConfig, windows_from_frame
 
 
