@@ -458,3 +458,21 @@ def batched_shortest_path(
         )
 
     return jax.vmap(one, in_axes=(0, 0, 0, 0, None))(weights, passable, start_xy, target_xy, scale)
+
+
+def distances(cost, target_ij, *, cell: float = 0.2, method: str = "jacobi"):
+    """Cost-to-go to ``target_ij``, by the chosen relaxation. -> (dist [H, W], count [] int32).
+
+    ``method="jacobi"``: ``distance_to_target`` (Bellman-Ford sweeps; count = sweeps).
+    ``method="sweeping"``: ``pfmap_jax.sweeping.sweeping_distance_to_target`` (Gauss-Seidel
+    fast sweeping; count = rounds of a downward + upward pass). Both converge to the same
+    shortest distances (up to float rounding of path sums, relative ~1e-7) and both are
+    jittable and vmappable.
+    """
+    if method == "jacobi":
+        return distance_to_target(cost, target_ij, cell=cell)
+    if method == "sweeping":
+        from pfmap_jax.sweeping import sweeping_distance_to_target
+
+        return sweeping_distance_to_target(cost, target_ij, cell=cell)
+    raise ValueError(f"unknown method {method!r} (expected 'jacobi' or 'sweeping')")
