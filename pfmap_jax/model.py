@@ -26,14 +26,7 @@ from .feature_map import FeatureMap, build_map
 from .io import DataError
 from .params import MapConfig, MapParams, default_params
 from .personality import personality
-from .shortest_path import (
-    DEFAULT_FLOOR,
-    DEFAULT_TEMPERATURE,
-    cell_cost,
-    distance_to_target,
-    extract_path,
-    shortest_path_predict,
-)
+from .shortest_path import DEFAULT_FLOOR, DEFAULT_TEMPERATURE, shortest_path_predict, solve_path
 from .smoothing import shortcut_walk
 from .types import Batch
 
@@ -111,12 +104,10 @@ def predict_one(params: MapParams, cfg: ModelConfig, q, cand, cand_mask):
 def _shortcut_path(params: MapParams, cfg: ModelConfig, fm: FeatureMap, start, dest):
     """The hard shortest path with any-angle shortcutting (same fallback when unreached)."""
     g, p = cfg.map.grid, cfg.map.horizon
-    cost = cell_cost(fm.weights, fm.passable, params.cost_scale, temperature=cfg.cost_temperature, floor=cfg.cost_floor)
-    si, sj, _ = g.cell_of(start)
-    ti, tj, _ = g.cell_of(dest)
-    start_ij, target_ij = jnp.stack([si, sj]), jnp.stack([ti, tj])
-    dist, iters = distance_to_target(cost, target_ij, cell=g.cell)
-    cells, length, reached = extract_path(dist, cost, start_ij, target_ij, cell=g.cell)
+    cost, cells, length, reached, iters = solve_path(
+        fm.weights, fm.passable, start, dest, g, params.cost_scale,
+        temperature=cfg.cost_temperature, floor=cfg.cost_floor,
+    )
     traj = shortcut_walk(cells, length, start, dest, cost, g, p)
     return traj, reached, iters
 

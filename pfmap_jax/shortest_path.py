@@ -424,14 +424,27 @@ def shortest_path_predict(
     reached (unreachable target or impassable start cell) ``traj`` is the straight line from
     ``start_xy`` to ``target_xy`` walked in ``p`` uniform steps.
     """
+    cost, cells, length, reached, iters = solve_path(
+        weights, passable, start_xy, target_xy, grid, scale, temperature=temperature, floor=floor
+    )
+    traj = walk_path(cells, length, start_xy, target_xy, grid, p)
+    return PathResult(traj, reached, iters)
+
+
+def solve_path(weights, passable, start_xy, target_xy, grid: GridConfig, scale=1.0, *,
+               temperature: float = DEFAULT_TEMPERATURE, floor: float = DEFAULT_FLOOR):
+    """Cost map, converged distances and the extracted cell path of one agent.
+
+    Returns (cost [H, W], cells [H*W, 2], length [], reached [], iterations []); the
+    start and target cells are ``grid.cell_of`` of the points, clipped into the grid.
+    """
     cost = cell_cost(weights, passable, scale, temperature=temperature, floor=floor)
     si, sj, _ = grid.cell_of(jnp.asarray(start_xy))
     ti, tj, _ = grid.cell_of(jnp.asarray(target_xy))
     start_ij, target_ij = jnp.stack([si, sj]), jnp.stack([ti, tj])
     dist, iters = distance_to_target(cost, target_ij, cell=grid.cell)
     cells, length, reached = extract_path(dist, cost, start_ij, target_ij, cell=grid.cell)
-    traj = walk_path(cells, length, start_xy, target_xy, grid, p)
-    return PathResult(traj, reached, iters)
+    return cost, cells, length, reached, iters
 
 
 @functools.partial(jax.jit, static_argnames=("grid", "p", "temperature", "floor"))

@@ -61,6 +61,12 @@ def shortcut(verts, n, cost, grid: GridConfig, *, window: int = 24, samples: int
 def _shortcut_pass(verts, n, cost, grid: GridConfig, window: int, samples: int):
     V = verts.shape[0]
     edge = segment_cost(verts[:-1], verts[1:], cost, grid, samples)  # [V-1]
+    # A path edge can graze a blocked cell at a corner (the exact start point lies on a
+    # cell border); price such an edge as the grid path does (length x cost of the cell it
+    # enters), so a run containing it keeps a finite cost to compare shortcuts against.
+    ei, ej, _ = grid.cell_of(verts[1:])
+    entered = jnp.linalg.norm(verts[1:] - verts[:-1], axis=-1) * cost[ei, ej]
+    edge = jnp.where(jnp.isfinite(edge), edge, entered)
     edge = jnp.where(jnp.arange(V - 1) < n - 1, edge, 0.0)
     prefix = jnp.concatenate([jnp.zeros(1, edge.dtype), jnp.cumsum(edge)])  # [V]
     i = jnp.arange(V)[:, None]
