@@ -13,6 +13,8 @@ from .grid import GridConfig
 from .io import DataError, read_obstacles, read_trajectories, split_files
 from .methods import Context, available as available_methods, make as make_method
 from .metrics import summarize
+from .model import ModelConfig, PFMap, params_from_json, params_to_json, predict_chunk
+from .params import MapConfig, MapParams, default_params
 from .types import Batch, to_local, to_world
 from .windows import WindowConfig, fingerprint, load_file, windows_from_frame
 
@@ -22,6 +24,14 @@ __all__ = sorted(
         "Context",
         "DataError",
         "GridConfig",
+        "MapConfig",
+        "MapParams",
+        "ModelConfig",
+        "PFMap",
+        "default_params",
+        "params_from_json",
+        "params_to_json",
+        "predict_chunk",
         "WindowConfig",
         "available_methods",
         "evaluate",
