@@ -277,24 +277,30 @@ def _distance_fast(cost, target_ij, cell: float):
     return d[inv], it[inv]
 
 
-@functools.lru_cache(maxsize=None)
-def _relaxer(cell: float):
-    """``_distance_one`` for one cell size, with the fast batch rule attached."""
+def with_batch_rule(one, batched):
+    """``one(cost, target_ij)`` for one grid, with ``batched(cost [B, H, W], target_ij [B, 2])``
+    used in its place under ``jax.vmap`` (unbatched arguments are broadcast first)."""
 
     @jax.custom_batching.custom_vmap
-    def relax(cost, target_ij):
-        return _distance_one(cost, target_ij, cell)
+    def fn(cost, target_ij):
+        return one(cost, target_ij)
 
-    @relax.def_vmap
+    @fn.def_vmap
     def _rule(axis_size, in_batched, cost, target_ij):
         cost_b, target_b = in_batched
         if not cost_b:
             cost = jnp.broadcast_to(cost, (axis_size,) + cost.shape)
         if not target_b:
             target_ij = jnp.broadcast_to(target_ij, (axis_size,) + target_ij.shape)
-        return _distance_batched(cost, jnp.asarray(target_ij, jnp.int32), cell), (True, True)
+        return batched(cost, jnp.asarray(target_ij, jnp.int32)), (True, True)
 
-    return relax
+    return fn
+
+
+@functools.lru_cache(maxsize=None)
+def _relaxer(cell: float):
+    """``_distance_one`` for one cell size, with the fast batch rule attached."""
+    return with_batch_rule(lambda c, t: _distance_one(c, t, cell), lambda c, t: _distance_batched(c, t, cell))
 
 
 @functools.partial(jax.jit, static_argnames=("cell",))

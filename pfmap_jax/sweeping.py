@@ -28,7 +28,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from pfmap_jax.shortest_path import step_lengths
+from pfmap_jax.shortest_path import step_lengths, with_batch_rule
 
 
 def _shift(x, s: int, axis: int, fill):
@@ -206,20 +206,9 @@ def _sweeping_batched(cost, target_ij, cell: float, sub_block: int):
 
 @functools.lru_cache(maxsize=None)
 def _sweeper(cell: float, sub_block: int):
-    @jax.custom_batching.custom_vmap
-    def sweep(cost, target_ij):
-        return _sweeping_one(cost, target_ij, cell)
-
-    @sweep.def_vmap
-    def _rule(axis_size, in_batched, cost, target_ij):
-        cost_b, target_b = in_batched
-        if not cost_b:
-            cost = jnp.broadcast_to(cost, (axis_size,) + cost.shape)
-        if not target_b:
-            target_ij = jnp.broadcast_to(target_ij, (axis_size,) + target_ij.shape)
-        return _sweeping_batched(cost, jnp.asarray(target_ij, jnp.int32), cell, sub_block), (True, True)
-
-    return sweep
+    return with_batch_rule(
+        lambda c, t: _sweeping_one(c, t, cell), lambda c, t: _sweeping_batched(c, t, cell, sub_block)
+    )
 
 
 @functools.partial(jax.jit, static_argnames=("cell", "sub_block"))
