@@ -210,7 +210,6 @@ def _per_query(seconds: float, n: int) -> float:
 def bench_batch(model, batch: Batch, cfg: BenchConfig, dijkstra_ref) -> dict:
     """All stages and both references for one batch (see the module docstring)."""
     from .feature_map import _maps_from_arrays
-    from .model import query_arrays  # noqa: F401  (documented entry of the predictor)
 
     B = batch.size
     mcfg, params = model.cfg.map, model.params
@@ -440,7 +439,7 @@ def to_markdown(res: dict, gpu_note: str | None = None) -> str:
             "",
             f"- first run: {ev['first_s']:.1f} s; **second run: {ev['second_s']:.1f} s** "
             f"({ev['samples']} test samples)",
-            f"- per method, second run (prediction only): "
+            "- per method, second run (prediction only): "
             + ", ".join(f"{k} {v:.2f} s" for k, v in ev["second_per_method_s"].items()),
             f"- peak RSS: {ev['peak_rss_mib']:.0f} MiB",
             "- average ADE/FDE: " + ", ".join(
