@@ -158,19 +158,24 @@ def _distance_one(cost, target_ij, cell: float):
 # ``min(dist, len_d * cost[a+d] + dist[a+d])`` in the same precision, and ``min`` is exact)
 # and the *same* per-grid sweep counts, faster:
 #
-# * grids are sorted by a cheap proxy of their sweep count (the Chebyshev radius of the
-#   grid around the target) and relaxed in sub-blocks of ``_SUB_BLOCK`` grids, so a
+# * grids are sorted by their Chebyshev radius around the target (a lower bound on their
+#   sweep count, see below) and relaxed in sub-blocks of ``_SUB_BLOCK`` grids, so a
 #   sub-block stops with its own slowest grid, not the batch's;
 # * a sub-block is laid out [H, W, b] (batch minor: shifts along H and W are plain
 #   offsets and the arithmetic vectorises over b) and small enough to stay in cache;
-# * convergence is tested every ``_SWEEPS_PER_CHECK`` sweeps, on the last sweep of the
-#   block only. A grid that converged inside a block is replayed once from the block's
-#   start to find the exact sweep at which it stopped changing, so ``iterations`` is
-#   exactly what the single-grid loop reports. Extra sweeps after convergence change
-#   nothing (a Jacobi sweep's fixed point is its fixed point).
+# * two phases. Testing convergence costs about as much as a sweep on this backend, so
+#   the first ``n0 = min(radius) - 1`` sweeps of a sub-block run unchecked: with every cost
+#   finite, a grid of radius r has cells that are still ``inf`` until sweep r, so it
+#   cannot have converged before sweep r + 1. After that every sweep is checked per
+#   grid, and a grid's count is the first sweep that changed nothing, exactly as in the
+#   single-grid loop. Extra sweeps after convergence change nothing (a Jacobi sweep's
+#   fixed point is its fixed point), so a sub-block may run on for its slowest grid;
+# * the radius bound fails only where impassable cells wall off the far cells. A grid
+#   whose first checked sweep already changed nothing may have converged inside the
+#   unchecked phase; such grids (if any) are recounted from the start with every sweep
+#   checked, so their counts stay exact too.
 
-_SUB_BLOCK = 64
-_SWEEPS_PER_CHECK = 4
+_SUB_BLOCK = 128
 
 
 def _min(a, b):
@@ -194,7 +199,29 @@ def _sweep_batched(dist, step_straight, step_diag):
     return new
 
 
-def _relax_block(cost, target_ij, cell: float, k: int):
+def _chebyshev_radius(target_ij, h: int, w: int):
+    """Largest Chebyshev distance from the target to a cell. target_ij [b, 2] -> [b] int32."""
+    ti, tj = target_ij[:, 0], target_ij[:, 1]
+    return jnp.maximum(jnp.maximum(ti, h - 1 - ti), jnp.maximum(tj, w - 1 - tj))
+
+
+def _checked_sweeps(sweep, x, active, count, n, stop):
+    """Sweep while any ``active`` grid changes and ``n < stop``; per grid, ``count`` becomes the
+    (1-based) index of its first sweep that changed nothing. x [H, W, b], active/count [b]."""
+
+    def cond(c):
+        return jnp.any(c[1]) & (c[3] < stop)
+
+    def body(c):
+        x, active, count, n = c
+        nx = sweep(x)
+        changed = jnp.any(nx != x, axis=(0, 1))  # [b]
+        return nx, active & changed, jnp.where(active, n + 1, count), n + 1
+
+    return lax.while_loop(cond, body, (x, active, count, n))
+
+
+def _relax_block(cost, target_ij, cell: float):
     """Relax b grids together. cost [H, W, b], target_ij [b, 2] -> (dist [H, W, b], it [b])."""
     h, w, b = cost.shape
     lengths = step_lengths(cell)
@@ -211,38 +238,24 @@ def _relax_block(cost, target_ij, cell: float, k: int):
     is_t = (i == target_ij[:, 0][None, None]) & (j == target_ij[:, 1][None, None])
     dist0 = jnp.where(is_t, 0.0, jnp.inf).astype(cost.dtype)
 
-    def sweeps(d, n):
-        return lax.fori_loop(0, n, lambda _, x: _sweep_batched(x, step_s, step_d), d)
+    def sweep(x):
+        return _sweep_batched(x, step_s, step_d)
 
-    def cond(c):
-        _, active, _, _, s = c
-        return jnp.any(active) & (s < h * w)
-
-    def body(c):
-        d, active, snap, snap_s, s = c
-        prev = sweeps(d, k - 1)
-        new = _sweep_batched(prev, step_s, step_d)
-        changed = jnp.any(new != prev, axis=(0, 1))  # [b] the block's last sweep changed it
-        done = active & ~changed  # converged within this block: remember where it started
-        snap = jnp.where(done[None, None], d, snap)
-        snap_s = jnp.where(done, s, snap_s)
-        return new, active & changed, snap, snap_s, s + k
-
+    cap = h * w
+    n0 = jnp.minimum(jnp.maximum(jnp.min(_chebyshev_radius(target_ij, h, w)) - 1, 0), cap - 1)
+    x = lax.fori_loop(0, n0, lambda _, d: sweep(d), dist0)  # unchecked phase
     zero = jnp.zeros(b, jnp.int32)
-    init = (dist0, jnp.ones(b, bool), dist0, zero, jnp.array(0, jnp.int32))
-    dist, active, snap, snap_s, s = lax.while_loop(cond, body, init)
+    dist, active, count, _ = _checked_sweeps(sweep, x, jnp.ones(b, bool), zero, n0, cap)
+    # first checked sweep changed nothing: the grid may have converged earlier -> recount
+    early = (count == n0 + 1) & (n0 > 0)
+    count = lax.cond(
+        jnp.any(early),
+        lambda c: _checked_sweeps(sweep, dist0, early, c, jnp.array(0, jnp.int32), n0 + 1)[2],
+        lambda c: c,
+        count,
+    )
     # still changing at the H*W cap (cannot happen with positive costs; kept exact anyway)
-    snap = jnp.where(active[None, None], dist, snap)
-    snap_s = jnp.where(active, s, snap_s)
-
-    def replay(r, c):
-        x, last = c
-        nx = _sweep_batched(x, step_s, step_d)
-        return nx, jnp.where(jnp.any(nx != x, axis=(0, 1)), r + 1, last)
-
-    _, last = lax.fori_loop(0, k - 1, replay, (snap, zero))
-    # sweeps = changing sweeps + the final one that changed nothing, capped like the loop
-    it = jnp.where(active, h * w, jnp.minimum(snap_s + last + 1, h * w))
+    it = jnp.where(active, cap, jnp.minimum(count, cap))
     return dist, it.astype(jnp.int32)
 
 
@@ -262,15 +275,12 @@ def _distance_fast(cost, target_ij, cell: float):
     B, h, w = cost.shape
     sb = min(_SUB_BLOCK, B)
     n = -(-B // sb)
-    ti, tj = target_ij[:, 0], target_ij[:, 1]
-    radius = jnp.maximum(jnp.maximum(ti, h - 1 - ti), jnp.maximum(tj, w - 1 - tj))
-    order = jnp.argsort(radius)  # similar sweep counts share a sub-block
+    order = jnp.argsort(_chebyshev_radius(target_ij, h, w))  # similar sweep counts share a sub-block
     pad = n * sb - B
     order = jnp.concatenate([order, jnp.broadcast_to(order[-1:], (pad,))]) if pad else order
     c = cost[order].reshape(n, sb, h, w).transpose(0, 2, 3, 1)  # [n, H, W, sb]
     t = target_ij[order].reshape(n, sb, 2)
-    k = _SWEEPS_PER_CHECK
-    d, it = lax.map(lambda a: _relax_block(a[0], a[1], cell, k), (c, t))
+    d, it = lax.map(lambda a: _relax_block(a[0], a[1], cell), (c, t))
     d = d.transpose(0, 3, 1, 2).reshape(n * sb, h, w)[:B]
     it = it.reshape(n * sb)[:B]
     inv = jnp.zeros(B, order.dtype).at[order[:B]].set(jnp.arange(B, dtype=order.dtype))

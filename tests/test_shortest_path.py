@@ -215,3 +215,44 @@ def test_same_without_jit():
     assert bool(plain.reached)
     np.testing.assert_allclose(np.asarray(plain.traj), np.asarray(jitted.traj), atol=1e-6)
     assert int(plain.iterations) == int(jitted.iterations)
+
+
+def _plain_vmapped(cost, target):
+    """The single-grid while_loop vmapped by JAX's own rule (no custom batch rule)."""
+    return jax.jit(jax.vmap(lambda c, t: sp._distance_one(c, t, CELL)))(cost, target)
+
+
+def test_batch_rule_bit_equal_with_walled_in_targets():
+    """The two-phase batch rule (unchecked sweeps up to the radius bound, then checked ones,
+    and a recount where walls break the bound) against the plain vmapped loop: same
+    distances bit for bit and the same sweep counts, over several sub-blocks."""
+    rng = np.random.default_rng(7)
+    b = 2 * sp._SUB_BLOCK + 37  # three sub-blocks, the last one padded
+    h, w = GRID.shape
+    weights = rng.uniform(-40, 80, (b, h, w)).astype(np.float32)
+    passable = rng.uniform(size=(b, h, w)) > rng.choice([0.0, 0.1, 0.3], size=b)[:, None, None]
+    target = np.stack([rng.integers(0, h, b), rng.integers(0, w, b)], axis=1).astype(np.int32)
+    # A third of the grids: the target walled in by a ring of impassable cells, so the
+    # grid converges in a few sweeps although its radius is large (the recount path).
+    walled = rng.uniform(size=b) < 0.33
+    for k in np.flatnonzero(walled):
+        ti, tj = np.clip(target[k], 2, [h - 3, w - 3])
+        target[k] = (ti, tj)
+        passable[k, ti - 2:ti + 3, tj - 2:tj + 3] = False
+        passable[k, ti - 1:ti + 2, tj - 1:tj + 2] = True
+    cost = jax.vmap(lambda wt, ok: sp.cell_cost(wt, ok, 1.0))(jnp.asarray(weights), jnp.asarray(passable))
+    dist, it = jax.jit(jax.vmap(lambda c, t: sp.distance_to_target(c, t, cell=CELL)))(cost, jnp.asarray(target))
+    plain_d, plain_it = _plain_vmapped(cost, jnp.asarray(target))
+    np.testing.assert_array_equal(np.asarray(dist), np.asarray(plain_d))
+    np.testing.assert_array_equal(np.asarray(it), np.asarray(plain_it))
+    it = np.asarray(it)
+    radius = np.maximum(np.maximum(target[:, 0], h - 1 - target[:, 0]), np.maximum(target[:, 1], w - 1 - target[:, 1]))
+    assert np.any(it[walled] <= radius[walled])  # the radius bound really is broken here
+    # walled: only the 5 x 5 block (the ring may be left, not entered) is reachable
+    assert np.all(np.isfinite(np.asarray(dist)[walled]).sum(axis=(1, 2)) <= 25)
+    # against the independent reference on a few grids of each kind
+    for k in list(np.flatnonzero(walled)[:3]) + list(np.flatnonzero(~walled)[:3]):
+        want = ref.dijkstra_to_target(np.asarray(cost[k]), target[k], cell=CELL)
+        got = np.asarray(dist[k])
+        assert np.array_equal(np.isfinite(want), np.isfinite(got))
+        np.testing.assert_allclose(got[np.isfinite(got)], want[np.isfinite(want)], rtol=1e-5)
