@@ -10,7 +10,9 @@ when the split is smaller than B):
 ``map``            personality, eq. 14 destination and eq. 13 map (``maps_for_batch``) for
                    the whole batch in one jitted call.
 ``relaxation``     Bellman-Ford to convergence (``distance_to_target`` vmapped) on the cost
-                   maps of that batch.
+                   maps of that batch, one jitted call.
+``relaxation_threads``  the same through the host API ``relax_batch`` (one chunk per worker,
+                   chunks run from concurrent threads); asserted bit-equal to the single call.
 ``path``           greedy descent + arc-length walk (``extract_path``, ``walk_path``).
 ``predictor``      the whole ``PFMap.predict_local`` (matching included, chunked as shipped).
 
@@ -24,6 +26,8 @@ References on the *same cost maps* as the relaxation stage:
 
 * ``scipy``: ``scipy.sparse.csgraph.dijkstra`` per query, one call per query, including
   the time to build that query's sparse graph (all B queries are run).
+* ``scipy_threads``: the same SciPy loop mapped over a pool of as many threads as
+  ``relax_batch`` uses (the like-for-like ratio for the threaded figure).
 * ``numpy``: the heapq Dijkstra of ``tests/dijkstra_ref.py``, per query, on a subsample
   of the batch (``numpy_sample`` queries), extrapolated per query.
 
@@ -51,7 +55,8 @@ import numpy as np
 
 from .grid import GridConfig
 from .shortest_path import (OFFSETS, STEP_UNITS, _distance_one, cell_cost, distance_to_target, extract_path,
-                            walk_path)
+                            relax_batch, walk_path)
+from .threads import default_workers
 from .types import Batch
 
 REL_TOL = 1e-4
@@ -200,6 +205,7 @@ class BenchConfig:
     horizon: int = 12
     numpy_sample: int = 32  # queries the heapq reference runs per batch size
     scipy_sample: int | None = None  # None: every query of the batch
+    workers: int | None = None  # threads of the host relaxation and the SciPy pool (None: every CPU)
     repeats: int = 5
 
 
@@ -248,6 +254,13 @@ def bench_batch(model, batch: Batch, cfg: BenchConfig, dijkstra_ref) -> dict:
     row["relaxation"]["bitwise_equal_plain_loop"] = True
     row["relaxation"]["max_iterations"] = int(np.max(iters))
     row["relaxation"]["mean_iterations"] = float(np.mean(iters))
+    # the host API on every CPU: the same jitted relaxation on chunks from concurrent threads
+    workers = cfg.workers or default_workers()
+    cost_host, target_host = np.asarray(cost), np.asarray(target)
+    rt = time_host(lambda: relax_batch(cost_host, target_host, cell=grid.cell, workers=workers), cfg.repeats)
+    if not (np.array_equal(rt["out"][0], np.asarray(dist)) and np.array_equal(rt["out"][1], np.asarray(iters))):
+        raise AssertionError("threaded relaxation differs from the single call")
+    row["relaxation_threads"] = {**_stage(rt, B), "workers": workers, "bitwise_equal_single_call": True}
 
     # path extraction + resampling
     obs_last = f32(batch.obs[:, -1])
@@ -259,6 +272,9 @@ def bench_batch(model, batch: Batch, cfg: BenchConfig, dijkstra_ref) -> dict:
     n_sp = B if cfg.scipy_sample is None else min(B, cfg.scipy_sample)
     sp = _time_loop(lambda b: scipy_distance(cost_np[b], target_np[b], grid.cell), n_sp, cfg.repeats)
     err_sp = max(_assert_same(sp["out"][b], dist_np[b], f"scipy query {b}") for b in range(n_sp))
+    # the same SciPy loop spread over the same number of threads (like for like with relax_batch)
+    spt = _time_pool(lambda b: scipy_distance(cost_np[b], target_np[b], grid.cell), n_sp, cfg.repeats, workers)
+    err_spt = max(_assert_same(spt["out"][b], dist_np[b], f"scipy (threads) query {b}") for b in range(n_sp))
     n_np = min(B, cfg.numpy_sample)
     npy = _time_loop(lambda b: dijkstra_ref.dijkstra_to_target(cost_np[b], target_np[b], cell=grid.cell),
                      n_np, 1)
@@ -269,7 +285,13 @@ def bench_batch(model, batch: Batch, cfg: BenchConfig, dijkstra_ref) -> dict:
     row["numpy"] = {"queries": n_np, "s_per_query": _per_query(npy["run_s"], n_np),
                     "cpu_s_per_query": _per_query(npy["cpu_s"], n_np), "max_rel_err": err_np,
                     "extrapolated_s": _per_query(npy["run_s"], n_np) * B}
+    row["scipy_threads"] = {"queries": n_sp, "workers": workers, "s_per_query": _per_query(spt["run_s"], n_sp),
+                            "cpu_s_per_query": _per_query(spt["cpu_s"], n_sp), "max_rel_err": err_spt}
     row["speedup_vs_scipy"] = row["scipy"]["s_per_query"] / jax_pq
+    thr_pq = row["relaxation_threads"]["s_per_query"]
+    row["speedup_threads_vs_scipy"] = row["scipy"]["s_per_query"] / thr_pq
+    row["speedup_threads_vs_scipy_threads"] = row["scipy_threads"]["s_per_query"] / thr_pq
+    row["speedup_threads_vs_numpy"] = row["numpy"]["s_per_query"] / thr_pq
     row["speedup_vs_numpy"] = row["numpy"]["s_per_query"] / jax_pq
     jax_cpu = _per_query(rx["cpu_s"], B)
     row["speedup_vs_scipy_cpu"] = row["scipy"]["cpu_s_per_query"] / jax_cpu
@@ -294,6 +316,20 @@ def _time_loop(fn, n: int, repeats: int) -> dict:
         out = [fn(b) for b in range(n)]
         runs.append(time.perf_counter() - t0)
         cpus.append(time.process_time() - c0)
+    return {"run_s": float(np.min(runs)), "cpu_s": float(np.min(cpus)), "out": out}
+
+
+def _time_pool(fn, n: int, repeats: int, workers: int) -> dict:
+    """``_time_loop`` with the n queries spread over a pool of ``workers`` threads."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    runs, cpus, out = [], [], None
+    with ThreadPoolExecutor(workers) as pool:
+        for _ in range(max(1, repeats)):
+            t0, c0 = time.perf_counter(), time.process_time()
+            out = list(pool.map(fn, range(n)))
+            runs.append(time.perf_counter() - t0)
+            cpus.append(time.process_time() - c0)
     return {"run_s": float(np.min(runs)), "cpu_s": float(np.min(cpus)), "out": out}
 
 
@@ -327,13 +363,15 @@ def run_bench(cfg: BenchConfig = BenchConfig(), progress=print) -> dict:
         r = rows[-1]
         progress(f"  relaxation {r['relaxation']['s_per_query'] * 1e6:.1f} us/query, "
                  f"scipy {r['scipy']['s_per_query'] * 1e6:.1f} us/query ({r['speedup_vs_scipy']:.1f}x), "
-                 f"numpy x{r['speedup_vs_numpy']:.0f}, predictor {r['queries_per_s']:.0f} q/s")
+                 f"numpy x{r['speedup_vs_numpy']:.0f}; threads {r['relaxation_threads']['s_per_query'] * 1e6:.1f} "
+                 f"us/query ({r['speedup_threads_vs_scipy']:.1f}x); predictor {r['queries_per_s']:.0f} q/s")
     return {
         "config": dataclasses.asdict(cfg),
         "database_size": int(model.db.descriptor.shape[0]),
         "scene_test_queries": int(queries.size),
         "grid": list(model.cfg.map.grid.shape),
         "chunk": model.cfg.chunk,
+        "predictor_workers": model.workers or default_workers(),
         "machine": machine_info(),
         "memory_note": "peak_rss_mib: resource.getrusage(RUSAGE_SELF).ru_maxrss, process peak so far (monotone)",
         "batches": {str(r["batch"]): r for r in rows},
@@ -388,7 +426,8 @@ def to_markdown(res: dict, gpu_note: str | None = None) -> str:
         f"Machine: {mi['platform']}, {mi['cpus']} CPUs, JAX {mi['jax']}, devices {', '.join(mi['devices'])}.",
         f"Queries: scene `{res['config']['scene']}` test split ({res['scene_test_queries']} queries, tiled when a "
         f"batch is larger), horizon {res['config']['horizon']}; database {res['database_size']} structures; "
-        f"grid {res['grid'][0]} x {res['grid'][1]}; predictor chunk {res['chunk']}.",
+        f"grid {res['grid'][0]} x {res['grid'][1]}; predictor chunk {res['chunk']}, "
+        f"chunks run on {res.get('predictor_workers', 1)} threads.",
         "",
         "Compile time is apart from run time (jitted stages: AOT `lower().compile()` timed; run = best of "
         f"{res['config']['repeats']} steady-state calls with `block_until_ready`; host-loop stages: first call "
@@ -427,6 +466,27 @@ def to_markdown(res: dict, gpu_note: str | None = None) -> str:
             f"{r['speedup_vs_scipy']:.1f}x / {r['speedup_vs_scipy_cpu']:.1f}x | "
             f"{r['speedup_vs_numpy']:.0f}x / {r['speedup_vs_numpy_cpu']:.0f}x | "
             f"{r['scipy']['max_rel_err']:.1e} / {r['numpy']['max_rel_err']:.1e} |"
+        )
+    lines += [
+        "",
+        "## The host API on every CPU (`relax_batch`) against SciPy on as many threads",
+        "",
+        "`relax_batch(cost, target, workers=W)`: the batch in W chunks, each a call of the same jitted relaxation, "
+        "issued from W threads (on the CPU backend one call spends much of its time splitting small loop "
+        "fusions across the thread pool; independent calls run side by side). Asserted bit-equal to the single "
+        "call above (distances and sweep counts). SciPy (threads): the same per-query `dijkstra` loop mapped "
+        "over a pool of W threads, for a like-for-like ratio.",
+        "",
+        "| batch | W | JAX threads us/query | speedup vs SciPy loop | SciPy W threads us/query | "
+        "speedup vs SciPy W threads | speedup vs NumPy |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for b, r in res["batches"].items():
+        rt = r["relaxation_threads"]
+        lines.append(
+            f"| {b} | {rt['workers']} | {us(rt['s_per_query'])} | {r['speedup_threads_vs_scipy']:.1f}x | "
+            f"{us(r['scipy_threads']['s_per_query'])} | {r['speedup_threads_vs_scipy_threads']:.1f}x | "
+            f"{r['speedup_threads_vs_numpy']:.0f}x |"
         )
     ev = res.get("evaluation")
     if ev:

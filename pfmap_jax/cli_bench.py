@@ -18,17 +18,19 @@ from .io import SCENES
               help="queries the heapq Dijkstra runs per batch size (extrapolated per query)")
 @click.option("--scipy-sample", type=click.IntRange(1, 1 << 20), default=None,
               help="queries scipy.sparse.csgraph.dijkstra runs per batch size  [default: all]")
+@click.option("--workers", type=click.IntRange(1, 1024), default=None,
+              help="threads of relax_batch and of the SciPy pool  [default: every CPU]")
 @click.option("--repeats", type=click.IntRange(1, 100), default=3, show_default=True)
 @click.option("--eval/--no-eval", "with_eval", default=False, show_default=True,
               help="also time the five-scene evaluation of all methods twice (minutes)")
 @click.option("--out", type=click.Path(file_okay=False), default="out", show_default=True)
-def bench(batches, scene, horizon, numpy_sample, scipy_sample, repeats, with_eval, out):
+def bench(batches, scene, horizon, numpy_sample, scipy_sample, workers, repeats, with_eval, out):
     """Time matching, map, relaxation, path and the whole predictor; writes OUT/bench.json and bench.md."""
     from . import bench as b
 
     cfg = b.BenchConfig(
         batches=tuple(batches) or (256, 1024, 4096), scene=scene, horizon=int(horizon),
-        numpy_sample=numpy_sample, scipy_sample=scipy_sample, repeats=repeats,
+        numpy_sample=numpy_sample, scipy_sample=scipy_sample, workers=workers, repeats=repeats,
     )
     res = b.run_bench(cfg, progress=lambda s: click.echo(s, err=True))
     if with_eval:

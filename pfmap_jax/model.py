@@ -28,6 +28,7 @@ from .params import MapConfig, MapParams, default_params
 from .personality import personality
 from .shortest_path import DEFAULT_FLOOR, DEFAULT_TEMPERATURE, shortest_path_predict, solve_path
 from .smoothing import shortcut_walk
+from .threads import map_chunks
 from .types import Batch
 
 
@@ -213,10 +214,14 @@ class PFMap:
     last call are in ``self.last``.
     """
 
-    def __init__(self, db, matcher, params: MapParams | None = None, cfg: ModelConfig = ModelConfig()):
+    def __init__(self, db, matcher, params: MapParams | None = None, cfg: ModelConfig = ModelConfig(),
+                 workers: int | None = None):
         from .methods_sim import candidates
 
         self.db, self.matcher = db, matcher
+        # threads that run the jitted chunks concurrently (None: every CPU; 1: one loop);
+        # host-side only, so it is not part of the static (jit) configuration
+        self.workers = workers
         self.params = default_params() if params is None else params
         self.cfg = cfg
         self._candidates = candidates
@@ -241,19 +246,14 @@ class PFMap:
             return np.zeros((0, p, 2))
         cand, cand_mask, scored = self.candidates(batch)
         q = query_arrays(batch)
-        n = self.cfg.chunk
-        outs, maps = [], []
-        for lo in range(0, B, n):
-            hi = min(B, lo + n)
-            qc = pad_rows({k: v[lo:hi] for k, v in q.items()}, n)
-            cc = pad_rows((jnp.asarray(cand[lo:hi], jnp.float32), jnp.asarray(cand_mask[lo:hi])), n)
-            if return_maps:
-                pred, fm = maps_chunk(self.params, self.cfg, qc, *cc)
-                maps.append(jax.tree.map(lambda a: np.asarray(a)[: hi - lo], fm))
-            else:
-                pred = predict_chunk(self.params, self.cfg, qc, *cc)
-            outs.append(jax.tree.map(lambda a: np.asarray(a)[: hi - lo], pred))
-        pred = Prediction(*(np.concatenate(parts) for parts in zip(*outs)))
+        chunks = (q, np.asarray(cand, np.float32), np.asarray(cand_mask))
+        if return_maps:
+            pred, fmaps = map_chunks(lambda a: maps_chunk(self.params, self.cfg, *a), chunks, self.cfg.chunk,
+                                     self.workers)
+        else:
+            pred = map_chunks(lambda a: predict_chunk(self.params, self.cfg, *a), chunks, self.cfg.chunk,
+                              self.workers)
+        pred = Prediction(*(np.asarray(x) for x in pred))
         traj, bad = cvm_fallback(batch.obs, pred.traj)  # counted below
         self.last = {
             "n": B,
@@ -264,6 +264,5 @@ class PFMap:
             "max_iterations": int(pred.iterations.max()),
         }
         if return_maps:
-            fmaps = jax.tree.map(lambda *xs: np.concatenate(xs), *maps)
             return traj, pred, fmaps, cand, cand_mask
         return traj

@@ -505,3 +505,27 @@ def distances(cost, target_ij, *, cell: float = 0.2, method: str = "jacobi"):
 
         return sweeping_distance_to_target(cost, target_ij, cell=cell)
     raise ValueError(f"unknown method {method!r} (expected 'jacobi' or 'sweeping')")
+
+
+@functools.lru_cache(maxsize=None)
+def _batched_distances(cell: float):
+    return jax.jit(jax.vmap(lambda c, t: distance_to_target(c, t, cell=cell)))
+
+
+def relax_batch(cost, target_ij, *, cell: float = 0.2, workers: int | None = None, chunk: int | None = None):
+    """Host-side batched ``distance_to_target`` on every CPU: (dist [B, H, W], iterations [B]) NumPy.
+
+    cost [B, H, W], target_ij [B, 2]. The batch is cut into chunks of ``chunk`` rows
+    (default: one per worker) run by ``workers`` threads (default: every CPU), each a call
+    of the same jitted vmapped relaxation, so the results equal ``jax.vmap(distance_to_target)``
+    bit for bit. Use it from host code; inside a jitted function use ``distance_to_target``
+    under ``jax.vmap`` (one call, one thread pool; see ``pfmap_jax.threads`` for why
+    concurrent calls are faster on the CPU).
+    """
+    from .threads import default_workers, map_chunks
+
+    B = int(np.shape(cost)[0])
+    workers = default_workers() if workers is None else max(1, int(workers))
+    chunk = -(-B // workers) if chunk is None else int(chunk)
+    fn = _batched_distances(float(cell))
+    return map_chunks(lambda a: fn(*a), (np.asarray(cost, np.float32), np.asarray(target_ij, np.int32)), chunk, workers)

@@ -1,4 +1,5 @@
-"""Sharded predictions (2 forced CPU devices, in a subprocess) equal unsharded ones; streaming."""
+"""Sharded predictions (2 forced CPU devices, in a subprocess) equal unsharded ones; streaming;
+threaded chunks equal a plain loop."""
 from __future__ import annotations
 
 import json
@@ -28,6 +29,9 @@ SCRIPT = textwrap.dedent(
     model = PFMap(db, methods_sim.matcher_for(db), cfg=ModelConfig(map=MapConfig(horizon=12), chunk=16))
 
     plain = model.predict_local(batch)
+    # the chunks (3 of 16 rows) on 3 threads against a plain loop on this thread
+    threaded = PFMap(db, model.matcher, cfg=model.cfg, workers=3).predict_local(batch)
+    looped = PFMap(db, model.matcher, cfg=model.cfg, workers=1).predict_local(batch)
     mesh = sharding.batch_mesh()
     sharded = sharding.predict_sharded(model, batch, mesh=mesh)
     streamed = [t for _, t, _ in sharding.predict_stream(model, iter([batch.take(np.arange(0, 10)),
@@ -46,6 +50,7 @@ SCRIPT = textwrap.dedent(
         "max_abs_streamed": float(np.max(np.abs(np.concatenate(streamed) - plain))),
         "out_devices": len(out.traj.sharding.device_set),
         "finite": bool(np.isfinite(sharded).all()),
+        "equal_threads": bool(np.array_equal(threaded, looped) and np.array_equal(plain, looped)),
     }))
     """
 )
@@ -63,3 +68,4 @@ def test_sharded_equals_unsharded_on_two_cpu_devices():
     assert res["finite"]
     assert res["max_abs_sharded"] <= 1e-5, res
     assert res["max_abs_streamed"] <= 1e-5, res
+    assert res["equal_threads"], res  # threaded chunks give the same arrays as one loop
