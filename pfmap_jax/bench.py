@@ -26,8 +26,9 @@ References on the *same cost maps* as the relaxation stage:
 
 * ``scipy``: ``scipy.sparse.csgraph.dijkstra`` per query, one call per query, including
   the time to build that query's sparse graph (all B queries are run).
-* ``scipy_threads``: the same SciPy loop mapped over a pool of as many threads as
-  ``relax_batch`` uses (the like-for-like ratio for the threaded figure).
+* ``scipy_procs``: the same SciPy loop split over as many processes as ``relax_batch``
+  has threads (the like-for-like ratio for the threaded figure; cost maps sent to the
+  workers and distances sent back are timed, worker start-up is not).
 * ``numpy``: the heapq Dijkstra of ``tests/dijkstra_ref.py``, per query, on a subsample
   of the batch (``numpy_sample`` queries), extrapolated per query.
 
@@ -272,9 +273,9 @@ def bench_batch(model, batch: Batch, cfg: BenchConfig, dijkstra_ref) -> dict:
     n_sp = B if cfg.scipy_sample is None else min(B, cfg.scipy_sample)
     sp = _time_loop(lambda b: scipy_distance(cost_np[b], target_np[b], grid.cell), n_sp, cfg.repeats)
     err_sp = max(_assert_same(sp["out"][b], dist_np[b], f"scipy query {b}") for b in range(n_sp))
-    # the same SciPy loop spread over the same number of threads (like for like with relax_batch)
-    spt = _time_pool(lambda b: scipy_distance(cost_np[b], target_np[b], grid.cell), n_sp, cfg.repeats, workers)
-    err_spt = max(_assert_same(spt["out"][b], dist_np[b], f"scipy (threads) query {b}") for b in range(n_sp))
+    # the same SciPy loop split over as many processes as relax_batch has threads (like for like)
+    spt = _time_procs(cost_np[:n_sp], target_np[:n_sp], grid.cell, cfg.repeats, workers)
+    err_spt = max(_assert_same(spt["out"][b], dist_np[b], f"scipy (processes) query {b}") for b in range(n_sp))
     n_np = min(B, cfg.numpy_sample)
     npy = _time_loop(lambda b: dijkstra_ref.dijkstra_to_target(cost_np[b], target_np[b], cell=grid.cell),
                      n_np, 1)
@@ -285,12 +286,12 @@ def bench_batch(model, batch: Batch, cfg: BenchConfig, dijkstra_ref) -> dict:
     row["numpy"] = {"queries": n_np, "s_per_query": _per_query(npy["run_s"], n_np),
                     "cpu_s_per_query": _per_query(npy["cpu_s"], n_np), "max_rel_err": err_np,
                     "extrapolated_s": _per_query(npy["run_s"], n_np) * B}
-    row["scipy_threads"] = {"queries": n_sp, "workers": workers, "s_per_query": _per_query(spt["run_s"], n_sp),
-                            "cpu_s_per_query": _per_query(spt["cpu_s"], n_sp), "max_rel_err": err_spt}
+    row["scipy_procs"] = {"queries": n_sp, "workers": workers, "s_per_query": _per_query(spt["run_s"], n_sp),
+                          "max_rel_err": err_spt}
     row["speedup_vs_scipy"] = row["scipy"]["s_per_query"] / jax_pq
     thr_pq = row["relaxation_threads"]["s_per_query"]
     row["speedup_threads_vs_scipy"] = row["scipy"]["s_per_query"] / thr_pq
-    row["speedup_threads_vs_scipy_threads"] = row["scipy_threads"]["s_per_query"] / thr_pq
+    row["speedup_threads_vs_scipy_procs"] = row["scipy_procs"]["s_per_query"] / thr_pq
     row["speedup_threads_vs_numpy"] = row["numpy"]["s_per_query"] / thr_pq
     row["speedup_vs_numpy"] = row["numpy"]["s_per_query"] / jax_pq
     jax_cpu = _per_query(rx["cpu_s"], B)
@@ -319,18 +320,33 @@ def _time_loop(fn, n: int, repeats: int) -> dict:
     return {"run_s": float(np.min(runs)), "cpu_s": float(np.min(cpus)), "out": out}
 
 
-def _time_pool(fn, n: int, repeats: int, workers: int) -> dict:
-    """``_time_loop`` with the n queries spread over a pool of ``workers`` threads."""
-    from concurrent.futures import ThreadPoolExecutor
+def _scipy_chunk(args):
+    """Worker of ``_time_procs``: SciPy distances of a chunk of queries."""
+    cost, target, cell = args
+    return [scipy_distance(c, t, cell) for c, t in zip(cost, target)]
 
-    runs, cpus, out = [], [], None
-    with ThreadPoolExecutor(workers) as pool:
+
+def _time_procs(cost, target, cell: float, repeats: int, workers: int) -> dict:
+    """The SciPy loop split over ``workers`` processes (one chunk each), best of ``repeats``.
+
+    Processes, not threads: the loop holds the GIL for much of each query. Worker start-up
+    is excluded (the pool is warmed first); sending the cost maps and the distances back
+    is included. cost [n, H, W], target [n, 2].
+    """
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    n = len(cost)
+    bounds = np.linspace(0, n, workers + 1).astype(int)
+    chunks = [(cost[a:b], target[a:b], cell) for a, b in zip(bounds[:-1], bounds[1:])]
+    runs, out = [], None
+    with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
+        list(pool.map(_scipy_chunk, [(cost[:1], target[:1], cell)] * workers))  # start-up and imports
         for _ in range(max(1, repeats)):
-            t0, c0 = time.perf_counter(), time.process_time()
-            out = list(pool.map(fn, range(n)))
+            t0 = time.perf_counter()
+            out = [d for part in pool.map(_scipy_chunk, chunks) for d in part]
             runs.append(time.perf_counter() - t0)
-            cpus.append(time.process_time() - c0)
-    return {"run_s": float(np.min(runs)), "cpu_s": float(np.min(cpus)), "out": out}
+    return {"run_s": float(np.min(runs)), "out": out}
 
 
 def _stage(t: dict, B: int) -> dict:
@@ -469,23 +485,24 @@ def to_markdown(res: dict, gpu_note: str | None = None) -> str:
         )
     lines += [
         "",
-        "## The host API on every CPU (`relax_batch`) against SciPy on as many threads",
+        "## The host API on every CPU (`relax_batch`) against SciPy on as many processes",
         "",
         "`relax_batch(cost, target, workers=W)`: the batch in W chunks, each a call of the same jitted relaxation, "
         "issued from W threads (on the CPU backend one call spends much of its time splitting small loop "
         "fusions across the thread pool; independent calls run side by side). Asserted bit-equal to the single "
-        "call above (distances and sweep counts). SciPy (threads): the same per-query `dijkstra` loop mapped "
-        "over a pool of W threads, for a like-for-like ratio.",
+        "call above (distances and sweep counts). SciPy (W processes): the same per-query `dijkstra` loop split "
+        "over W worker processes (threads would not help: the loop holds the GIL), timing the transfer of cost "
+        "maps and distances but not the workers' start-up; the like-for-like ratio.",
         "",
-        "| batch | W | JAX threads us/query | speedup vs SciPy loop | SciPy W threads us/query | "
-        "speedup vs SciPy W threads | speedup vs NumPy |",
+        "| batch | W | JAX threads us/query | speedup vs SciPy loop | SciPy W processes us/query | "
+        "speedup vs SciPy W processes | speedup vs NumPy |",
         "|---|---|---|---|---|---|---|",
     ]
     for b, r in res["batches"].items():
         rt = r["relaxation_threads"]
         lines.append(
             f"| {b} | {rt['workers']} | {us(rt['s_per_query'])} | {r['speedup_threads_vs_scipy']:.1f}x | "
-            f"{us(r['scipy_threads']['s_per_query'])} | {r['speedup_threads_vs_scipy_threads']:.1f}x | "
+            f"{us(r['scipy_procs']['s_per_query'])} | {r['speedup_threads_vs_scipy_procs']:.1f}x | "
             f"{r['speedup_threads_vs_numpy']:.0f}x |"
         )
     ev = res.get("evaluation")
