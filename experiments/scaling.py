@@ -44,7 +44,7 @@ def _steady(fn, repeats=3):
 
 def batch_scaling(model, queries, sizes, ref):
     rows = []
-    cfg = b.BenchConfig(numpy_sample=4, scipy_sample=64, repeats=3)
+    cfg = b.BenchConfig(numpy_sample=4, scipy_sample=64, repeats=3, scipy_procs=False)
     for B in sizes:
         print(f"batch {B}", file=sys.stderr, flush=True)
         qb = b.tile_batch(queries, B)

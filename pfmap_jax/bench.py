@@ -206,7 +206,8 @@ class BenchConfig:
     horizon: int = 12
     numpy_sample: int = 32  # queries the heapq reference runs per batch size
     scipy_sample: int | None = None  # None: every query of the batch
-    workers: int | None = None  # threads of the host relaxation and the SciPy pool (None: every CPU)
+    workers: int | None = None  # threads of relax_batch, processes of the SciPy pool (None: every CPU)
+    scipy_procs: bool = True  # also time the SciPy loop split over ``workers`` processes
     repeats: int = 5
 
 
@@ -274,8 +275,9 @@ def bench_batch(model, batch: Batch, cfg: BenchConfig, dijkstra_ref) -> dict:
     sp = _time_loop(lambda b: scipy_distance(cost_np[b], target_np[b], grid.cell), n_sp, cfg.repeats)
     err_sp = max(_assert_same(sp["out"][b], dist_np[b], f"scipy query {b}") for b in range(n_sp))
     # the same SciPy loop split over as many processes as relax_batch has threads (like for like)
-    spt = _time_procs(cost_np[:n_sp], target_np[:n_sp], grid.cell, cfg.repeats, workers)
-    err_spt = max(_assert_same(spt["out"][b], dist_np[b], f"scipy (processes) query {b}") for b in range(n_sp))
+    if cfg.scipy_procs:
+        spt = _time_procs(cost_np[:n_sp], target_np[:n_sp], grid.cell, cfg.repeats, workers)
+        err_spt = max(_assert_same(spt["out"][b], dist_np[b], f"scipy (processes) query {b}") for b in range(n_sp))
     n_np = min(B, cfg.numpy_sample)
     npy = _time_loop(lambda b: dijkstra_ref.dijkstra_to_target(cost_np[b], target_np[b], cell=grid.cell),
                      n_np, 1)
@@ -286,12 +288,14 @@ def bench_batch(model, batch: Batch, cfg: BenchConfig, dijkstra_ref) -> dict:
     row["numpy"] = {"queries": n_np, "s_per_query": _per_query(npy["run_s"], n_np),
                     "cpu_s_per_query": _per_query(npy["cpu_s"], n_np), "max_rel_err": err_np,
                     "extrapolated_s": _per_query(npy["run_s"], n_np) * B}
-    row["scipy_procs"] = {"queries": n_sp, "workers": workers, "s_per_query": _per_query(spt["run_s"], n_sp),
-                          "max_rel_err": err_spt}
+    if cfg.scipy_procs:
+        row["scipy_procs"] = {"queries": n_sp, "workers": workers, "s_per_query": _per_query(spt["run_s"], n_sp),
+                              "max_rel_err": err_spt}
     row["speedup_vs_scipy"] = row["scipy"]["s_per_query"] / jax_pq
     thr_pq = row["relaxation_threads"]["s_per_query"]
     row["speedup_threads_vs_scipy"] = row["scipy"]["s_per_query"] / thr_pq
-    row["speedup_threads_vs_scipy_procs"] = row["scipy_procs"]["s_per_query"] / thr_pq
+    if cfg.scipy_procs:
+        row["speedup_threads_vs_scipy_procs"] = row["scipy_procs"]["s_per_query"] / thr_pq
     row["speedup_threads_vs_numpy"] = row["numpy"]["s_per_query"] / thr_pq
     row["speedup_vs_numpy"] = row["numpy"]["s_per_query"] / jax_pq
     jax_cpu = _per_query(rx["cpu_s"], B)
@@ -500,9 +504,11 @@ def to_markdown(res: dict, gpu_note: str | None = None) -> str:
     ]
     for b, r in res["batches"].items():
         rt = r["relaxation_threads"]
+        sp_us = us(r["scipy_procs"]["s_per_query"]) if "scipy_procs" in r else "not run"
+        sp_x = f"{r['speedup_threads_vs_scipy_procs']:.1f}x" if "scipy_procs" in r else "-"
         lines.append(
             f"| {b} | {rt['workers']} | {us(rt['s_per_query'])} | {r['speedup_threads_vs_scipy']:.1f}x | "
-            f"{us(r['scipy_procs']['s_per_query'])} | {r['speedup_threads_vs_scipy_procs']:.1f}x | "
+            f"{sp_us} | {sp_x} | "
             f"{r['speedup_threads_vs_numpy']:.0f}x |"
         )
     ev = res.get("evaluation")

@@ -278,10 +278,17 @@ def _distance_fast(cost, target_ij, cell: float):
     order = jnp.argsort(_chebyshev_radius(target_ij, h, w))  # similar sweep counts share a sub-block
     pad = n * sb - B
     order = jnp.concatenate([order, jnp.broadcast_to(order[-1:], (pad,))]) if pad else order
-    c = cost[order].reshape(n, sb, h, w).transpose(0, 2, 3, 1)  # [n, H, W, sb]
+    c = cost[order].reshape(n, sb, h, w)
     t = target_ij[order].reshape(n, sb, 2)
-    d, it = lax.map(lambda a: _relax_block(a[0], a[1], cell), (c, t))
-    d = d.transpose(0, 3, 1, 2).reshape(n * sb, h, w)[:B]
+
+    def block(a):
+        # [sb, H, W] <-> [H, W, sb] inside the block: a cache-sized transpose is ~4x
+        # cheaper here than one strided transpose of the whole batch
+        d, it = _relax_block(a[0].transpose(1, 2, 0), a[1], cell)
+        return d.transpose(2, 0, 1), it
+
+    d, it = lax.map(block, (c, t))
+    d = d.reshape(n * sb, h, w)[:B]
     it = it.reshape(n * sb)[:B]
     inv = jnp.zeros(B, order.dtype).at[order[:B]].set(jnp.arange(B, dtype=order.dtype))
     return d[inv], it[inv]
