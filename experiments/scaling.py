@@ -1,6 +1,6 @@
-"""Cost against batch size and against database size; writes results/scaling_*.csv/png.
+"""Cost against batch size and against database size; writes results/scaling_*.csv/png and scaling.md.
 
-    python experiments/scaling.py [--out results]
+    python experiments/scaling.py [--out results] [--report-only]
 
 Batch: every stage of ``pfmap_jax.bench`` (steady state, compile excluded) at growing
 batch sizes on the ``univ`` database; the predictor runs with ``chunk = min(1024, B)`` so a
@@ -18,6 +18,8 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+
+from matching_report import md_table  # experiments/ is on sys.path when run as a script
 
 from pfmap_jax import bench as b
 from pfmap_jax.database import Database
@@ -50,7 +52,8 @@ def batch_scaling(model, queries, sizes, ref):
         qb = b.tile_batch(queries, B)
         m = PFMap(model.db, model.matcher, model.params, dataclasses.replace(model.cfg, chunk=min(1024, B)))
         r = b.bench_batch(m, qb, cfg, ref)
-        rows.append({"batch": B, **{f"{k}_s": r[k]["run_s"] for k in ("matching", "map", "relaxation", "path", "predictor")}})
+        rows.append({"batch": B, **{f"{k}_s": r[k]["run_s"] for k in ("matching", "map", "relaxation",
+                                                                     "relaxation_threads", "path", "predictor")}})
     return pd.DataFrame(rows)
 
 
@@ -105,14 +108,47 @@ def slope(df, x, y):
     return float(np.polyfit(np.log(df[x]), np.log(df[y]), 1)[0])
 
 
+def report(bt, dt) -> str:
+    """results/scaling.md from the two tables (log-log slopes fitted over all points)."""
+    cols = [c for c in bt.columns if c.endswith("_s")]
+    lines = [
+        "# Scaling",
+        "",
+        f"Written by `experiments/scaling.py` (scene `{SCENE}`, horizon 12, this 2-core CPU; steady-state "
+        "seconds, compile excluded). Plots: `scaling_batch.png`, `scaling_db.png`.",
+        "",
+        "## Batch size",
+        "",
+        "Log-log slope of seconds against batch size (1 = linear): "
+        + ", ".join(f"{c[:-2]} {slope(bt, 'batch', c):.2f}" for c in cols) + ".",
+        "",
+        md_table(bt, digits=4),
+        "",
+        "## Database size (batch 1024)",
+        "",
+        "Log-log slope against the number of structures: "
+        + ", ".join(f"{c} {slope(dt, 'database', c):.2f}" for c in ("predictor_s", "matching_s", "index_build_s",
+                                                                      "mean_scored")) + ".",
+        "",
+        md_table(dt, digits=4),
+        "",
+    ]
+    return "\n".join(lines)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--out", default=str(Path(__file__).resolve().parents[1] / "results"))
     ap.add_argument("--batches", default="256,512,1024,2048,4096")
     ap.add_argument("--db-steps", default="16,8,4,2,1")
+    ap.add_argument("--report-only", action="store_true", help="rewrite scaling.md from the CSVs in --out")
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    if args.report_only:
+        (out / "scaling.md").write_text(report(pd.read_csv(out / "scaling_batch.csv"),
+                                               pd.read_csv(out / "scaling_db.csv")))
+        return
     window = WindowConfig(pred_len=12)
     queries = scene_batch(SCENE, "test", window)
     model = model_from_context(Context(window=window, scene=SCENE))
@@ -120,7 +156,7 @@ def main(argv=None):
 
     bt = batch_scaling(model, queries, [int(x) for x in args.batches.split(",")], ref)
     bt.to_csv(out / "scaling_batch.csv", index=False, float_format="%.5f")
-    cols = ["predictor_s", "matching_s", "map_s", "relaxation_s", "path_s"]
+    cols = ["predictor_s", "matching_s", "map_s", "relaxation_s", "relaxation_threads_s", "path_s"]
     plot(bt, "batch", cols, out / "scaling_batch.png", f"cost vs batch size ({SCENE}, 2-core CPU)")
     print("batch slopes (log-log):", {c: round(slope(bt, "batch", c), 2) for c in cols})
 
@@ -130,6 +166,7 @@ def main(argv=None):
          f"cost vs database size ({SCENE}, batch 1024)")
     print("database slopes (log-log):", {c: round(slope(dt, "database", c), 2)
                                          for c in ("predictor_s", "matching_s", "index_build_s", "mean_scored")})
+    (out / "scaling.md").write_text(report(bt, dt))
     print(bt.to_string(index=False))
     print(dt.to_string(index=False))
 
