@@ -13,6 +13,8 @@ Options (``Context.options``, from ``pfmap evaluate --set KEY=VALUE``):
   ``residual``      ``1``: candidates as the query's CVM plus each match's own deviation
   ``cand_scale``    multiplies phi_c's candidate weights; ``dest_scale`` eq. 14's ws_i
   ``cost_temperature``  temperature of the weight -> cost transform
+  Host execution (results identical whatever it is):
+  ``workers``       threads that run the jitted chunks concurrently (default: every CPU)
 """
 from __future__ import annotations
 
@@ -66,8 +68,22 @@ def model_from_context(ctx: Context, **overrides) -> PFMap:
             raise DataError("dest_w needs ws_1..ws_k and wcs (2 to 6 numbers)")
         dest = jnp.zeros(K_MAX + 1).at[: len(w) - 1].set(jnp.asarray(w[:-1])).at[K_MAX].set(w[-1])
         params = params._replace(dest_w=dest)
+    workers = workers_option(opts)
     db = build_database(ctx.scene, ctx.window)
-    return PFMap(db, matcher_for(db), params, cfg)
+    return PFMap(db, matcher_for(db), params, cfg, workers=workers)
+
+
+def workers_option(opts) -> int | None:
+    """The ``workers`` option: a positive thread count, or None (every CPU) when absent."""
+    if "workers" not in opts:
+        return None
+    try:
+        n = int(str(opts["workers"]))
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise DataError(f"workers must be a positive integer, got {opts['workers']!r}")
+    return n
 
 
 # pfmap_plus: the measured deviations, chosen on the validation splits by

@@ -63,3 +63,14 @@ def test_relax_batch_equals_vmapped_relaxation():
         d, it = sp.relax_batch(cost, target, cell=grid.cell, workers=workers, chunk=chunk)
         np.testing.assert_array_equal(d, np.asarray(want_d))
         np.testing.assert_array_equal(it, np.asarray(want_it))
+
+
+def test_workers_option_parsing():
+    from pfmap_jax.io import DataError
+    from pfmap_jax.methods_pfmap import workers_option
+
+    assert workers_option({}) is None
+    assert workers_option({"workers": "3"}) == 3
+    for bad in ("0", "-2", "two", "1.5"):
+        with pytest.raises(DataError, match="workers must be a positive integer"):
+            workers_option({"workers": bad})
