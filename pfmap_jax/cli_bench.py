@@ -19,7 +19,7 @@ from .io import SCENES
 @click.option("--scipy-sample", type=click.IntRange(1, 1 << 20), default=None,
               help="queries scipy.sparse.csgraph.dijkstra runs per batch size  [default: all]")
 @click.option("--workers", type=click.IntRange(1, 1024), default=None,
-              help="threads of relax_batch and of the SciPy pool  [default: every CPU]")
+              help="threads of relax_batch, processes of the SciPy pool  [default: every CPU]")
 @click.option("--repeats", type=click.IntRange(1, 100), default=3, show_default=True)
 @click.option("--eval/--no-eval", "with_eval", default=False, show_default=True,
               help="also time the five-scene evaluation of all methods twice (minutes)")
