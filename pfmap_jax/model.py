@@ -154,19 +154,6 @@ def speed_matched(cand, obs, m: int = 2, lo: float = 0.25, hi: float = 4.0):
     return cand * ratio[..., None, None]
 
 
-def pad_rows(tree, n: int):
-    """Pad every leaf's leading axis to n rows by repeating row 0. NumPy leaves stay on
-    the host (NumPy), anything else becomes a JAX array."""
-    def pad(a):
-        xp = np if isinstance(a, np.ndarray) else jnp
-        a = xp.asarray(a)
-        if a.shape[0] == n:
-            return a
-        return xp.concatenate([a, xp.repeat(a[:1], n - a.shape[0], axis=0)], axis=0)
-
-    return jax.tree.map(pad, tree)
-
-
 def cvm_fallback(obs, traj):
     """Never hand a NaN to a user: constant velocity wherever a trajectory is non-finite.
 

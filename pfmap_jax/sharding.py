@@ -28,7 +28,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
-from .model import ModelConfig, Prediction, cvm_fallback, pad_rows, predict_chunk, query_arrays
+from .model import ModelConfig, Prediction, cvm_fallback, predict_chunk, query_arrays
+from .threads import pad_rows
 from .types import Batch
 
 AXIS = "batch"

@@ -48,6 +48,7 @@ import numpy as np
 from jax import lax
 
 from pfmap_jax.grid import GridConfig
+from pfmap_jax.threads import default_workers, map_chunks
 
 # The 8-neighbourhood as (di, dj) offsets; index d is shared by every function here.
 OFFSETS = np.array(
@@ -529,8 +530,6 @@ def relax_batch(cost, target_ij, *, cell: float = 0.2, workers: int | None = Non
     under ``jax.vmap`` (one call, one thread pool; see ``pfmap_jax.threads`` for why
     concurrent calls are faster on the CPU).
     """
-    from .threads import default_workers, map_chunks
-
     B = int(np.shape(cost)[0])
     workers = default_workers() if workers is None else max(1, int(workers))
     chunk = -(-B // workers) if chunk is None else int(chunk)

@@ -17,6 +17,7 @@ import os
 from concurrent.futures import ThreadPoolExecutor
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 
@@ -28,12 +29,15 @@ def default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def _pad_chunk(tree, n: int):
+def pad_rows(tree, n: int):
+    """Pad every leaf's leading axis to n rows by repeating row 0. NumPy leaves stay on
+    the host (NumPy), anything else becomes a JAX array."""
     def pad(a):
-        a = np.asarray(a)
+        xp = np if isinstance(a, np.ndarray) else jnp
+        a = xp.asarray(a)
         if a.shape[0] == n:
             return a
-        return np.concatenate([a, np.repeat(a[:1], n - a.shape[0], axis=0)], axis=0)
+        return xp.concatenate([a, xp.repeat(a[:1], n - a.shape[0], axis=0)], axis=0)
 
     return jax.tree.map(pad, tree)
 
@@ -45,8 +49,8 @@ def map_chunks(fn, tree, chunk: int, workers: int | None = None):
     of arrays with leading axis ``chunk`` (typically jitted). tree: leaves [B, ...].
     Every call sees exactly ``chunk`` rows (a batch smaller than ``chunk`` is padded up to
     it), so a jitted ``fn`` compiles once whatever B is. Returns NumPy leaves [B, ...] in
-    input order. ``workers`` threads call ``fn``
-    concurrently (``None``: ``default_workers()``; 1: a plain loop on this thread).
+    input order. ``workers`` threads call ``fn`` concurrently (``None``:
+    ``default_workers()``; 1: a plain loop on this thread).
     """
     tree = jax.tree.map(np.asarray, tree)  # once: slicing a device array per chunk would copy it whole
     leaves = jax.tree.leaves(tree)
@@ -60,7 +64,7 @@ def map_chunks(fn, tree, chunk: int, workers: int | None = None):
 
     def run(lo_hi):
         lo, hi = lo_hi
-        part = _pad_chunk(jax.tree.map(lambda a: a[lo:hi], tree), chunk)
+        part = pad_rows(jax.tree.map(lambda a: a[lo:hi], tree), chunk)
         out = fn(part)
         return jax.tree.map(lambda a: np.asarray(a)[: hi - lo], out)
 
