@@ -258,9 +258,9 @@ def bench_batch(model, batch: Batch, cfg: BenchConfig, dijkstra_ref) -> dict:
     row["relaxation"]["mean_iterations"] = float(np.mean(iters))
     # the host API on every CPU: the same jitted relaxation on chunks from concurrent threads
     workers = cfg.workers or default_workers()
-    cost_host, target_host = np.asarray(cost), np.asarray(target)
-    rt = time_host(lambda: relax_batch(cost_host, target_host, cell=grid.cell, workers=workers), cfg.repeats)
-    if not (np.array_equal(rt["out"][0], np.asarray(dist)) and np.array_equal(rt["out"][1], np.asarray(iters))):
+    cost_np, target_np, dist_np = np.asarray(cost), np.asarray(target), np.asarray(dist)
+    rt = time_host(lambda: relax_batch(cost_np, target_np, cell=grid.cell, workers=workers), cfg.repeats)
+    if not (np.array_equal(rt["out"][0], dist_np) and np.array_equal(rt["out"][1], np.asarray(iters))):
         raise AssertionError("threaded relaxation differs from the single call")
     row["relaxation_threads"] = {**_stage(rt, B), "workers": workers, "bitwise_equal_single_call": True}
 
@@ -270,8 +270,8 @@ def bench_batch(model, batch: Batch, cfg: BenchConfig, dijkstra_ref) -> dict:
     row["path"] = _stage(pt, B)
 
     # references on the same cost maps
-    cost_np, target_np, dist_np = np.asarray(cost), np.asarray(target), np.asarray(dist)
     n_sp = B if cfg.scipy_sample is None else min(B, cfg.scipy_sample)
+    scipy_distance(cost_np[0], target_np[0], grid.cell)  # imports scipy.sparse outside the timing
     sp = _time_loop(lambda b: scipy_distance(cost_np[b], target_np[b], grid.cell), n_sp, cfg.repeats)
     err_sp = max(_assert_same(sp["out"][b], dist_np[b], f"scipy query {b}") for b in range(n_sp))
     # the same SciPy loop split over as many processes as relax_batch has threads (like for like)
