@@ -491,7 +491,8 @@ def to_markdown(res: dict, gpu_note: str | None = None) -> str:
         "",
         "## The host API on every CPU (`relax_batch`) against SciPy on as many processes",
         "",
-        "`relax_batch(cost, target, workers=W)`: the batch in W chunks, each a call of the same jitted relaxation, "
+        "`relax_batch(cost, target, workers=W)`: the batch in W chunks, each a call of the same jitted relaxation "
+        "(in sub-blocks of 64 grids, which measured best for concurrent calls; a single call uses 128), "
         "issued from W threads (on the CPU backend one call spends much of its time splitting small loop "
         "fusions across the thread pool; independent calls run side by side). Asserted bit-equal to the single "
         "call above (distances and sweep counts). SciPy (W processes): the same per-query `dijkstra` loop split "

@@ -260,7 +260,7 @@ def _relax_block(cost, target_ij, cell: float):
     return dist, it.astype(jnp.int32)
 
 
-def _distance_batched(cost, target_ij, cell: float):
+def _distance_batched(cost, target_ij, cell: float, sub_block: int = _SUB_BLOCK):
     """Batched ``_distance_one``. cost [B, H, W], target_ij [B, 2] -> ([B, H, W], [B]).
 
     Costs that are all >= 0 (every map ``cell_cost`` makes) take the fast sub-block path;
@@ -268,13 +268,13 @@ def _distance_batched(cost, target_ij, cell: float):
     the plain vmapped loop, so results stay identical to it for every input.
     """
     plain = jax.vmap(lambda c, t: _distance_one(c, t, cell))
-    return lax.cond(jnp.all(cost >= 0), lambda c, t: _distance_fast(c, t, cell), plain, cost, target_ij)
+    return lax.cond(jnp.all(cost >= 0), lambda c, t: _distance_fast(c, t, cell, sub_block), plain, cost, target_ij)
 
 
-def _distance_fast(cost, target_ij, cell: float):
+def _distance_fast(cost, target_ij, cell: float, sub_block: int = _SUB_BLOCK):
     """``_distance_batched`` for non-negative costs (see the comment above ``_SUB_BLOCK``)."""
     B, h, w = cost.shape
-    sb = min(_SUB_BLOCK, B)
+    sb = min(sub_block, B)
     n = -(-B // sb)
     order = jnp.argsort(_chebyshev_radius(target_ij, h, w))  # similar sweep counts share a sub-block
     pad = n * sb - B
@@ -316,22 +316,24 @@ def with_batch_rule(one, batched):
 
 
 @functools.lru_cache(maxsize=None)
-def _relaxer(cell: float):
+def _relaxer(cell: float, sub_block: int):
     """``_distance_one`` for one cell size, with the fast batch rule attached."""
-    return with_batch_rule(lambda c, t: _distance_one(c, t, cell), lambda c, t: _distance_batched(c, t, cell))
+    return with_batch_rule(lambda c, t: _distance_one(c, t, cell),
+                           lambda c, t: _distance_batched(c, t, cell, sub_block))
 
 
-@functools.partial(jax.jit, static_argnames=("cell",))
-def distance_to_target(cost, target_ij, *, cell: float = 0.2):
+@functools.partial(jax.jit, static_argnames=("cell", "sub_block"))
+def distance_to_target(cost, target_ij, *, cell: float = 0.2, sub_block: int = _SUB_BLOCK):
     """Cost-to-go to ``target_ij`` from every cell, by value iteration until convergence.
 
     cost [H, W] entering cost per metre (``+inf`` impassable), target_ij [2] int.
     Returns (dist [H, W], iterations [] int32): ``dist = +inf`` where the target cannot be
     reached; ``dist[target] = 0``. ``iterations`` counts sweeps including the final one that
     changed nothing (at most ``H*W``). Under ``jax.vmap`` a batch rule computes the same
-    distances and counts faster (see the comment above ``_SUB_BLOCK``).
+    distances and counts faster (see the comment above ``_SUB_BLOCK``), in sub-blocks of
+    ``sub_block`` grids (a tuning knob only: every value gives the same bits).
     """
-    return _relaxer(float(cell))(cost, jnp.asarray(target_ij, jnp.int32))
+    return _relaxer(float(cell), int(sub_block))(cost, jnp.asarray(target_ij, jnp.int32))
 
 
 class _DescentCarry(NamedTuple):
@@ -515,12 +517,18 @@ def distances(cost, target_ij, *, cell: float = 0.2, method: str = "jacobi"):
     raise ValueError(f"unknown method {method!r} (expected 'jacobi' or 'sweeping')")
 
 
+# Sub-block size for concurrent calls: measured best at 64 when two calls share the two
+# cores (one call alone: 128, ``_SUB_BLOCK``); see results/bench.md.
+_THREADED_SUB_BLOCK = 64
+
+
 @functools.lru_cache(maxsize=None)
-def _batched_distances(cell: float):
-    return jax.jit(jax.vmap(lambda c, t: distance_to_target(c, t, cell=cell)))
+def _batched_distances(cell: float, sub_block: int):
+    return jax.jit(jax.vmap(lambda c, t: distance_to_target(c, t, cell=cell, sub_block=sub_block)))
 
 
-def relax_batch(cost, target_ij, *, cell: float = 0.2, workers: int | None = None, chunk: int | None = None):
+def relax_batch(cost, target_ij, *, cell: float = 0.2, workers: int | None = None, chunk: int | None = None,
+                sub_block: int | None = None):
     """Host-side batched ``distance_to_target`` on every CPU: (dist [B, H, W], iterations [B]) NumPy.
 
     cost [B, H, W], target_ij [B, 2]. The batch is cut into chunks of ``chunk`` rows
@@ -528,10 +536,13 @@ def relax_batch(cost, target_ij, *, cell: float = 0.2, workers: int | None = Non
     of the same jitted vmapped relaxation, so the results equal ``jax.vmap(distance_to_target)``
     bit for bit. Use it from host code; inside a jitted function use ``distance_to_target``
     under ``jax.vmap`` (one call, one thread pool; see ``pfmap_jax.threads`` for why
-    concurrent calls are faster on the CPU).
+    concurrent calls are faster on the CPU). ``sub_block``: that of ``distance_to_target``
+    (default: 64 with several workers, 128 with one).
     """
     B = int(np.shape(cost)[0])
     workers = default_workers() if workers is None else max(1, int(workers))
     chunk = -(-B // workers) if chunk is None else int(chunk)
-    fn = _batched_distances(float(cell))
+    if sub_block is None:
+        sub_block = _THREADED_SUB_BLOCK if workers > 1 else _SUB_BLOCK
+    fn = _batched_distances(float(cell), int(sub_block))
     return map_chunks(lambda a: fn(*a), (np.asarray(cost, np.float32), np.asarray(target_ij, np.int32)), chunk, workers)

@@ -241,10 +241,12 @@ def test_batch_rule_bit_equal_with_walled_in_targets():
         passable[k, ti - 2:ti + 3, tj - 2:tj + 3] = False
         passable[k, ti - 1:ti + 2, tj - 1:tj + 2] = True
     cost = jax.vmap(lambda wt, ok: sp.cell_cost(wt, ok, 1.0))(jnp.asarray(weights), jnp.asarray(passable))
-    dist, it = jax.jit(jax.vmap(lambda c, t: sp.distance_to_target(c, t, cell=CELL)))(cost, jnp.asarray(target))
     plain_d, plain_it = _plain_vmapped(cost, jnp.asarray(target))
-    np.testing.assert_array_equal(np.asarray(dist), np.asarray(plain_d))
-    np.testing.assert_array_equal(np.asarray(it), np.asarray(plain_it))
+    for sub_block in (sp._SUB_BLOCK, 48):  # the default and a smaller one (more, ragged sub-blocks)
+        dist, it = jax.jit(jax.vmap(lambda c, t: sp.distance_to_target(c, t, cell=CELL, sub_block=sub_block)))(
+            cost, jnp.asarray(target))
+        np.testing.assert_array_equal(np.asarray(dist), np.asarray(plain_d))
+        np.testing.assert_array_equal(np.asarray(it), np.asarray(plain_it))
     it = np.asarray(it)
     radius = np.maximum(np.maximum(target[:, 0], h - 1 - target[:, 0]), np.maximum(target[:, 1], w - 1 - target[:, 1]))
     assert np.any(it[walled] <= radius[walled])  # the radius bound really is broken here
