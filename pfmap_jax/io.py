@@ -15,12 +15,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from .errors import DataError
+
 COLUMNS = ("frame", "agent_id", "x", "y")
 SCENES = ("eth", "hotel", "univ", "zara1", "zara2")
-
-
-class DataError(ValueError):
-    """A malformed or missing input. ``str(err)`` is a single line."""
 
 
 def data_root() -> Path:
