@@ -76,15 +76,31 @@ def sqrt_threshold(d):
 
 
 def _squares(x):
-    """``x * x`` rounded on its own, materialised. x [...] -> [...].
+    """``x * x`` rounded on its own and materialised. x [...] -> [...].
 
-    Written as the old kernels' sum of squares over a trailing axis of 2 (here ``x`` and 0),
-    which XLA:CPU runs as its own reduction kernel: a consumer then reads the rounded
-    product from memory and cannot contract it with an add into an FMA
-    (``lax.optimization_barrier`` does not survive XLA:CPU's pipeline for this).
+    A consumer must read the rounded product from memory: computed inside the consumer's
+    loop fusion, ``x * x + y`` may be contracted into one FMA (one rounding), unlike the
+    old kernels' sum of squares over a trailing axis of 2 (separately rounded products).
+    A product reduction over ``(x * x, 1)`` is its own kernel on XLA:CPU (a fusion root,
+    not the slow YNN path of a sum), exact (``1 * x^2 * 1``), and cheap on these small
+    ``[..., K, H]`` arrays. (``lax.optimization_barrier`` does not survive XLA:CPU's
+    pipeline as a fusion boundary.)
     """
-    pair = jnp.stack([x, jnp.zeros_like(x)], axis=-1)
-    return jnp.sum(pair * pair, axis=-1)
+    return jnp.prod(jnp.stack([x * x, jnp.ones_like(x)], axis=-1), axis=-1)
+
+
+def prefix_count(x):
+    """Inclusive prefix sum of an int array along its last axis (log-step shifts; exact).
+
+    XLA:CPU turns ``jnp.cumsum`` of ints into an O(L^2) reduce-window; this is 6 shifted
+    adds for L = 64.
+    """
+    n = x.shape[-1]
+    s = 1
+    while s < n:
+        x = x + jnp.pad(x, [(0, 0)] * (x.ndim - 1) + [(s, 0)])[..., :n]
+        s *= 2
+    return x
 
 
 def _cell_index(grid: GridConfig, xy):
@@ -112,35 +128,39 @@ def scatter_cells(grid: GridConfig, xy, vals):
 # ----------------------------------------------------------------------------- personality
 
 
-def pack_order(mask):
-    """``argsort(mask.astype(int32), stable=True)`` without a sort. mask [L] bool -> [L] int32.
+def pack_history(hist, hist_mask):
+    """Valid history points packed at the end in order, as ``personality`` does with
+    ``hist[argsort(mask, stable=True)]``. hist [B, L, 2], hist_mask [B, L] -> (pts [B, L, 2],
+    msk [B, L]); the packed mask is ``slot >= L - n_valid``.
 
-    Stable order of a boolean: the invalid indices in order, then the valid ones. Each
-    index's slot is a cumulative count; the permutation is its inverse (one-hot [L, L]).
+    The stable order of a boolean mask is a closed form: a valid index's slot is
+    ``L - n_valid + (valid before it)``, an invalid one's ``(invalid before it)``. The points
+    are copied to their slots by one flat scatter (a permutation: the same values).
     """
-    L = mask.shape[0]
-    m = mask.astype(jnp.int32)
-    n_valid = jnp.sum(m)
-    slot = jnp.where(mask, (L - n_valid) + jnp.cumsum(m) - 1, jnp.cumsum(1 - m) - 1)  # [L]
-    ar = jnp.arange(L, dtype=jnp.int32)
-    return jnp.sum(jnp.where(slot[None, :] == ar[:, None], ar[None, :], 0), axis=1)
+    B, L = hist_mask.shape
+    m = hist_mask.astype(jnp.int32)
+    cv, ci = prefix_count(m), prefix_count(1 - m)
+    n_valid = cv[:, -1:]
+    slot = jnp.where(hist_mask, (L - n_valid) + cv - 1, ci - 1)  # [B, L]
+    idx = (jnp.arange(B, dtype=jnp.int32)[:, None] * L + slot).reshape(-1)
+    pts = jnp.zeros((B * L, 2), hist.dtype).at[idx].set(hist.reshape(-1, 2), mode="promise_in_bounds",
+                                                       unique_indices=True)
+    return pts.reshape(B, L, 2), jnp.arange(L)[None, :] >= (L - n_valid)
 
 
-def personality_l(hist, hist_mask, *, f: int = 8, min_points: int = 3, still_eps: float = 1e-4):
-    """``personality(...).l`` of one agent: hist [L, 2], hist_mask [L] -> []."""
-    L = hist.shape[0]
-    order = pack_order(hist_mask)
-    pts = hist[order]
-    msk = hist_mask[order]
+def personality_l(pts, msk, *, f: int = 8, min_points: int = 3, still_eps: float = 1e-4):
+    """``personality(...).l`` of one agent from its packed history (``pack_history``):
+    pts [L, 2], msk [L] -> []."""
+    L = pts.shape[0]
     n_seg = -(-L // f)
     pad = n_seg * f - L
-    pts = jnp.concatenate([jnp.zeros((pad, 2), hist.dtype), pts], axis=0).reshape(n_seg, f, 2)
+    pts = jnp.concatenate([jnp.zeros((pad, 2), pts.dtype), pts], axis=0).reshape(n_seg, f, 2)
     msk = jnp.concatenate([jnp.zeros((pad,), bool), msk], axis=0).reshape(n_seg, f)
     lin = jax.vmap(lambda p, m: segment_linearity(p, m, still_eps=still_eps))(pts, msk)  # [n_seg]
     counted = jnp.sum(msk, axis=1) >= min(min_points, f)
     n_counted = jnp.sum(counted)
     l = jnp.where(n_counted > 0, jnp.sum(jnp.where(counted, lin, 0.0)) / jnp.maximum(n_counted, 1), 0.0)
-    return l.astype(hist.dtype)
+    return l.astype(pts.dtype)
 
 
 def _safe_norm(x):
@@ -190,34 +210,32 @@ def _axes(grid: GridConfig, dtype=np.float32):
     return jnp.asarray(xs), jnp.asarray(ys)
 
 
-def speed_cells(grid: GridConfig, start, radius, dtype=jnp.float32):
-    """phi_v cells: centre within ``radius`` of ``start`` [2]. -> [H, W] bool.
+def within_cells(grid: GridConfig, pts, thr, dtype=np.float32):
+    """Cells whose centre lies within some point's radius: ``any_k dist(centre, pts[k]) <=
+    r_k``, with ``thr = sqrt_threshold(r)`` [K] (-1 drops a point). pts [K, 2] -> [H, W].
 
-    ``_norm(centres - start) <= radius`` with the squared offsets separable by row and column.
+    ``dist = _norm(centre - p)`` as the old kernels take it (``sqrt`` of separately rounded
+    squares summed) and ``sqrt(sq) <= r  <=>  sq <= T(r)``, so each (point, cell) costs one
+    add and one compare: the squared offsets are separable, ``dx^2[k, i] + dy^2[k, j]``.
     """
     xs, ys = _axes(grid, dtype)
-    dx2, dy2 = _squares(xs - start[0]), _squares(ys - start[1])  # [H], [W]
-    sq = dx2[:, None] + dy2[None, :]
-    dist = jnp.where(sq > 0, jnp.sqrt(jnp.where(sq > 0, sq, 1.0)), 0.0)
-    return dist <= radius
-
-
-def near_neighbour_cells(grid: GridConfig, pos, seen, d, dtype=jnp.float32):
-    """phi_dmin cells: centre within ``d`` of some seen neighbour. pos [K, 2], seen [K] -> [H, W].
-
-    Same as ``any(_norm(centres[:, :, None] - pos) <= d & seen)``: the squared distance is
-    ``dx^2[k, i] + dy^2[k, j]`` (products rounded alone, as the old trailing-axis sum) and
-    ``sqrt(sq) <= d`` is ``sq <= sqrt_threshold(d)`` (exact; a zero distance passes iff
-    d >= 0, as ``0 <= d``).
-    """
-    xs, ys = _axes(grid, dtype)
-    dx2 = _squares(xs[None, :] - pos[:, 0:1])  # [K, H]
-    dy2 = _squares(ys[None, :] - pos[:, 1:2])  # [K, W]
-    thr = sqrt_threshold(d)
+    dx2 = _squares(xs[None, :] - pts[:, 0:1])  # [K, H]
+    dy2 = _squares(ys[None, :] - pts[:, 1:2])  # [K, W]
     near = jnp.zeros(grid.shape, bool)
-    for k in range(pos.shape[0]):  # unrolled: one fused elementwise pass, no reduction kernel
-        near = near | ((dx2[k][:, None] + dy2[k][None, :] <= thr) & seen[k])
+    for k in range(pts.shape[0]):  # unrolled: one fused elementwise pass, no reduction kernel
+        near = near | (dx2[k][:, None] + dy2[k][None, :] <= thr[k])
     return near
+
+
+def speed_cells(grid: GridConfig, start, radius, dtype=np.float32):
+    """phi_v cells (``_norm(centres - start) <= radius``): start [2], radius [] -> [H, W]."""
+    return within_cells(grid, start[None], sqrt_threshold(radius)[None], dtype)
+
+
+def near_neighbour_cells(grid: GridConfig, pos, seen, d, dtype=np.float32):
+    """phi_dmin cells (``any(_norm(centres[:, :, None] - pos) <= d & seen)``): pos [K, 2],
+    seen [K], d [] -> [H, W] bool."""
+    return within_cells(grid, pos, jnp.where(seen, sqrt_threshold(d), -1.0), dtype)
 
 
 def _segment_hit(cfg: MapConfig, s, c, dtype):
@@ -368,7 +386,8 @@ def fast_personalities(cfg: MapConfig, hist, hist_mask, hist_nn, *, f: int):
     hist_mask = jnp.asarray(hist_mask, bool)
     l = v = d = None
     if cfg.on("linearity"):
-        l = jax.vmap(lambda h, m: personality_l(h, m, f=f))(hist, hist_mask)
+        pts, msk = pack_history(hist, hist_mask)
+        l = jax.vmap(lambda p, m: personality_l(p, m, f=f))(pts, msk)
     if cfg.on("speed"):
         v = jax.vmap(personality_v)(hist, hist_mask)
     if cfg.on("min_distance"):
