@@ -387,3 +387,33 @@ def fast_shortcut_paths(dist, cost, start_xy, target_xy, grid: GridConfig, p: in
         return resample(fast_shortcut(verts, n, cost, grid), p), reached
 
     return lax.cond(fallback, lambda: _old_shortcut_paths(dist, cost, start_xy, target_xy, grid, p), fast)
+
+
+# ----------------------------------------------------------------------------- predictor
+
+
+@functools.partial(jax.jit, static_argnames=("cfg",))
+def fast_predict_chunk(params, cfg, q: dict, cand, cand_mask):
+    """``model.predict_chunk`` with the fast map and path stages: q fields [B, ...], cand
+    [B, k, p, 2], cand_mask [B, k] -> ``model.Prediction`` [B, ...], the same bits.
+
+    ``cfg`` is a ``model.ModelConfig`` (static). The relaxation is the package's
+    ``distance_to_target`` under ``jax.vmap`` (its batch rule), unchanged.
+    """
+    from pfmap_jax.model import Prediction
+
+    from fast_map import fast_query_maps
+
+    mcfg = cfg.map
+    g, p = mcfg.grid, mcfg.horizon
+    dest, fm = fast_query_maps(params, mcfg, q, cand, cand_mask)
+    start = q["obs"][:, -1]
+    cost = jax.vmap(lambda w, ok: cell_cost(w, ok, params.cost_scale, temperature=cfg.cost_temperature,
+                                            floor=cfg.cost_floor))(fm.weights, fm.passable)
+    ti, tj, _ = g.cell_of(dest)
+    dist, iters = jax.vmap(lambda c, t: distance_to_target(c, t, cell=g.cell))(cost, jnp.stack([ti, tj], -1))
+    if cfg.path_smoothing == "shortcut":
+        traj, reached = fast_shortcut_paths(dist, cost, start, dest, g, p)
+    else:
+        traj, reached = fast_paths(dist, cost, start, dest, g, p)
+    return Prediction(traj, dest, reached, fm.target_inside, iters)
