@@ -60,7 +60,9 @@ def sqrt_threshold(d):
     every ``x >= 0``. ``T(d)`` lies within a few ulps of ``fl(d * d)``; the candidates
     ``fl(d*d) + k ulp``, k = -4..4, are tested and the largest that passes is kept (checked
     exhaustively against NumPy over [0, 1e4] m in ``proto/test_fast_map.py``). d < 0 gives
-    -1 (no x passes) and NaN gives NaN (every comparison False), as ``sqrt(x) <= d`` would.
+    -1 and so does NaN (no x passes), as ``sqrt(x) <= d`` would. Denormals: XLA:CPU flushes
+    them to zero on both sides of the comparison, and the equivalence holds there too
+    (``proto/test_fast_map.py``).
     """
     d = jnp.asarray(d, jnp.float32)
     x0 = d * d
@@ -71,7 +73,6 @@ def sqrt_threshold(d):
         x = lax.bitcast_convert_type(xb, jnp.float32)
         ok = jnp.sqrt(x) <= d  # NaN candidates (past inf) never pass
         best = jnp.where(ok, x, best)
-    best = jnp.where(jnp.isnan(d), jnp.nan, best)
     return jnp.where(d >= 0, best, -1.0)
 
 
