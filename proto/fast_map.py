@@ -46,7 +46,7 @@ from jax import lax
 from pfmap_jax.destination import predict_destination
 from pfmap_jax.feature_map import FeatureMap, MapTerms, _last_seen, linearity_cells
 from pfmap_jax.grid import GridConfig
-from pfmap_jax.influence import neighbour_influence
+from pfmap_jax.influence import central_motion
 from pfmap_jax.params import MapConfig, MapParams
 
 # ----------------------------------------------------------------------------- helpers
@@ -103,6 +103,12 @@ def prefix_count(x):
     return x
 
 
+def _materialise(x):
+    """``x`` itself as its own kernel (a product reduction with 1 over a new leading axis:
+    exact), so that no consumer fuses, and FMA-contracts, its producers."""
+    return jnp.prod(jnp.stack([x, jnp.ones_like(x)]), axis=0)
+
+
 def _cell_index(grid: GridConfig, xy):
     """Flat cell index ``i * W + j`` of points (clipped, as ``grid.cell_of``) and inside. [...]"""
     i, j, inside = grid.cell_of(xy)
@@ -123,6 +129,34 @@ def scatter_cells(grid: GridConfig, xy, vals):
     idx = (jnp.arange(B, dtype=jnp.int32)[:, None] * hw + flat).reshape(-1)
     out = jnp.zeros(B * hw, vals.dtype).at[idx].add(v.reshape(-1), mode="promise_in_bounds")
     return out.reshape((B,) + grid.shape)
+
+
+# ----------------------------------------------------------------------------- influence
+
+
+def influence(obs, nbr, nbr_mask, *, dt: float = 0.4, v_floor: float = 1e-3):
+    """``influence.neighbour_influence`` of one agent, the same bits: obs [f, 2], nbr [K, f, 2],
+    nbr_mask [K, f] -> [K, f] (0 where masked).
+
+    The old kernel summed ``rel * rel`` and ``rel * heading`` over a trailing axis of 2 in
+    two YNN reductions (separately rounded products); here the two products are added in
+    the elementwise kernel, each behind a select on the neighbour mask so that no FMA can
+    form (masked entries are zeroed at the end anyway). (Not two exponentials instead of
+    three: ``common * exp(where(...))`` is rewritten by XLA into ``exp(a + b)``, other bits.)
+    """
+    speed, heading = central_motion(obs, dt=dt)  # [f], [f, 2]
+    rel = nbr - obs[None]  # [K, f, 2]
+    m = nbr_mask
+    p = _materialise(jnp.stack([rel * rel, rel * heading[None]]))  # [2, K, f, 2] rounded products
+    sq = p[0, ..., 0] + p[0, ..., 1]
+    d = jnp.where(sq > 0, jnp.sqrt(jnp.where(sq > 0, sq, 1.0)), 0.0)  # [K, f]
+    in_front = p[1, ..., 0] + p[1, ..., 1] > 0
+    v = speed[None]
+    d2 = d * d
+    common = jnp.exp(-0.25 * v * d2)
+    front = jnp.exp(-0.5 * d2 / jnp.maximum(v, v_floor))
+    behind = jnp.exp(-v * d2)
+    return jnp.where(m, common * jnp.where(in_front, front, behind), 0.0)
 
 
 # ----------------------------------------------------------------------------- personality
@@ -345,9 +379,9 @@ def fast_build_maps(params: MapParams, cfg: MapConfig, obs, nbr, nbr_mask, perso
     f = obs.shape[1]
 
     if cfg.on("neighbours"):
-        influence = jax.vmap(lambda o, n, m: neighbour_influence(o, n, m, dt=cfg.dt))(obs, nbr, nbr_mask)
+        imp = jax.vmap(lambda o, n, m: influence(o, n, m, dt=cfg.dt))(obs, nbr, nbr_mask)
         decay = params.nbr_decay ** jnp.arange(f - 1, -1, -1, dtype=dtype)  # [f]
-        vals = -params.nbr_scale * decay[None] * influence  # [B, K, f]
+        vals = -params.nbr_scale * decay[None] * imp  # [B, K, f]
         vals = jnp.where(nbr_mask, vals, 0.0)
         K = nbr.shape[1]
         phi_in = scatter_cells(g, nbr.reshape(B, K * f, 2), vals.reshape(B, K * f))
