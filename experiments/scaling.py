@@ -44,14 +44,14 @@ def _steady(fn, repeats=3):
     return float(np.min(ts))
 
 
-def batch_scaling(model, queries, sizes, ref):
+def batch_scaling(model, queries, sizes):
     rows = []
     cfg = b.BenchConfig(numpy_sample=4, scipy_sample=64, repeats=3, scipy_procs=False)
     for B in sizes:
         print(f"batch {B}", file=sys.stderr, flush=True)
         qb = b.tile_batch(queries, B)
         m = PFMap(model.db, model.matcher, model.params, dataclasses.replace(model.cfg, chunk=min(1024, B)))
-        r = b.bench_batch(m, qb, cfg, ref)
+        r = b.bench_batch(m, qb, cfg)
         rows.append({"batch": B, **{f"{k}_s": r[k]["run_s"] for k in ("matching", "map", "relaxation",
                                                                      "relaxation_threads", "path", "predictor")}})
     return pd.DataFrame(rows)
@@ -152,9 +152,8 @@ def main(argv=None):
     window = WindowConfig(pred_len=12)
     queries = scene_batch(SCENE, "test", window)
     model = model_from_context(Context(window=window, scene=SCENE))
-    ref = b._dijkstra_ref_module()
 
-    bt = batch_scaling(model, queries, [int(x) for x in args.batches.split(",")], ref)
+    bt = batch_scaling(model, queries, [int(x) for x in args.batches.split(",")])
     bt.to_csv(out / "scaling_batch.csv", index=False, float_format="%.5f")
     cols = ["predictor_s", "matching_s", "map_s", "relaxation_s", "relaxation_threads_s", "path_s"]
     plot(bt, "batch", cols, out / "scaling_batch.png", f"cost vs batch size ({SCENE}, 2-core CPU)")

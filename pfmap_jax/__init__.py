@@ -15,7 +15,7 @@ from .methods import Context, available as available_methods, make as make_metho
 from .metrics import summarize
 from .model import ModelConfig, PFMap, params_from_json, params_to_json, predict_chunk
 from .params import MapConfig, MapParams, default_params
-from .shortest_path import distance_to_target, relax_batch
+from .path import distance_to_target, relax_batch
 from .threads import map_chunks
 from .types import Batch, to_local, to_world
 from .windows import WindowConfig, fingerprint, load_file, windows_from_frame

@@ -29,7 +29,7 @@ References on the *same cost maps* as the relaxation stage:
 * ``scipy_procs``: the same SciPy loop split over as many processes as ``relax_batch``
   has threads (the like-for-like ratio for the threaded figure; cost maps sent to the
   workers and distances sent back are timed, worker start-up is not).
-* ``numpy``: the heapq Dijkstra of ``tests/dijkstra_ref.py``, per query, on a subsample
+* ``numpy``: the heapq Dijkstra of ``path/reference.py``, per query, on a subsample
   of the batch (``numpy_sample`` queries), extrapolated per query.
 
 Both references must agree with the JAX distances to 1e-4 relative (same unreachable
@@ -43,7 +43,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import importlib.util
 import json
 import platform
 import resource
@@ -55,8 +54,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from .grid import GridConfig
-from .shortest_path import (OFFSETS, STEP_UNITS, _distance_one, cell_cost, distance_to_target, extract_path,
-                            relax_batch, walk_path)
+from .path import reference
+from .path.cost import cell_cost
+from .path.host import relax_batch
+from .path.relax import distance_one, distance_to_target
+from .path.walk import extract_path, walk_path
 from .threads import default_workers
 from .types import Batch
 
@@ -117,50 +119,7 @@ def tile_batch(batch: Batch, n: int) -> Batch:
     return batch.take(idx)
 
 
-def _dijkstra_ref_module():
-    """``tests/dijkstra_ref.py`` (the independent heapq reference), loaded by path."""
-    path = Path(__file__).resolve().parents[1] / "tests" / "dijkstra_ref.py"
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: the NumPy Dijkstra reference ships with the source tree only")
-    spec = importlib.util.spec_from_file_location("_pfmap_dijkstra_ref", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 # ----------------------------------------------------------------------------- references
-
-
-@functools.lru_cache(maxsize=8)
-def _edge_pattern(h: int, w: int):
-    """Reversed 8-connected edges of an H x W grid: (src b, dst a, unit length) over all d.
-
-    Stepping a -> b (b = a + offset) costs ``|a - b| * cost[b]``; the reversed edge
-    b -> a carries that weight, so Dijkstra *from the target* gives the cost-to-go.
-    """
-    ii, jj = np.meshgrid(np.arange(h), np.arange(w), indexing="ij")
-    src, dst, unit = [], [], []
-    for (di, dj), u in zip(OFFSETS, STEP_UNITS):
-        bi, bj = ii + di, jj + dj
-        ok = (bi >= 0) & (bi < h) & (bj >= 0) & (bj < w)
-        src.append((bi * w + bj)[ok])
-        dst.append((ii * w + jj)[ok])
-        unit.append(np.full(int(ok.sum()), u))
-    return np.concatenate(src), np.concatenate(dst), np.concatenate(unit)
-
-
-def scipy_distance(cost, target_ij, cell: float):
-    """Cost-to-go [H, W] by ``scipy.sparse.csgraph.dijkstra`` (graph built here, float64)."""
-    from scipy.sparse import csr_matrix
-    from scipy.sparse.csgraph import dijkstra
-
-    h, w = cost.shape
-    src, dst, unit = _edge_pattern(h, w)
-    c = np.asarray(cost, np.float64).reshape(-1)[src]
-    ok = np.isfinite(c)  # impassable b: no edge enters it (so none leaves it reversed)
-    g = csr_matrix((cell * unit[ok] * c[ok], (src[ok], dst[ok])), shape=(h * w, h * w))
-    t = int(target_ij[0]) * w + int(target_ij[1])
-    return dijkstra(g, directed=True, indices=t).reshape(h, w)
 
 
 def _assert_same(ref, got, what: str):
@@ -215,7 +174,7 @@ def _per_query(seconds: float, n: int) -> float:
     return seconds / max(n, 1)
 
 
-def bench_batch(model, batch: Batch, cfg: BenchConfig, dijkstra_ref) -> dict:
+def bench_batch(model, batch: Batch, cfg: BenchConfig) -> dict:
     """All stages and both references for one batch (see the module docstring)."""
     from .feature_map import _maps_from_arrays
 
@@ -250,7 +209,7 @@ def bench_batch(model, batch: Batch, cfg: BenchConfig, dijkstra_ref) -> dict:
     dist, iters = rx["out"]
     row["relaxation"] = _stage(rx, B)
     # the vmap rule of distance_to_target against the plain vmapped while_loop: bit for bit
-    plain_d, plain_it = jax.jit(jax.vmap(lambda c, t: _distance_one(c, t, grid.cell)))(cost, target)
+    plain_d, plain_it = jax.jit(jax.vmap(lambda c, t: distance_one(c, t, grid.cell)))(cost, target)
     if not (np.array_equal(np.asarray(plain_d), np.asarray(dist)) and np.array_equal(np.asarray(plain_it), np.asarray(iters))):
         raise AssertionError("batched relaxation differs from the plain vmapped loop")
     row["relaxation"]["bitwise_equal_plain_loop"] = True
@@ -271,15 +230,15 @@ def bench_batch(model, batch: Batch, cfg: BenchConfig, dijkstra_ref) -> dict:
 
     # references on the same cost maps
     n_sp = B if cfg.scipy_sample is None else min(B, cfg.scipy_sample)
-    scipy_distance(cost_np[0], target_np[0], grid.cell)  # imports scipy.sparse outside the timing
-    sp = _time_loop(lambda b: scipy_distance(cost_np[b], target_np[b], grid.cell), n_sp, cfg.repeats)
+    reference.scipy_distance(cost_np[0], target_np[0], grid.cell)  # builds the cached edge pattern outside the timing
+    sp = _time_loop(lambda b: reference.scipy_distance(cost_np[b], target_np[b], grid.cell), n_sp, cfg.repeats)
     err_sp = max(_assert_same(sp["out"][b], dist_np[b], f"scipy query {b}") for b in range(n_sp))
     # the same SciPy loop split over as many processes as relax_batch has threads (like for like)
     if cfg.scipy_procs:
         spt = _time_procs(cost_np[:n_sp], target_np[:n_sp], grid.cell, cfg.repeats, workers)
         err_spt = max(_assert_same(spt["out"][b], dist_np[b], f"scipy (processes) query {b}") for b in range(n_sp))
     n_np = min(B, cfg.numpy_sample)
-    npy = _time_loop(lambda b: dijkstra_ref.dijkstra_to_target(cost_np[b], target_np[b], cell=grid.cell),
+    npy = _time_loop(lambda b: reference.dijkstra_to_target(cost_np[b], target_np[b], cell=grid.cell),
                      n_np, 1)
     err_np = max(_assert_same(npy["out"][b], dist_np[b], f"numpy query {b}") for b in range(n_np))
     jax_pq = _per_query(rx["run_s"], B)
@@ -327,7 +286,7 @@ def _time_loop(fn, n: int, repeats: int) -> dict:
 def _scipy_chunk(args):
     """Worker of ``_time_procs``: SciPy distances of a chunk of queries."""
     cost, target, cell = args
-    return [scipy_distance(c, t, cell) for c, t in zip(cost, target)]
+    return [reference.scipy_distance(c, t, cell) for c, t in zip(cost, target)]
 
 
 def _time_procs(cost, target, cell: float, repeats: int, workers: int) -> dict:
@@ -375,11 +334,10 @@ def run_bench(cfg: BenchConfig = BenchConfig(), progress=print) -> dict:
     window = WindowConfig(pred_len=cfg.horizon)
     queries = scene_batch(cfg.scene, "test", window)
     model = model_from_context(Context(window=window, scene=cfg.scene))
-    ref = _dijkstra_ref_module()
     rows = []
     for B in cfg.batches:
         progress(f"bench: batch {B} ...")
-        rows.append(bench_batch(model, tile_batch(queries, int(B)), cfg, ref))
+        rows.append(bench_batch(model, tile_batch(queries, int(B)), cfg))
         r = rows[-1]
         progress(f"  relaxation {r['relaxation']['s_per_query'] * 1e6:.1f} us/query, "
                  f"scipy {r['scipy']['s_per_query'] * 1e6:.1f} us/query ({r['speedup_vs_scipy']:.1f}x), "
@@ -471,7 +429,7 @@ def to_markdown(res: dict, gpu_note: str | None = None) -> str:
         "## Relaxation against the references (same cost maps)",
         "",
         "JAX: batched Bellman-Ford to convergence. SciPy: `scipy.sparse.csgraph.dijkstra`, one call per query, "
-        "graph build included, every query of the batch. NumPy: heapq Dijkstra of `tests/dijkstra_ref.py` on a "
+        "graph build included, every query of the batch. NumPy: heapq Dijkstra of `pfmap_jax/path/reference.py` on a "
         "subsample, extrapolated per query. Distances asserted equal to 1e-4 relative (and the same "
         "unreachable cells).",
         "",

@@ -26,8 +26,9 @@ from .feature_map import FeatureMap, build_map
 from .io import DataError
 from .params import MapConfig, MapParams, default_params
 from .personality import personality
-from .shortest_path import DEFAULT_FLOOR, DEFAULT_TEMPERATURE, shortest_path_predict, solve_path
-from .smoothing import shortcut_walk
+from .path.cost import DEFAULT_FLOOR, DEFAULT_TEMPERATURE
+from .path.smoothing import shortcut_walk
+from .path.solve import shortest_path_predict, solve_path
 from .threads import map_chunks
 from .types import Batch
 

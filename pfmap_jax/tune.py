@@ -76,7 +76,7 @@ from .database import Database, build_database, from_batch
 from .methods_sim import matcher_for
 from .model import ModelConfig, predict_chunk, query_arrays, query_map
 from .params import MapConfig, MapParams, default_params
-from .soft_path import SoftPathResult, soft_path_predict
+from .path.soft import SoftPathResult, soft_path_predict
 from .threads import pad_rows
 from .types import Batch
 from .windows import WindowConfig, concat, load_file

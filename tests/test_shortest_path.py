@@ -1,9 +1,6 @@
 """Hard shortest path: against the heapq Dijkstra reference, batching, edge cases, walking."""
 from __future__ import annotations
 
-import os
-import sys
-
 import hypothesis.extra.numpy as hnp
 import jax
 import jax.numpy as jnp
@@ -12,11 +9,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from pfmap_jax import shortest_path as sp
+from pfmap_jax import path as sp
 from pfmap_jax.grid import GridConfig
-
-sys.path.insert(0, os.path.dirname(__file__))
-import dijkstra_ref as ref  # noqa: E402
+from pfmap_jax.path import reference as ref
+from pfmap_jax.path import relax
 
 GRID = GridConfig()
 CELL = GRID.cell
@@ -219,7 +215,7 @@ def test_same_without_jit():
 
 def _plain_vmapped(cost, target):
     """The single-grid while_loop vmapped by JAX's own rule (no custom batch rule)."""
-    return jax.jit(jax.vmap(lambda c, t: sp._distance_one(c, t, CELL)))(cost, target)
+    return jax.jit(jax.vmap(lambda c, t: relax.distance_one(c, t, CELL)))(cost, target)
 
 
 def test_batch_rule_bit_equal_with_walled_in_targets():
@@ -227,7 +223,7 @@ def test_batch_rule_bit_equal_with_walled_in_targets():
     and a recount where walls break the bound) against the plain vmapped loop: same
     distances bit for bit and the same sweep counts, over several sub-blocks."""
     rng = np.random.default_rng(7)
-    b = 2 * sp._SUB_BLOCK + 37  # three sub-blocks, the last one padded
+    b = 2 * relax.SUB_BLOCK + 37  # three sub-blocks, the last one padded
     h, w = GRID.shape
     weights = rng.uniform(-40, 80, (b, h, w)).astype(np.float32)
     passable = rng.uniform(size=(b, h, w)) > rng.choice([0.0, 0.1, 0.3], size=b)[:, None, None]
@@ -242,7 +238,7 @@ def test_batch_rule_bit_equal_with_walled_in_targets():
         passable[k, ti - 1:ti + 2, tj - 1:tj + 2] = True
     cost = jax.vmap(lambda wt, ok: sp.cell_cost(wt, ok, 1.0))(jnp.asarray(weights), jnp.asarray(passable))
     plain_d, plain_it = _plain_vmapped(cost, jnp.asarray(target))
-    for sub_block in (sp._SUB_BLOCK, 48):  # the default and a smaller one (more, ragged sub-blocks)
+    for sub_block in (relax.SUB_BLOCK, 48):  # the default and a smaller one (more, ragged sub-blocks)
         dist, it = jax.jit(jax.vmap(lambda c, t: sp.distance_to_target(c, t, cell=CELL, sub_block=sub_block)))(
             cost, jnp.asarray(target))
         np.testing.assert_array_equal(np.asarray(dist), np.asarray(plain_d))

@@ -6,8 +6,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from pfmap_jax import shortest_path as sp
-from pfmap_jax import soft_path as so
+from pfmap_jax import path as sp
+from pfmap_jax.path import soft as so
 from pfmap_jax.grid import GridConfig
 
 GRID = GridConfig()

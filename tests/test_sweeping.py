@@ -1,9 +1,6 @@
 """Gauss-Seidel fast sweeping: against the heapq Dijkstra reference, unreachable cells, batching."""
 from __future__ import annotations
 
-import os
-import sys
-
 import hypothesis.extra.numpy as hnp
 import jax
 import jax.numpy as jnp
@@ -12,12 +9,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from pfmap_jax import shortest_path as sp
+from pfmap_jax import path as sp
 from pfmap_jax.grid import GridConfig
-from pfmap_jax.sweeping import sweeping_distance_to_target
-
-sys.path.insert(0, os.path.dirname(__file__))
-import dijkstra_ref as ref  # noqa: E402
+from pfmap_jax.path import reference as ref
+from pfmap_jax.path.sweeping import sweeping_distance_to_target
 
 GRID = GridConfig()
 CELL = GRID.cell

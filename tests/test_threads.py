@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from pfmap_jax import shortest_path as sp
+from pfmap_jax import path as sp
 from pfmap_jax.grid import GridConfig
 from pfmap_jax.threads import default_workers, map_chunks
 

@@ -13,7 +13,7 @@ from click.testing import CliRunner
 
 from pfmap_jax import database as dbmod
 from pfmap_jax import io as iomod
-from pfmap_jax import shortest_path as sp
+from pfmap_jax import path as sp
 from pfmap_jax import tune as T
 from pfmap_jax import windows as winmod
 from pfmap_jax.model import ModelConfig, maps_chunk, params_from_json

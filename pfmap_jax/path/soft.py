@@ -1,6 +1,6 @@
 """Differentiable relaxation of the shortest-path stage (for gradient-based tuning).
 
-Same grid, cell cost and step cost as ``pfmap_jax.shortest_path`` (see its docstring), with
+Same grid, cell cost and step cost as the hard path (``path.cost``, see its docstring), with
 three changes that make the whole map -> trajectory computation differentiable:
 
 1. **Finite stand-ins for inf.** Impassable cells cost ``BLOCKED_COST`` per metre and
@@ -27,9 +27,9 @@ three changes that make the whole map -> trajectory computation differentiable:
    ``n_steps`` (default ``2 * (H + W)``). ``m_t`` is the expected position after ``t`` steps,
    using the cell centres except the exact ``start_xy`` for the start cell and ``end_xy``
    for the target cell. The polyline ``start_xy, m_1 .. m_T, end_xy`` is resampled at
-   uniform arc length into ``p`` points (``shortest_path.resample_polyline``).
+   uniform arc length into ``p`` points (``walk.resample_polyline``).
 
-As ``tau -> 0`` the policy becomes the greedy descent of ``extract_path``, ``m_t`` the hard
+As ``tau -> 0`` the policy becomes the greedy descent of ``walk.extract_path``, ``m_t`` the hard
 path's polyline vertices, and the prediction the hard ``walk_path`` (tested).
 """
 from __future__ import annotations
@@ -43,15 +43,15 @@ import numpy as np
 from jax import lax
 
 from pfmap_jax.grid import GridConfig
-from pfmap_jax.shortest_path import (
+from pfmap_jax.path.cost import (
     DEFAULT_FLOOR,
     DEFAULT_TEMPERATURE,
     OFFSETS,
     cell_cost,
     neighbour_step_values,
-    resample_polyline,
     shift_from,
 )
+from pfmap_jax.path.walk import resample_polyline
 
 BLOCKED_COST = 1e4  # per metre, entering an impassable cell
 UNREACHED = 1e6  # initial cost-to-go, and the value outside the grid
@@ -142,7 +142,7 @@ def soft_path_predict(
     n_iter: int | None = None,
     n_steps: int | None = None,
 ) -> SoftPathResult:
-    """Differentiable counterpart of ``shortest_path.shortest_path_predict`` for one agent.
+    """Differentiable counterpart of ``solve.shortest_path_predict`` for one agent.
 
     weights [H, W] (may hold -inf / +inf), passable [H, W] bool, start_xy [2], target_xy [2],
     scale [] and tau [] arrays (differentiable). ``n_iter`` / ``n_steps`` default to

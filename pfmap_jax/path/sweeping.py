@@ -1,6 +1,6 @@
 """Gauss-Seidel "fast sweeping" for the single-target shortest-path distances.
 
-Same model and same fixed point as ``shortest_path.distance_to_target`` (stepping from cell
+Same model and same fixed point as ``relax.distance_to_target`` (stepping from cell
 ``a`` into its 8-neighbour ``b`` costs ``|a - b|`` metres times ``cost[b]``; ``+inf`` cells
 cannot be entered), but information travels across the whole grid in one pass instead of
 one cell per Jacobi sweep:
@@ -28,7 +28,8 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from pfmap_jax.shortest_path import step_lengths, with_batch_rule
+from pfmap_jax.path.cost import step_lengths
+from pfmap_jax.path.relax import with_batch_rule
 
 
 def _shift(x, s: int, axis: int, fill):

@@ -1,15 +1,20 @@
-"""Independent NumPy + heapq reference for the shortest-path stage (no JAX).
+"""Independent references for the path stage: a NumPy + heapq Dijkstra and SciPy's (no JAX).
 
-Same model as ``pfmap_jax.shortest_path`` (METHOD.md s.5): 8-connected grid, stepping from
-cell a into neighbour b costs ``|a - b|`` (metres) times the entering cost of b; impassable
-cells cannot be entered. Written from the spec in float64, not from the JAX code.
+Same model as the JAX path stage (METHOD.md s.5): 8-connected grid, stepping from cell a
+into neighbour b costs ``|a - b|`` (metres) times the entering cost of b; impassable cells
+cannot be entered. Written from the spec in float64, not from the JAX code, and importing
+none of it: the tests and ``harness.bench`` check the JAX relaxation against these.
+Host-side; never imported by the model.
 """
 from __future__ import annotations
 
+import functools
 import heapq
 import math
 
 import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
 
 NEIGHBOURS = [(di, dj) for di in (-1, 0, 1) for dj in (-1, 0, 1) if (di, dj) != (0, 0)]
 
@@ -81,3 +86,32 @@ def resample_np(verts, p):
             acc += L
         out.append(pt if total > 0 else verts[0])
     return np.array(out)
+
+
+@functools.lru_cache(maxsize=8)
+def _edge_pattern(h: int, w: int):
+    """Reversed 8-connected edges of an H x W grid: (src b, dst a, unit length) over all d.
+
+    Stepping a -> b (b = a + offset) costs ``|a - b| * cost[b]``; the reversed edge
+    b -> a carries that weight, so Dijkstra *from the target* gives the cost-to-go.
+    """
+    ii, jj = np.meshgrid(np.arange(h), np.arange(w), indexing="ij")
+    src, dst, unit = [], [], []
+    for di, dj in NEIGHBOURS:
+        bi, bj = ii + di, jj + dj
+        ok = (bi >= 0) & (bi < h) & (bj >= 0) & (bj < w)
+        src.append((bi * w + bj)[ok])
+        dst.append((ii * w + jj)[ok])
+        unit.append(np.full(int(ok.sum()), math.hypot(di, dj)))
+    return np.concatenate(src), np.concatenate(dst), np.concatenate(unit)
+
+
+def scipy_distance(cost, target_ij, cell: float = 0.2):
+    """Cost-to-go [H, W] by ``scipy.sparse.csgraph.dijkstra`` (graph built here, float64)."""
+    h, w = cost.shape
+    src, dst, unit = _edge_pattern(h, w)
+    c = np.asarray(cost, np.float64).reshape(-1)[src]
+    ok = np.isfinite(c)  # impassable b: no edge enters it (so none leaves it reversed)
+    g = csr_matrix((cell * unit[ok] * c[ok], (src[ok], dst[ok])), shape=(h * w, h * w))
+    t = int(target_ij[0]) * w + int(target_ij[1])
+    return dijkstra(g, directed=True, indices=t).reshape(h, w)

@@ -16,8 +16,8 @@ from __future__ import annotations
 import jax.numpy as jnp
 from jax import lax
 
-from .grid import GridConfig
-from .shortest_path import resample_polyline, walk_path
+from pfmap_jax.grid import GridConfig
+from pfmap_jax.path.walk import resample_polyline, walk_path
 
 
 def path_vertices(path_cells, length, start_xy, end_xy, grid: GridConfig, n_max: int):
