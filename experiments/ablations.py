@@ -21,8 +21,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from pfmap_jax.evaluate import evaluate  # noqa: E402
-from pfmap_jax.methods_pfmap import PLUS_OPTIONS  # noqa: E402
+from pfmap_jax.harness.evaluate import evaluate  # noqa: E402
+from pfmap_jax.methods.pfmap import PLUS_OPTIONS  # noqa: E402
 from pfmap_jax.params import TERM_NAMES  # noqa: E402
 
 OUT = Path(__file__).resolve().parents[1] / "results"

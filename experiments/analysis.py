@@ -19,12 +19,12 @@ import numpy as np
 import pandas as pd
 
 from pfmap_jax import methods
-from pfmap_jax.database import build_database
-from pfmap_jax.evaluate import scene_batch, world_future
-from pfmap_jax.io import SCENES
-from pfmap_jax.methods_sim import candidates, matcher_for
-from pfmap_jax.metrics import errors
-from pfmap_jax.windows import WindowConfig
+from pfmap_jax.data.database import build_database
+from pfmap_jax.data.readers import SCENES
+from pfmap_jax.data.windows import WindowConfig, scene_batch
+from pfmap_jax.harness.evaluate import world_future
+from pfmap_jax.harness.metrics import errors
+from pfmap_jax.matching.candidates import candidates, matcher_for
 
 OUT = Path(__file__).resolve().parents[1] / "results"
 DEST_ONLY = (("terms_off", "candidates,neighbours,linearity,speed,min_distance"), ("dest_w", "0,0,0,1"),
@@ -55,11 +55,11 @@ def main():
         for name, opts in [("grid_path", DEST_ONLY), ("shortcut_path", DEST_ONLY + (("smoothing", "shortcut"),))]:
             row[f"ade_dest_only_{name}"] = float(errors(methods.make("pfmap", ctx(opts))(b), truth).mean())
         for m in ["pfmap", "pfmap_plus"]:
-            pred = methods.make(m, ctx())
-            e = errors(pred(b), truth)
+            forecast = methods.make(m, ctx()).predict(b)
+            e = errors(forecast.world, truth)
             row[f"ade_{m}"] = float(e.mean())
             row[f"beats_cvm_{m}"] = float((e.mean(axis=1) < e_cvm.mean(axis=1)).mean())
-            row[f"dest_outside_{m}"] = pred.diagnostics()["dest_outside_grid"] / b.size
+            row[f"dest_outside_{m}"] = forecast.diagnostics.dest_outside_grid / b.size
         rows.append(row)
         print(s, {k: (round(v, 3) if isinstance(v, float) else v) for k, v in row.items()}, flush=True)
     df = pd.DataFrame(rows)

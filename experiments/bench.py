@@ -2,7 +2,7 @@
 
     python experiments/bench.py [--no-eval] [--out results]
 
-Writes results/bench.json and results/bench.md (see ``pfmap_jax.bench``).
+Writes results/bench.json and results/bench.md (see ``pfmap_jax.harness.bench``).
 """
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from pfmap_jax import bench as b
+from pfmap_jax.harness import bench as b, bench_report
 
 
 def main(argv=None):
@@ -25,8 +25,8 @@ def main(argv=None):
     if not args.no_eval:
         print("evaluation, twice ...", file=sys.stderr, flush=True)
         res["evaluation"] = b.time_evaluation()
-    b.write(res, Path(args.out), gpu_note=args.gpu_note)
-    print(b.to_markdown(res, args.gpu_note))
+    bench_report.write(res, Path(args.out), gpu_note=args.gpu_note)
+    print(bench_report.to_markdown(res, args.gpu_note))
 
 
 if __name__ == "__main__":

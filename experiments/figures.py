@@ -31,10 +31,11 @@ import numpy as np
 import pandas as pd
 
 from pfmap_jax import methods as m
-from pfmap_jax import plots
-from pfmap_jax.evaluate import scene_batch, world_future
-from pfmap_jax.io import SCENES, bundled_obstacles, file_stem, read_trajectories, split_files
-from pfmap_jax.windows import WindowConfig
+from pfmap_jax.data.readers import SCENES, bundled_obstacles, file_stem, read_trajectories, split_files
+from pfmap_jax.data.windows import WindowConfig, scene_batch
+from pfmap_jax.harness import plots
+from pfmap_jax.harness.evaluate import world_future
+from pfmap_jax.methods.pfmap import model_from_context
 
 MAX_SAMPLES = 3000
 METHODS = ("linear", "cvm", "simk", "pfmap")
@@ -117,7 +118,7 @@ def main(max_samples: int, out: Path) -> None:
     sel = []
     for row, why in chosen:
         batch, predictors = state[row['scene']]
-        model = predictors["pfmap"].model
+        model = model_from_context(m.Context(window=window, scene=row['scene']))
         baselines = {k: predictors[k] for k in ("linear", "cvm", "simk")}
         path = out / f"fig5_{row['scene']}_{int(row['sample'])}.png"
         plots.plot_sample(batch, int(row['sample']), model, baselines, path, title=why)

@@ -2,7 +2,7 @@
 
     python experiments/scaling.py [--out results] [--report-only]
 
-Batch: every stage of ``pfmap_jax.bench`` (steady state, compile excluded) at growing
+Batch: every stage of ``pfmap_jax.harness.bench`` (steady state, compile excluded) at growing
 batch sizes on the ``univ`` database; the predictor runs with ``chunk = min(1024, B)`` so a
 small batch is not padded to a full chunk. Database: the ``univ`` training database
 subsampled (every n-th structure), re-indexed, and matching plus the whole predictor timed
@@ -21,15 +21,13 @@ import pandas as pd
 
 from matching_report import md_table  # experiments/ is on sys.path when run as a script
 
-from pfmap_jax import bench as b
-from pfmap_jax.database import Database
-from pfmap_jax.evaluate import scene_batch
-from pfmap_jax.matching import build_matcher
+from pfmap_jax.data.windows import WindowConfig, scene_batch
+from pfmap_jax.harness import bench as b
+from pfmap_jax.matching import build_matcher, matcher_for
 from pfmap_jax.methods import Context
-from pfmap_jax.methods_pfmap import model_from_context
-from pfmap_jax.methods_sim import matcher_for
+from pfmap_jax.methods.pfmap import model_from_context
 from pfmap_jax.model import PFMap
-from pfmap_jax.windows import WindowConfig
+from pfmap_jax.types import Database
 
 SCENE = "univ"
 

@@ -4,7 +4,7 @@ Grid over the deviations from the paper (D_cs rule, candidate weight scale, cand
 speed matching), shortcut smoothing and exact matching on. Every third validation
 sample of each scene at horizon 12 (a fixed stride, stated here). Writes
 results/plus_selection.csv / .md; the chosen row is what PLUS_OPTIONS in
-pfmap_jax/methods_pfmap.py must hold (the script checks and says so).
+pfmap_jax/methods/pfmap.py must hold (the script checks and says so).
 """
 from __future__ import annotations
 
@@ -16,11 +16,11 @@ import numpy as np
 import pandas as pd
 
 from pfmap_jax import methods
-from pfmap_jax.evaluate import scene_batch, world_future
-from pfmap_jax.io import SCENES
-from pfmap_jax.methods_pfmap import PLUS_OPTIONS
-from pfmap_jax.metrics import summarize
-from pfmap_jax.windows import WindowConfig
+from pfmap_jax.data.readers import SCENES
+from pfmap_jax.data.windows import WindowConfig, scene_batch
+from pfmap_jax.harness.evaluate import world_future
+from pfmap_jax.harness.metrics import summarize
+from pfmap_jax.methods.pfmap import PLUS_OPTIONS
 
 OUT = Path(__file__).resolve().parents[1] / "results"
 STRIDE = 3

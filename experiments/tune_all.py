@@ -25,9 +25,9 @@ import numpy as np
 import pandas as pd
 
 from pfmap_jax import tune as T
-from pfmap_jax.cli_tune import write_fit
-from pfmap_jax.evaluate import evaluate
-from pfmap_jax.io import SCENES
+from pfmap_jax.data.readers import SCENES
+from pfmap_jax.harness.evaluate import evaluate
+from pfmap_jax.harness.fit_report import write_fit
 from pfmap_jax.params import default_params
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -1,13 +1,11 @@
 """The full model: matching -> personality -> destination -> feature map -> shortest path.
 
 ``PFMap`` binds a crowd database and its matcher (host-side, built once per scene) to the
-jitted, vmapped per-query stages. ``predict_local`` returns agent-frame trajectories and
-the diagnostics a user needs to trust them (unreached destinations, destinations outside
-the grid, matching overflow).
+jitted, vmapped per-query stages (``predict_chunk``). ``forecast_local`` returns
+agent-frame trajectories with the ``Diagnostics`` a user needs to trust them (unreached
+destinations, destinations outside the grid, non-finite fallbacks, structures scored).
 
-Ablations switch map terms off by name (``MapConfig.terms``). Without the destination
-term the path still needs an end: eq. 14 is then taken with the candidate weights set to
-zero, i.e. the constant-speed point ``D_cs`` alone (documented, and reported as such).
+Ablations switch map terms off by name (``MapConfig.terms``); see ``maps.query``.
 """
 from __future__ import annotations
 
@@ -21,21 +19,27 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .destination import predict_destination
-from .feature_map import FeatureMap, build_map
-from .io import DataError
-from .params import MapConfig, MapParams, default_params
-from .personality import personality
-from .path.cost import DEFAULT_FLOOR, DEFAULT_TEMPERATURE
-from .path.smoothing import shortcut_walk
-from .path.solve import shortest_path_predict, solve_path
-from .threads import map_chunks
-from .types import Batch
+from pfmap_jax.errors import DataError, check_choice
+from pfmap_jax.maps.feature_map import FeatureMap
+from pfmap_jax.maps.query import query_map
+from pfmap_jax.matching.candidates import candidates as match_candidates
+from pfmap_jax.matching.index import MATCH_MODES
+from pfmap_jax.params import MapConfig, MapParams, default_params
+from pfmap_jax.path.cost import DEFAULT_FLOOR, DEFAULT_TEMPERATURE
+from pfmap_jax.path.smoothing import shortcut_walk
+from pfmap_jax.path.solve import shortest_path_predict, solve_path
+from pfmap_jax.threads import map_chunks
+from pfmap_jax.types import Batch, Database, Query, query_arrays
+
+PATH_SMOOTHINGS = ("none", "shortcut")
 
 
 @dataclasses.dataclass(frozen=True)
 class ModelConfig:
-    """Static configuration of the full model (hashable; a jit static argument)."""
+    """Static configuration of the full model (hashable; a jit static argument).
+
+    Every option is checked when the configuration is made (one-line ``DataError``).
+    """
 
     map: MapConfig = MapConfig()
     match_mode: str = "fast"  # "fast" (representatives + range search) or "exact"
@@ -47,11 +51,19 @@ class ModelConfig:
     # another walking speed still points at a reachable destination. Off in the paper.
     cand_speed_match: bool = False
     # Deviation (measured): "shortcut" replaces runs of the 8-connected path by straight
-    # segments that cost no more on the same map (smoothing.py); "none" is the paper's path.
+    # segments that cost no more on the same map (path/smoothing.py); "none" is the paper's path.
     path_smoothing: str = "none"
     # Deviation (measured): candidates as the query's constant-velocity future plus each
-    # match's deviation from its own constant velocity (methods_sim.candidates(residual=)).
+    # match's deviation from its own constant velocity (matching.candidates(residual=)).
     cand_residual: bool = False
+
+    def __post_init__(self):
+        check_choice("match_mode", self.match_mode, MATCH_MODES)
+        check_choice("path_smoothing", self.path_smoothing, PATH_SMOOTHINGS)
+        if self.chunk < 1:
+            raise DataError(f"chunk must be >= 1, got {self.chunk}")
+        if not self.cost_temperature > 0:
+            raise DataError(f"cost_temperature must be > 0, got {self.cost_temperature}")
 
 
 class Prediction(NamedTuple):
@@ -64,34 +76,41 @@ class Prediction(NamedTuple):
     iterations: jax.Array  # [B] int  Bellman-Ford sweeps to convergence
 
 
-def _destination(params: MapParams, mcfg: MapConfig, obs, cand, cand_mask, obs_steps):
-    if not mcfg.on("destination"):
-        cand_mask = jnp.zeros_like(cand_mask)
-    return predict_destination(params, mcfg, obs, cand, cand_mask, obs_steps)
+class Diagnostics(NamedTuple):
+    """Counts over one batch of full-model predictions (host-side Python numbers)."""
+
+    n: int  # queries
+    unreached: int  # paths that did not reach their destination (straight-line fallback)
+    dest_outside_grid: int  # destinations clipped into the grid
+    nonfinite_fallback: int  # non-finite trajectories replaced by constant velocity
+    mean_scored: float  # database structures whose Res was computed, per query
+    max_iterations: int  # most Bellman-Ford sweeps of any query
 
 
-def query_map(params: MapParams, mcfg: MapConfig, q, cand, cand_mask):
-    """Personality, destination (eq. 14) and feature map (eq. 13) of one query.
+class LocalForecast(NamedTuple):
+    """``PFMap.forecast_local``: trajectories and their diagnostics."""
 
-    q: one query's arrays (``query_arrays`` without B), cand [k, p, 2], cand_mask [k].
-    Returns (dest [2], FeatureMap). Shared by the hard model and the soft relaxation.
-    """
-    f = q["obs"].shape[0]
-    person = personality(q["hist"], q["hist_mask"], q["hist_nn"], f=f)
-    dest = _destination(params, mcfg, q["obs"], cand, cand_mask, q["obs_steps"])
-    fm = build_map(
-        params, mcfg, q["obs"], q["nbr"], q["nbr_mask"], tuple(person), q["seg"], q["seg_mask"],
-        q["circ"], q["circ_mask"], cand, cand_mask, dest,
-    )
-    return dest, fm
+    traj: np.ndarray  # [B, p, 2] agent frame (constant velocity where non-finite)
+    diagnostics: Diagnostics
 
 
-def predict_one(params: MapParams, cfg: ModelConfig, q, cand, cand_mask):
-    """One query. q: a dict of one query's arrays (Batch fields without B); cand [k, p, 2],
-    cand_mask [k]. Returns (Prediction fields for one query, FeatureMap)."""
+class LocalMaps(NamedTuple):
+    """``PFMap.maps_local``: everything a figure of the model draws (agent frame, NumPy)."""
+
+    traj: np.ndarray  # [B, p, 2]
+    pred: Prediction  # [B, ...] per-query outputs
+    fmap: FeatureMap  # [B, ...] every query's map
+    cand: np.ndarray  # [B, k, p, 2]
+    cand_mask: np.ndarray  # [B, k]
+
+
+def predict_one(params: MapParams, cfg: ModelConfig, q: Query, cand, cand_mask) -> tuple[Prediction, FeatureMap]:
+    """One query. q: one query's ``Query`` (fields without B); cand [k, p, 2], cand_mask [k].
+    Returns (Prediction fields for one query, FeatureMap)."""
     mcfg = cfg.map
-    dest, fm = query_map(params, mcfg, q, cand, cand_mask)
-    start = q["obs"][-1]
+    qm = query_map(params, mcfg, q, cand, cand_mask)
+    fm, dest = qm.fmap, qm.dest
+    start = q.obs[-1]
     if cfg.path_smoothing == "shortcut":
         traj, reached, iters = _shortcut_path(params, cfg, fm, start, dest)
     else:
@@ -114,31 +133,17 @@ def _shortcut_path(params: MapParams, cfg: ModelConfig, fm: FeatureMap, start, d
     return traj, reached, iters
 
 
-QUERY_FIELDS = ("obs", "nbr", "nbr_mask", "hist", "hist_mask", "hist_nn", "seg", "seg_mask", "circ", "circ_mask")
-
-
-def query_arrays(batch: Batch, dtype=jnp.float32) -> dict:
-    """The per-query arrays the jitted stages read (never the future). Host -> device."""
-    out = {}
-    for name in QUERY_FIELDS:
-        a = np.asarray(getattr(batch, name))
-        out[name] = jnp.asarray(a, bool if a.dtype == bool else dtype)
-    # inf (alone) stays inf: personality() masks non-finite distances itself
-    out["obs_steps"] = jnp.asarray(batch.obs_steps, jnp.int32)
-    return out
-
-
 @functools.partial(jax.jit, static_argnames=("cfg",))
-def predict_chunk(params: MapParams, cfg: ModelConfig, q: dict, cand, cand_mask) -> Prediction:
+def predict_chunk(params: MapParams, cfg: ModelConfig, q: Query, cand, cand_mask) -> Prediction:
     """Batched ``predict_one``: q fields [B, ...], cand [B, k, p, 2], cand_mask [B, k]."""
-    pred, _ = jax.vmap(lambda qq, c, m: predict_one(params, cfg, qq, c, m))(q, cand, cand_mask)
+    pred, _ = jax.vmap(functools.partial(predict_one, params, cfg))(q, cand, cand_mask)
     return pred
 
 
 @functools.partial(jax.jit, static_argnames=("cfg",))
-def maps_chunk(params: MapParams, cfg: ModelConfig, q: dict, cand, cand_mask) -> tuple[Prediction, FeatureMap]:
+def maps_chunk(params: MapParams, cfg: ModelConfig, q: Query, cand, cand_mask) -> tuple[Prediction, FeatureMap]:
     """Like ``predict_chunk`` but also returns every query's FeatureMap (for plots)."""
-    return jax.vmap(lambda qq, c, m: predict_one(params, cfg, qq, c, m))(q, cand, cand_mask)
+    return jax.vmap(functools.partial(predict_one, params, cfg))(q, cand, cand_mask)
 
 
 def speed_matched(cand, obs, m: int = 2, lo: float = 0.25, hi: float = 4.0):
@@ -198,27 +203,23 @@ def params_from_json(path) -> MapParams:
 class PFMap:
     """The full predictor bound to one crowd database (host-side object, jitted inside).
 
-    ``predict_local(batch)`` -> agent-frame trajectories [B, p, 2]; the diagnostics of the
-    last call are in ``self.last``.
+    ``forecast_local(batch)`` -> agent-frame trajectories [B, p, 2] and their
+    ``Diagnostics``; ``predict_local(batch)`` the trajectories alone.
     """
 
-    def __init__(self, db, matcher, params: MapParams | None = None, cfg: ModelConfig = ModelConfig(),
+    def __init__(self, db: Database, matcher, params: MapParams | None = None, cfg: ModelConfig = ModelConfig(),
                  workers: int | None = None):
-        from .methods_sim import candidates
-
         self.db, self.matcher = db, matcher
         # threads that run the jitted chunks concurrently (None: every CPU; 1: one loop);
         # host-side only, so it is not part of the static (jit) configuration
         self.workers = workers
         self.params = default_params() if params is None else params
         self.cfg = cfg
-        self._candidates = candidates
-        self.last: dict = {}
 
     def candidates(self, batch: Batch):
         """(cand [B, k, p, 2], cand_mask [B, k], scored [B]) from the matcher."""
         k = self.cfg.map.n_candidates
-        cand, mask, _res, scored = self._candidates(
+        cand, mask, _res, scored = match_candidates(
             batch, self.db, self.matcher, k, mode=self.cfg.match_mode, residual=self.cfg.cand_residual
         )
         cand = np.asarray(cand)
@@ -226,31 +227,38 @@ class PFMap:
             cand = speed_matched(cand, batch.obs, self.cfg.map.dcs_steps)
         return cand, np.asarray(mask), np.asarray(scored)
 
-    def predict_local(self, batch: Batch, *, return_maps: bool = False):
-        B = batch.size
-        p = self.cfg.map.horizon
-        if B == 0:
-            self.last = {"n": 0}
-            return np.zeros((0, p, 2))
+    def _run(self, batch: Batch, chunk_fn):
+        """``chunk_fn`` (``predict_chunk`` or ``maps_chunk``) over the batch, from threads."""
         cand, cand_mask, scored = self.candidates(batch)
-        q = query_arrays(batch)
-        chunks = (q, np.asarray(cand, np.float32), np.asarray(cand_mask))
-        if return_maps:
-            pred, fmaps = map_chunks(lambda a: maps_chunk(self.params, self.cfg, *a), chunks, self.cfg.chunk,
-                                     self.workers)
-        else:
-            pred = map_chunks(lambda a: predict_chunk(self.params, self.cfg, *a), chunks, self.cfg.chunk,
-                              self.workers)
+        args = (query_arrays(batch), np.asarray(cand, np.float32), np.asarray(cand_mask))
+        out = map_chunks(lambda a: chunk_fn(self.params, self.cfg, *a), args, self.cfg.chunk, self.workers)
+        return out, cand, cand_mask, scored
+
+    def forecast_local(self, batch: Batch) -> LocalForecast:
+        """Agent-frame trajectories [B, p, 2] of a batch and their ``Diagnostics``."""
+        B, p = batch.size, self.cfg.map.horizon
+        if B == 0:
+            return LocalForecast(np.zeros((0, p, 2)), Diagnostics(0, 0, 0, 0, 0.0, 0))
+        pred, _, _, scored = self._run(batch, predict_chunk)
         pred = Prediction(*(np.asarray(x) for x in pred))
-        traj, bad = cvm_fallback(batch.obs, pred.traj)  # counted below
-        self.last = {
-            "n": B,
-            "unreached": int((~pred.reached).sum()),
-            "dest_outside_grid": int((~pred.target_inside).sum()),
-            "nonfinite_fallback": int(bad.sum()),
-            "mean_scored": float(np.mean(scored)),
-            "max_iterations": int(pred.iterations.max()),
-        }
-        if return_maps:
-            return traj, pred, fmaps, cand, cand_mask
-        return traj
+        traj, bad = cvm_fallback(batch.obs, pred.traj)
+        diag = Diagnostics(
+            n=B,
+            unreached=int((~pred.reached).sum()),
+            dest_outside_grid=int((~pred.target_inside).sum()),
+            nonfinite_fallback=int(bad.sum()),
+            mean_scored=float(np.mean(scored)),
+            max_iterations=int(pred.iterations.max()),
+        )
+        return LocalForecast(traj, diag)
+
+    def predict_local(self, batch: Batch) -> np.ndarray:
+        """Agent-frame trajectories [B, p, 2] (``forecast_local`` without the diagnostics)."""
+        return self.forecast_local(batch).traj
+
+    def maps_local(self, batch: Batch) -> LocalMaps:
+        """Trajectories, per-query outputs, maps and candidates of a (small) batch, for figures."""
+        (pred, fmaps), cand, cand_mask, _ = self._run(batch, maps_chunk)
+        pred = Prediction(*(np.asarray(x) for x in pred))
+        traj, _ = cvm_fallback(batch.obs, pred.traj)
+        return LocalMaps(traj, pred, fmaps, cand, cand_mask)

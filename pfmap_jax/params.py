@@ -19,9 +19,14 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from pfmap_jax.errors import DataError, check_choice
 from pfmap_jax.grid import GridConfig
 
 K_MAX = 5  # most candidates any configuration may use (Table 3 goes to 5)
+OBSTACLE_RULES = ("touch", "centre")
+LINEARITY_RULES = ("band", "cone")
+DMIN_REFERENCES = ("neighbours", "agent")
+DCS_RULES = ("symmetric", "recent")
 
 TERM_NAMES = (
     "neighbours",  # phi_in (with Imp of eqs. 1-2)
@@ -133,29 +138,26 @@ class MapConfig:
         terms = frozenset(self.terms)
         unknown = terms - ALL_TERMS
         if unknown:
-            raise ValueError(f"unknown map terms {sorted(unknown)}; known: {TERM_NAMES}")
+            raise DataError(f"unknown map terms {sorted(unknown)}; known: {TERM_NAMES}")
         object.__setattr__(self, "terms", terms)
         if not 1 <= self.n_candidates <= K_MAX:
-            raise ValueError(f"n_candidates must be in 1..{K_MAX}, got {self.n_candidates}")
+            raise DataError(f"n_candidates must be in 1..{K_MAX}, got {self.n_candidates}")
         if self.horizon < 1:
-            raise ValueError(f"horizon must be >= 1, got {self.horizon}")
-        if self.obstacle_rule not in ("touch", "centre"):
-            raise ValueError(f"obstacle_rule must be 'touch' or 'centre', got {self.obstacle_rule!r}")
-        if self.linearity_rule not in ("band", "cone"):
-            raise ValueError(f"linearity_rule must be 'band' or 'cone', got {self.linearity_rule!r}")
-        if self.dcs_rule not in ("symmetric", "recent"):
-            raise ValueError(f"dcs_rule must be 'symmetric' or 'recent', got {self.dcs_rule!r}")
+            raise DataError(f"horizon must be >= 1, got {self.horizon}")
+        for name, allowed in (("obstacle_rule", OBSTACLE_RULES), ("linearity_rule", LINEARITY_RULES),
+                              ("dmin_reference", DMIN_REFERENCES), ("dcs_rule", DCS_RULES)):
+            check_choice(name, getattr(self, name), allowed)
         if self.dcs_steps < 1:
-            raise ValueError(f"dcs_steps must be >= 1, got {self.dcs_steps}")
-        if self.dmin_reference not in ("neighbours", "agent"):
-            raise ValueError(
-                f"dmin_reference must be 'neighbours' or 'agent', got {self.dmin_reference!r}"
-            )
+            raise DataError(f"dcs_steps must be >= 1, got {self.dcs_steps}")
+        if self.dt <= 0:
+            raise DataError(f"dt must be > 0, got {self.dt}")
+        if self.obstacle_margin < 0:
+            raise DataError(f"obstacle_margin must be >= 0, got {self.obstacle_margin}")
 
     def on(self, name: str) -> bool:
         """Whether term ``name`` is switched on."""
         if name not in ALL_TERMS:
-            raise ValueError(f"unknown map term {name!r}; known: {TERM_NAMES}")
+            raise DataError(f"unknown map term {name!r}; known: {TERM_NAMES}")
         return name in self.terms
 
     def without(self, *names: str) -> "MapConfig":
@@ -170,7 +172,7 @@ class MapConfig:
             elif n in ALL_TERMS:
                 drop.add(n)
             else:
-                raise ValueError(f"unknown map term {n!r}; known: {TERM_NAMES} or 'personality'")
+                raise DataError(f"unknown map term {n!r}; known: {TERM_NAMES} or 'personality'")
         return dataclasses.replace(self, terms=self.terms - drop)
 
     def replace(self, **changes) -> "MapConfig":

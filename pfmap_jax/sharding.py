@@ -28,9 +28,9 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
-from .model import ModelConfig, Prediction, cvm_fallback, predict_chunk, query_arrays
-from .threads import pad_rows
-from .types import Batch
+from pfmap_jax.model import ModelConfig, Prediction, cvm_fallback, predict_chunk
+from pfmap_jax.threads import pad_rows
+from pfmap_jax.types import Batch, query_arrays
 
 AXIS = "batch"
 
@@ -122,7 +122,7 @@ def predict_stream(
 
     def dispatch(b: Batch):
         cand, cand_mask, _ = model.candidates(b)
-        q = {k: np.asarray(v) for k, v in query_arrays(b).items()}
+        q = jax.tree.map(np.asarray, query_arrays(b))
         args = pad_rows((q, np.asarray(cand, np.float32), np.asarray(cand_mask)), size)
         if fn is None:
             return predict_chunk(model.params, model.cfg, *jax.tree.map(jnp.asarray, args))

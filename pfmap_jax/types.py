@@ -15,11 +15,20 @@ Shape glossary (used in every docstring and ``# [..]`` comment of the package):
 All coordinates inside a ``Batch`` are in the agent's own frame (origin at its last
 observed position, x along its observed heading, metres). ``origin`` and ``rotation``
 take them back to the world: ``world = local @ rotation.T + origin``.
+
+The types every stage shares live here, at the bottom of the import order, so that a
+stage can name them without importing the stage that makes them:
+
+``Batch``     host-side query structures (made by ``data.windows``)
+``Query``     the per-query arrays the jitted stages read (``query_arrays(batch)``)
+``Database``  the crowd database (made by ``data.database``, read by ``matching`` and ``tune``)
 """
 from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
 
@@ -56,6 +65,60 @@ class Batch(NamedTuple):
     def take(self, idx) -> "Batch":
         """Rows ``idx`` of every field (host-side)."""
         return Batch(*(np.asarray(a)[idx] for a in self))
+
+
+class Query(NamedTuple):
+    """What the jitted per-query stages read of a ``Batch`` (never the future). A pytree of
+    JAX arrays; shapes below are for a batch, and lose their leading [B] inside a vmap."""
+
+    obs: jax.Array  # [B, f, 2] float32
+    nbr: jax.Array  # [B, K, f, 2] float32
+    nbr_mask: jax.Array  # [B, K, f] bool
+    hist: jax.Array  # [B, L, 2] float32
+    hist_mask: jax.Array  # [B, L] bool
+    hist_nn: jax.Array  # [B, L] float32 (inf where alone: ``personality`` masks it)
+    seg: jax.Array  # [B, S, 4] float32
+    seg_mask: jax.Array  # [B, S] bool
+    circ: jax.Array  # [B, C, 3] float32
+    circ_mask: jax.Array  # [B, C] bool
+    obs_steps: jax.Array  # [B] int32  real observed steps
+
+
+def query_arrays(batch: Batch, dtype=jnp.float32) -> Query:
+    """The ``Query`` of a ``Batch``: host -> device, floats as ``dtype``, masks as bool."""
+
+    def conv(a):
+        a = np.asarray(a)
+        return jnp.asarray(a, bool if a.dtype == bool else dtype)
+
+    return Query(*(conv(getattr(batch, name)) for name in Query._fields[:-1]),
+                 obs_steps=jnp.asarray(batch.obs_steps, jnp.int32))
+
+
+class Database(NamedTuple):
+    """The crowd database: fixed-shape structures, agent frames, metres (section 3.1).
+
+    The array fields are a pytree that jitted code may take; ``scene``, ``start_frame``
+    and ``agent_id`` are host-side bookkeeping (NumPy, ``scene`` holds strings) and must
+    not be passed to ``jax.jit``.
+    """
+
+    descriptor: np.ndarray  # [N, D] float32  similarity descriptor
+    obs: np.ndarray  # [N, f, 2]  central agent's observed track
+    nbr: np.ndarray  # [N, K, f, 2]  neighbours' observed tracks
+    nbr_mask: np.ndarray  # [N, K, f] bool
+    fut: np.ndarray  # [N, p, 2]  true future
+    scene: np.ndarray  # [N] str  source sequence
+    start_frame: np.ndarray  # [N] int  first observed frame
+    agent_id: np.ndarray  # [N]  agent id in the source file
+
+    @property
+    def size(self) -> int:
+        return int(self.descriptor.shape[0])
+
+    def take(self, idx) -> "Database":
+        """Rows ``idx`` of every field (host-side)."""
+        return Database(*(np.asarray(a)[idx] for a in self))
 
 
 def to_world(local, origin, rotation):

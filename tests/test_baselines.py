@@ -6,9 +6,9 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from pfmap_jax import methods
-from pfmap_jax.baselines import constant_velocity, linear
-from pfmap_jax.evaluate import evaluate
-from pfmap_jax.windows import WindowConfig, windows_from_frame
+from pfmap_jax.data.windows import WindowConfig, windows_from_frame
+from pfmap_jax.harness.evaluate import evaluate
+from pfmap_jax.methods.baselines import constant_velocity, linear
 
 
 def test_hand_values():

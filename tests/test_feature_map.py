@@ -6,10 +6,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from pfmap_jax.destination import constant_speed_point, predict_destination, predict_destinations
-from pfmap_jax.feature_map import FeatureMap, MapTerms, build_map, build_maps, with_infinities
 from pfmap_jax.grid import GridConfig
-from pfmap_jax.influence import central_motion, imp, neighbour_influence
+from pfmap_jax.maps.destination import constant_speed_point, predict_destination, predict_destinations
+from pfmap_jax.maps.feature_map import FeatureMap, MapTerms, build_map, build_maps, with_infinities
+from pfmap_jax.maps.influence import central_motion, imp, neighbour_influence
 from pfmap_jax.params import ALL_TERMS, K_MAX, MapConfig, MapParams, default_params, paper_params
 
 F, P, K, S, C, KC = 8, 8, 3, 2, 2, 3
@@ -396,8 +396,8 @@ def test_horizon_mismatch_is_a_clear_error():
 
 
 def test_maps_for_batch_composes_the_stage():
-    from pfmap_jax.feature_map import maps_for_batch
-    from pfmap_jax.personality import personality
+    from pfmap_jax.maps.personality import personality
+    from pfmap_jax.maps.query import maps_for_batch
     from pfmap_jax.types import Batch
 
     a = _busy_scene()

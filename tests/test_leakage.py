@@ -3,8 +3,7 @@ import numpy as np
 import pytest
 
 from pfmap_jax import methods
-from pfmap_jax.evaluate import scene_batch
-from pfmap_jax.windows import WindowConfig
+from pfmap_jax.data.windows import WindowConfig, scene_batch
 
 
 @pytest.mark.parametrize("name", sorted(methods.available()))

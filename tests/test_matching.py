@@ -4,10 +4,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pfmap_jax import database, matching, similarity
-from pfmap_jax.io import data_root, read_trajectories
-from pfmap_jax.methods_sim import candidates, matcher_for, sim_weights
-from pfmap_jax.windows import WindowConfig, windows_from_frame
+from pfmap_jax import matching
+from pfmap_jax.data import database
+from pfmap_jax.data.readers import data_root, read_trajectories
+from pfmap_jax.data.windows import WindowConfig, windows_from_frame
+from pfmap_jax.matching import similarity
+from pfmap_jax.matching.candidates import candidates, matcher_for, sim_weights
 
 K3 = 3
 

@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pfmap_jax.personality import Personality, personalities, personality, segment_linearity
+from pfmap_jax.maps.personality import Personality, personalities, personality, segment_linearity
 
 
 _personality = jax.jit(personality, static_argnames=("f", "min_points", "still_eps", "d_alone"))

@@ -10,13 +10,12 @@ import pytest  # noqa: E402
 from click.testing import CliRunner  # noqa: E402
 
 from pfmap_jax import methods as m  # noqa: E402
-from pfmap_jax import plots  # noqa: E402
 from pfmap_jax.cli import cli, main  # noqa: E402
-from pfmap_jax.database import from_batch  # noqa: E402
-from pfmap_jax.evaluate import scene_batch  # noqa: E402
-from pfmap_jax.methods_sim import matcher_for  # noqa: E402
+from pfmap_jax.data.database import from_batch  # noqa: E402
+from pfmap_jax.data.windows import WindowConfig, scene_batch  # noqa: E402
+from pfmap_jax.harness import plots  # noqa: E402
+from pfmap_jax.matching.candidates import matcher_for  # noqa: E402
 from pfmap_jax.model import PFMap  # noqa: E402
-from pfmap_jax.windows import WindowConfig  # noqa: E402
 
 WINDOW = WindowConfig(pred_len=12)
 

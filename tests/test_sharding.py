@@ -13,11 +13,14 @@ SCRIPT = textwrap.dedent(
     import json
     import jax
     import numpy as np
-    from pfmap_jax import database, methods_sim, sharding
-    from pfmap_jax.io import split_files
-    from pfmap_jax.model import ModelConfig, PFMap, query_arrays
+    from pfmap_jax import sharding
+    from pfmap_jax.data import database
+    from pfmap_jax.data.readers import split_files
+    from pfmap_jax.data.windows import WindowConfig, load_file
+    from pfmap_jax.matching.candidates import matcher_for
+    from pfmap_jax.model import ModelConfig, PFMap
     from pfmap_jax.params import MapConfig
-    from pfmap_jax.windows import WindowConfig, load_file
+    from pfmap_jax.types import query_arrays
 
     window = WindowConfig(pred_len=12)
     # a small real database (one training file, subsampled) and a small real test batch,
@@ -26,7 +29,7 @@ SCRIPT = textwrap.dedent(
     db = database.from_batch(train.take(np.arange(0, train.size, max(1, train.size // 400))))
     queries = load_file(split_files("hotel", "test")[0], window)
     batch = queries.take(np.arange(0, min(queries.size, 37)))  # not a multiple of the chunk
-    model = PFMap(db, methods_sim.matcher_for(db), cfg=ModelConfig(map=MapConfig(horizon=12), chunk=16))
+    model = PFMap(db, matcher_for(db), cfg=ModelConfig(map=MapConfig(horizon=12), chunk=16))
 
     plain = model.predict_local(batch)
     # the chunks (3 of 16 rows) on 3 threads against a plain loop on this thread
@@ -40,7 +43,7 @@ SCRIPT = textwrap.dedent(
     fn = sharding.sharded_predict_chunk(model.cfg, mesh)
     head = batch.take(np.arange(16))
     cand, cand_mask, _ = model.candidates(head)
-    q = {k: np.asarray(v) for k, v in query_arrays(head).items()}
+    q = jax.tree.map(np.asarray, query_arrays(head))
     out = fn(model.params, q, np.asarray(cand, np.float32), np.asarray(cand_mask))
     print(json.dumps({
         "devices": len(jax.devices()),

@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pfmap_jax.evaluate import evaluate
+from pfmap_jax.harness.evaluate import evaluate
 
 TABLE = Path(__file__).resolve().parents[1] / "results" / "table2.csv"
 

@@ -3,8 +3,8 @@ import jax.numpy as jnp
 import numpy as np
 from hypothesis import given, settings, strategies as st
 
-from pfmap_jax.destination import recent_velocity_point
 from pfmap_jax.grid import GridConfig
+from pfmap_jax.maps.destination import recent_velocity_point
 from pfmap_jax.model import speed_matched
 from pfmap_jax.path import cell_cost, distance_to_target, extract_path, walk_path
 from pfmap_jax.path.smoothing import path_vertices, segment_cost, shortcut, shortcut_walk
@@ -93,11 +93,10 @@ def test_speed_matched_rescales_to_the_query_speed():
 
 
 def test_residual_candidates_add_the_velocity_difference():
-    from pfmap_jax.database import from_batch
-    from pfmap_jax.evaluate import scene_batch
+    from pfmap_jax.data.database import from_batch
+    from pfmap_jax.data.windows import WindowConfig, scene_batch
     from pfmap_jax.matching import build_matcher
-    from pfmap_jax.methods_sim import candidates
-    from pfmap_jax.windows import WindowConfig
+    from pfmap_jax.matching.candidates import candidates
 
     b = scene_batch("hotel", "test", WindowConfig(pred_len=8))
     b = b.take(np.arange(0, b.size, 50))

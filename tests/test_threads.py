@@ -66,8 +66,8 @@ def test_relax_batch_equals_vmapped_relaxation():
 
 
 def test_workers_option_parsing():
-    from pfmap_jax.io import DataError
-    from pfmap_jax.methods_pfmap import workers_option
+    from pfmap_jax.errors import DataError
+    from pfmap_jax.methods.pfmap import workers_option
 
     assert workers_option({}) is None
     assert workers_option({"workers": "3"}) == 3

@@ -2,7 +2,6 @@
 down, leave-one-out candidates, no test-split reads, params JSON round trip, CLI wiring."""
 from __future__ import annotations
 
-import importlib
 import json
 
 import jax
@@ -11,15 +10,15 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from pfmap_jax import database as dbmod
-from pfmap_jax import io as iomod
 from pfmap_jax import path as sp
 from pfmap_jax import tune as T
-from pfmap_jax import windows as winmod
+from pfmap_jax.data import database as dbmod
+from pfmap_jax.data import readers as iomod
+from pfmap_jax.data import windows as winmod
+from pfmap_jax.tune import batches as tune_batches
 from pfmap_jax.model import ModelConfig, maps_chunk, params_from_json
 from pfmap_jax.params import MapParams, default_params
 
-ev_mod = importlib.import_module("pfmap_jax.evaluate")  # the module (the package exports a function)
 CFG = ModelConfig()
 SCENE = "univ"  # the smallest training split
 BS = 8  # minibatch of the one-step test and of the fit test (they share one compiled step)
@@ -71,7 +70,7 @@ def test_soft_approaches_hard_on_real_queries(data):
     # the hard cost-to-go at the start cell (unique even where shortest paths tie)
     cost = jax.vmap(lambda w, ok: sp.cell_cost(w, ok, params.cost_scale))(fm.weights, fm.passable)
     dist = jax.vmap(lambda c, t: sp.distance_to_target(c, t)[0])(cost, fm.target_ij)
-    si, sj, _ = CFG.map.grid.cell_of(d.q["obs"][:, -1])
+    si, sj, _ = CFG.map.grid.cell_of(d.q.obs[:, -1])
     hard_value = np.asarray(dist[jnp.arange(16), si, sj])
     errs, verrs = [], []
     for tau in (0.3, 1e-2, 1e-5):
@@ -134,15 +133,15 @@ def test_one_step_decreases_loss(data):
 
 
 def test_leave_one_out_candidates():
-    from pfmap_jax.methods_sim import candidates, matcher_for
-    from pfmap_jax.windows import WindowConfig
+    from pfmap_jax.data.windows import WindowConfig
+    from pfmap_jax.matching.candidates import candidates, matcher_for
 
     full = dbmod.build_database(SCENE, WindowConfig(pred_len=12))
     names, counts = np.unique(full.scene, return_counts=True)
     stems = names[counts >= 150][:3]  # equal parts: every leave-one-file-out database has one shape
     rows = np.concatenate([np.flatnonzero(full.scene == s)[:150] for s in stems])
     db = full.take(rows)
-    train = ev_mod.scene_batch(SCENE, "train", WindowConfig(pred_len=12))
+    train = winmod.scene_batch(SCENE, "train", WindowConfig(pred_len=12))
     # queries: 4 structures of each stem (the database holds them)
     key = {(s, f, a): i for i, (s, f, a) in enumerate(zip(train.scene, train.start_frame, train.agent_id))}
     qi = [key[(db.scene[i], db.start_frame[i], db.agent_id[i])] for s in stems
@@ -175,7 +174,7 @@ def fitted():
     """A tiny fit with every route to the test split booby-trapped."""
     test_files = {str(p) for p in iomod.split_files(SCENE, "test")}
     reads = []
-    real_split, real_batch, real_read = iomod.split_files, ev_mod.scene_batch, winmod.read_trajectories
+    real_split, real_batch, real_read = iomod.split_files, winmod.scene_batch, winmod.read_trajectories
 
     def split(scene, part):
         if part == "test":
@@ -194,8 +193,10 @@ def fitted():
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(iomod, "split_files", split)
         mp.setattr(dbmod, "split_files", split)
-        mp.setattr(ev_mod, "split_files", split)
-        mp.setattr(ev_mod, "scene_batch", batch)
+        mp.setattr(winmod, "split_files", split)
+        mp.setattr(winmod, "scene_batch", batch)
+        mp.setattr(tune_batches, "split_files", split)
+        mp.setattr(tune_batches, "scene_batch", batch)
         mp.setattr(winmod, "read_trajectories", read)
         tcfg = T.TuneConfig(batch_size=BS, n_train=16, n_val=16, eval_every=1, patience=None,
                             exclude="structure")
@@ -220,10 +221,10 @@ def test_fit_never_reads_test_and_keeps_best(fitted):
 
 
 def test_params_json_round_trip(fitted, tmp_path):
-    from pfmap_jax.cli_tune import write_fit
+    from pfmap_jax.data.windows import WindowConfig
+    from pfmap_jax.harness.fit_report import write_fit
     from pfmap_jax.methods import Context
-    from pfmap_jax.methods_pfmap import model_from_context
-    from pfmap_jax.windows import WindowConfig
+    from pfmap_jax.methods.pfmap import model_from_context
 
     # a fit that moved the weights: step 1 of the history is not the paper
     out, png = write_fit(fitted, tmp_path / "p.json")

@@ -6,9 +6,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pfmap_jax.io import DataError, read_trajectories
+from pfmap_jax.data.readers import read_trajectories
+from pfmap_jax.data.windows import WindowConfig, fingerprint, windows_from_frame
+from pfmap_jax.errors import DataError
 from pfmap_jax.types import to_local, to_world
-from pfmap_jax.windows import WindowConfig, fingerprint, windows_from_frame
 
 
 def _table(rows):

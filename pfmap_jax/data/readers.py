@@ -1,4 +1,4 @@
-"""Host-side I/O: trajectory files, obstacle maps, the bundled ETH/UCY data.
+"""Host-side file readers: trajectory files, obstacle maps, the bundled ETH/UCY data and splits.
 
 Everything here is NumPy/pandas and never runs under ``jax.jit``. Every problem with an
 input file raises ``DataError`` with a one-line message naming the file (and the line,
@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .errors import DataError
+from pfmap_jax.errors import DataError
 
 COLUMNS = ("frame", "agent_id", "x", "y")
 SCENES = ("eth", "hotel", "univ", "zara1", "zara2")

@@ -2,27 +2,21 @@
 from __future__ import annotations
 
 import dataclasses
-import functools
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from tqdm.auto import tqdm
 
-from . import methods as _methods
-from .io import SCENES, split_files
-from .metrics import summarize
-from .types import Batch
-from .windows import WindowConfig, concat, fingerprint, load_file
+from pfmap_jax.data.readers import SCENES
+from pfmap_jax.data.windows import WindowConfig, fingerprint, scene_batch
+from pfmap_jax.harness.metrics import summarize
+from pfmap_jax.methods import Context, make as make_method
+from pfmap_jax.types import Batch, to_world
 
 COLUMNS = ["scene", "method", "horizon", "n", "ade", "fde", "success_1_2s", "success_final"]
-
-
-@functools.lru_cache(maxsize=32)
-def scene_batch(scene: str, part: str, window: WindowConfig) -> Batch:
-    """All samples of one scene's split (``test``, ``train`` or ``val``), concatenated."""
-    return concat([load_file(p, window) for p in split_files(scene, part)])
 
 
 @dataclasses.dataclass
@@ -34,7 +28,7 @@ class Evaluation:
     samples: dict  # (scene, horizon) -> n
     fingerprints: dict  # (scene, horizon) -> hash of the windows
     seconds: dict  # (scene, method, horizon) -> wall seconds of prediction
-    extra: dict = dataclasses.field(default_factory=dict)  # method -> per-scene diagnostics
+    extra: dict = dataclasses.field(default_factory=dict)  # method -> {(scene, horizon): Diagnostics}
 
     def header(self) -> str:
         lines = [f"protocol: {self.protocol}"]
@@ -74,8 +68,6 @@ def evaluate(
     ``max_samples``: a scene with more samples is scored on an even-stride subsample
     (the printed counts and fingerprints say which samples were scored).
     """
-    from tqdm.auto import tqdm
-
     rows, samples, prints, seconds, extra = [], {}, {}, {}, {}
     jobs = [(h, s, m) for h in horizons for s in scenes for m in methods]
     bar = tqdm(jobs, desc="evaluate", disable=not progress, file=sys.stderr, leave=False)
@@ -87,16 +79,15 @@ def evaluate(
             batch = batch.take(np.arange(0, batch.size, -(-batch.size // max_samples)))
         samples[(scene, h)] = batch.size
         prints[(scene, h)] = fingerprint(batch, window)
-        ctx = _methods.Context(window=window, scene=scene, params=params, options=options)
-        predictor = _methods.make(method, ctx)
+        ctx = Context(window=window, scene=scene, params=params, options=options)
+        predictor = make_method(method, ctx)
         t0 = time.perf_counter()
-        pred = predictor(batch)
+        forecast = predictor.predict(batch)
         seconds[(scene, method, h)] = time.perf_counter() - t0
         truth = world_future(batch)
-        rows.append({"scene": scene, "method": method, "horizon": h, **summarize(pred, truth)})
-        diag = getattr(predictor, "diagnostics", None)
-        if diag is not None:
-            extra.setdefault(method, {})[(scene, h)] = diag()
+        rows.append({"scene": scene, "method": method, "horizon": h, **summarize(forecast.world, truth)})
+        if forecast.diagnostics is not None:
+            extra.setdefault(method, {})[(scene, h)] = forecast.diagnostics
     rows += average_rows(rows)
     table = pd.DataFrame(rows)[COLUMNS]
     return Evaluation(table, protocol, samples, prints, seconds, extra)
@@ -104,8 +95,6 @@ def evaluate(
 
 def world_future(batch: Batch) -> np.ndarray:
     """The true futures in world coordinates [B, p, 2]."""
-    from .types import to_world
-
     return to_world(batch.fut, batch.origin, batch.rotation)
 
 

@@ -6,9 +6,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from . import methods as _methods
-from .io import DataError, read_obstacles, read_trajectories
-from .windows import WindowConfig, windows_from_frame
+from pfmap_jax.data.readers import read_obstacles, read_trajectories
+from pfmap_jax.data.windows import WindowConfig, windows_from_frame
+from pfmap_jax.errors import DataError
+from pfmap_jax.methods import Context, make as make_method
 
 
 def predict_file(path, out, *, horizon=12, method="cvm", obstacles=None, params=None, options=()):
@@ -20,8 +21,9 @@ def predict_file(path, out, *, horizon=12, method="cvm", obstacles=None, params=
     window = WindowConfig(pred_len=horizon)
     obs = read_obstacles(obstacles) if obstacles else None
     batch = windows_from_frame(df, window, name=Path(path).stem, obstacles=obs, future=False)
-    predictor = _methods.make(method, _methods.Context(window=window, scene=None, params=params, options=options))
-    pred = predictor(batch)  # [B, p, 2] world
+    predictor = make_method(method, Context(window=window, scene=None, params=params, options=options))
+    forecast = predictor.predict(batch)
+    pred = forecast.world  # [B, p, 2]
     if not np.isfinite(pred).all():
         raise DataError(f"{path}: method {method} produced a non-finite prediction")
     B, p = pred.shape[:2]
@@ -44,7 +46,6 @@ def predict_file(path, out, *, horizon=12, method="cvm", obstacles=None, params=
             f"note: {short.sum()} agent(s) seen in fewer than {window.obs_len} consecutive frames were "
             f"predicted from a front-padded track (one seen once stands still): {ids}"
         )
-    diag = getattr(predictor, "diagnostics", None)
-    if diag is not None:
-        notes += [f"note: {k} = {v}" for k, v in diag().items()]
+    if forecast.diagnostics is not None:
+        notes += [f"note: {k} = {v}" for k, v in forecast.diagnostics._asdict().items()]
     return B, notes

@@ -3,10 +3,13 @@ from __future__ import annotations
 
 import click
 
-from .io import SCENES
+from pfmap_jax.data.readers import SCENES
+from pfmap_jax.data.windows import WindowConfig, scene_batch
+from pfmap_jax.methods import Context, available, make
+from pfmap_jax.methods.pfmap import model_from_context
 
 
-@click.command()
+@click.command("show")
 @click.option("--scene", required=True, type=click.Choice(list(SCENES)), help="leave-one-out test scene")
 @click.option("--sample", "sample", required=True, type=int, help="index into the scene's test samples")
 @click.option("--horizon", type=click.Choice(["8", "12"]), default="12", show_default=True)
@@ -14,11 +17,11 @@ from .io import SCENES
               help="comma list of methods drawn on the final panel ('' for none)")
 @click.option("--params", type=click.Path(dir_okay=False), default=None, help="tuned weights (JSON from `pfmap tune`)")
 @click.option("--out", required=True, type=click.Path(dir_okay=False), help="PNG file to write")
-def show(scene, sample, horizon, baselines, params, out):
+def command(scene, sample, horizon, baselines, params, out):
     """Draw sample SAMPLE of SCENE's test set: map terms, final map, path, truth, baselines."""
-    from . import methods as m
-    from .evaluate import scene_batch
-    from .windows import WindowConfig
+    # matplotlib only for the command that draws: it would add about a second to every
+    # `pfmap` start-up (measured, see cli/__init__.py)
+    from pfmap_jax.harness.plots import plot_sample
 
     window = WindowConfig(pred_len=int(horizon))
     batch = scene_batch(scene, "test", window)
@@ -26,16 +29,13 @@ def show(scene, sample, horizon, baselines, params, out):
         raise click.BadParameter(f"{sample} is out of range: {scene} has test samples 0..{batch.size - 1}",
                                  param_hint="'--sample'")
     names = [b.strip() for b in baselines.split(",") if b.strip()]
-    known = m.available()
+    known = available()
     bad = [b for b in names if b not in known or b == "pfmap"]
     if bad:
         raise click.BadParameter(f"unknown baseline {', '.join(bad)}; choose from "
                                  f"{', '.join(sorted(set(known) - {'pfmap'}))}", param_hint="'--baselines'")
-    from .methods_pfmap import model_from_context
-    from .plots import plot_sample
-
-    ctx = m.Context(window=window, scene=scene, params=params)
+    ctx = Context(window=window, scene=scene, params=params)
     model = model_from_context(ctx)
-    predictors = {name: m.make(name, ctx) for name in names}
+    predictors = {name: make(name, ctx) for name in names}
     plot_sample(batch, sample, model, predictors, out)
     click.echo(f"wrote {out}")

@@ -1,10 +1,13 @@
-"""Constant-velocity and Linear baselines, in the agent frame, jitted and batched."""
+"""Constant-velocity and Linear baselines: the jitted, batched agent-frame kernels and
+their method factories (``cvm``, ``linear``)."""
 from __future__ import annotations
 
 import functools
 
 import jax
 import jax.numpy as jnp
+
+from pfmap_jax.methods.base import Context, Predictor, local_predictor
 
 
 @functools.partial(jax.jit, static_argnames="p")
@@ -26,3 +29,15 @@ def linear(obs, *, p: int):
     slope = jnp.einsum("t,btc->bc", t - tm, obs - xm[:, None]) / jnp.sum((t - tm) ** 2)
     tf = jnp.arange(f, f + p, dtype=obs.dtype)
     return xm[:, None] + slope[:, None] * (tf - tm)[None, :, None]
+
+
+def make_cvm(ctx: Context) -> Predictor:
+    """``cvm``: the last observed displacement repeated."""
+    p = ctx.window.pred_len
+    return local_predictor(lambda b: constant_velocity(jnp.asarray(b.obs, jnp.float32), p=p))
+
+
+def make_linear(ctx: Context) -> Predictor:
+    """``linear``: the least-squares line through the observed points, extrapolated."""
+    p = ctx.window.pred_len
+    return local_predictor(lambda b: linear(jnp.asarray(b.obs, jnp.float32), p=p))

@@ -16,13 +16,15 @@ recent ``history_len``), with the distance to its nearest other agent at each of
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 
 import numpy as np
 import pandas as pd
 
-from .io import DataError, bundled_obstacles, file_stem, read_trajectories
-from .types import Batch
+from pfmap_jax.data.readers import bundled_obstacles, file_stem, read_trajectories, split_files
+from pfmap_jax.errors import DataError, check_choice
+from pfmap_jax.types import Batch
 
 PROTOCOLS = {"sgan": 2, "single": 1}  # name -> fewest fully present agents a window needs
 
@@ -41,8 +43,7 @@ class WindowConfig:
     min_move: float = 1e-6  # metres: below this an agent "has not moved" for its heading
 
     def __post_init__(self):
-        if self.protocol not in PROTOCOLS:
-            raise DataError(f"unknown protocol {self.protocol!r}; choose from {', '.join(PROTOCOLS)}")
+        check_choice("protocol", self.protocol, tuple(PROTOCOLS))
         if self.obs_len < 2:
             raise DataError("obs_len must be at least 2")
         if self.pred_len < 1:
@@ -263,6 +264,12 @@ def load_file(path, cfg: WindowConfig, *, obstacles=None) -> Batch:
     if obstacles is None:
         obstacles = bundled_obstacles(stem)
     return windows_from_frame(read_trajectories(path), cfg, name=stem, obstacles=obstacles)
+
+
+@functools.lru_cache(maxsize=32)
+def scene_batch(scene: str, part: str, window: WindowConfig) -> Batch:
+    """All samples of one scene's split (``test``, ``train`` or ``val``), concatenated (cached)."""
+    return concat([load_file(p, window) for p in split_files(scene, part)])
 
 
 def fingerprint(batch: Batch, cfg: WindowConfig) -> str:

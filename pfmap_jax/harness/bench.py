@@ -1,13 +1,14 @@
 """Benchmark harness: per-stage throughput of the full model and the shortest-path references.
 
-Host-side module (timing, NumPy, SciPy); nothing here is imported by the core.
+Host-side module (timing, NumPy, SciPy); nothing here is imported by the core. The
+markdown report of a result is ``bench_report``.
 
 What is timed, for each batch size B (queries taken from one scene's test split, tiled
 when the split is smaller than B):
 
 ``matching``       ``PFMap.candidates`` (descriptors + representative-tree top-k, host loop
                    over fixed query chunks).
-``map``            personality, eq. 14 destination and eq. 13 map (``maps_for_batch``) for
+``map``            personality, eq. 14 destination and eq. 13 map (``maps.query_maps``) for
                    the whole batch in one jitted call.
 ``relaxation``     Bellman-Ford to convergence (``distance_to_target`` vmapped) on the cost
                    maps of that batch, one jitted call.
@@ -43,24 +44,30 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import json
+import multiprocessing as mp
+import os
 import platform
 import resource
 import time
-from pathlib import Path
+from concurrent.futures import ProcessPoolExecutor
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .grid import GridConfig
-from .path import reference
-from .path.cost import cell_cost
-from .path.host import relax_batch
-from .path.relax import distance_one, distance_to_target
-from .path.walk import extract_path, walk_path
-from .threads import default_workers
-from .types import Batch
+from pfmap_jax.data.windows import WindowConfig, scene_batch
+from pfmap_jax.grid import GridConfig
+from pfmap_jax.harness.evaluate import evaluate
+from pfmap_jax.maps.query import query_maps
+from pfmap_jax.methods import Context
+from pfmap_jax.methods.pfmap import model_from_context
+from pfmap_jax.path import reference
+from pfmap_jax.path.cost import cell_cost
+from pfmap_jax.path.host import relax_batch
+from pfmap_jax.path.relax import distance_one, distance_to_target
+from pfmap_jax.path.walk import extract_path, walk_path
+from pfmap_jax.threads import default_workers
+from pfmap_jax.types import Batch, query_arrays
 
 REL_TOL = 1e-4
 
@@ -176,8 +183,6 @@ def _per_query(seconds: float, n: int) -> float:
 
 def bench_batch(model, batch: Batch, cfg: BenchConfig) -> dict:
     """All stages and both references for one batch (see the module docstring)."""
-    from .feature_map import _maps_from_arrays
-
     B = batch.size
     mcfg, params = model.cfg.map, model.params
     grid = mcfg.grid
@@ -189,17 +194,10 @@ def bench_batch(model, batch: Batch, cfg: BenchConfig) -> dict:
     row["matching"] = _stage(m, B)
 
     # map construction (personality, destination, eq. 13)
-    cand_j = jnp.asarray(cand, jnp.float32)
-    mask_j = jnp.asarray(cand_mask)
-    f32 = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
-    args = (
-        params, f32(batch.obs), f32(batch.nbr), jnp.asarray(batch.nbr_mask), f32(batch.hist),
-        jnp.asarray(batch.hist_mask), f32(batch.hist_nn), f32(batch.seg), jnp.asarray(batch.seg_mask),
-        f32(batch.circ), jnp.asarray(batch.circ_mask), cand_j, mask_j, jnp.asarray(batch.obs_steps, jnp.int32),
-    )
-    mp = time_jitted(lambda prm, *a: _maps_from_arrays(prm, mcfg, *a), args, cfg.repeats)
-    fm, dest, _person = mp["out"]
-    row["map"] = _stage(mp, B)
+    args = (params, query_arrays(batch), jnp.asarray(cand, jnp.float32), jnp.asarray(cand_mask))
+    tm = time_jitted(lambda prm, q, c, m: query_maps(prm, mcfg, q, c, m), args, cfg.repeats)
+    fm, dest, _person = tm["out"]
+    row["map"] = _stage(tm, B)
 
     # relaxation, on explicit cost maps that the references reuse
     cost = _costs(fm.weights, fm.passable, params.cost_scale,
@@ -296,9 +294,6 @@ def _time_procs(cost, target, cell: float, repeats: int, workers: int) -> dict:
     is excluded (the pool is warmed first); sending the cost maps and the distances back
     is included. cost [n, H, W], target [n, 2].
     """
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
-
     n = len(cost)
     bounds = np.linspace(0, n, workers + 1).astype(int)
     chunks = [(cost[a:b], target[a:b], cell) for a, b in zip(bounds[:-1], bounds[1:])]
@@ -326,11 +321,6 @@ def _stage(t: dict, B: int) -> dict:
 
 def run_bench(cfg: BenchConfig = BenchConfig(), progress=print) -> dict:
     """Every batch size of ``cfg``; returns the JSON-able result."""
-    from .evaluate import scene_batch
-    from .methods import Context
-    from .methods_pfmap import model_from_context
-    from .windows import WindowConfig
-
     window = WindowConfig(pred_len=cfg.horizon)
     queries = scene_batch(cfg.scene, "test", window)
     model = model_from_context(Context(window=window, scene=cfg.scene))
@@ -357,8 +347,6 @@ def run_bench(cfg: BenchConfig = BenchConfig(), progress=print) -> dict:
 
 
 def machine_info() -> dict:
-    import os
-
     return {
         "platform": platform.platform(),
         "cpus": os.cpu_count(),
@@ -369,8 +357,6 @@ def machine_info() -> dict:
 
 def time_evaluation(methods=("linear", "cvm", "sim1", "simk", "pfmap"), horizon: int = 12) -> dict:
     """The whole five-scene evaluation, twice in this process: cold (compiles) and warm."""
-    from .evaluate import evaluate
-
     out = {"methods": list(methods), "horizon": horizon}
     for name in ("first_s", "second_s"):
         t0 = time.perf_counter()
@@ -390,110 +376,3 @@ def _sum_by_method(seconds: dict) -> dict:
     for (_scene, method, _h), s in seconds.items():
         acc[method] = acc.get(method, 0.0) + s
     return {k: round(v, 3) for k, v in acc.items()}
-
-
-# ----------------------------------------------------------------------------- report
-
-
-def to_markdown(res: dict, gpu_note: str | None = None) -> str:
-    """results/bench.md from a ``run_bench`` result (plus ``evaluation`` when present)."""
-    mi = res["machine"]
-    lines = [
-        "# Benchmark",
-        "",
-        f"Machine: {mi['platform']}, {mi['cpus']} CPUs, JAX {mi['jax']}, devices {', '.join(mi['devices'])}.",
-        f"Queries: scene `{res['config']['scene']}` test split ({res['scene_test_queries']} queries, tiled when a "
-        f"batch is larger), horizon {res['config']['horizon']}; database {res['database_size']} structures; "
-        f"grid {res['grid'][0]} x {res['grid'][1]}; predictor chunk {res['chunk']}, "
-        f"chunks run on {res.get('predictor_workers', 1)} threads.",
-        "",
-        "Compile time is apart from run time (jitted stages: AOT `lower().compile()` timed; run = best of "
-        f"{res['config']['repeats']} steady-state calls with `block_until_ready`; host-loop stages: first call "
-        "minus steady state). The machine is shared with other jobs, so wall times are noisy: every timing is "
-        "best-of-n, and process CPU time (`time.process_time`, all threads) is recorded beside wall time in "
-        "bench.json.",
-        "Peak memory: `resource.getrusage` max RSS of the process (monotone: the peak of the run so far).",
-        "",
-        "## Stages (microseconds per query, steady state; compile seconds in brackets)",
-        "",
-        "| batch | matching | map | relaxation | path+resample | predictor | predictor q/s | peak RSS MiB |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
-    us = lambda s: f"{s * 1e6:.1f}"  # noqa: E731
-    for b, r in res["batches"].items():
-        cells = [f"{us(r[k]['s_per_query'])} ({r[k]['compile_s']:.1f})" for k in
-                 ("matching", "map", "relaxation", "path", "predictor")]
-        lines.append(f"| {b} | " + " | ".join(cells) + f" | {r['queries_per_s']:.0f} | {r['peak_rss_mib']:.0f} |")
-    lines += [
-        "",
-        "## Relaxation against the references (same cost maps)",
-        "",
-        "JAX: batched Bellman-Ford to convergence. SciPy: `scipy.sparse.csgraph.dijkstra`, one call per query, "
-        "graph build included, every query of the batch. NumPy: heapq Dijkstra of `pfmap_jax/path/reference.py` on a "
-        "subsample, extrapolated per query. Distances asserted equal to 1e-4 relative (and the same "
-        "unreachable cells).",
-        "",
-        "| batch | JAX us/query | sweeps (max) | SciPy us/query | NumPy us/query (n) | speedup vs SciPy "
-        "(wall / CPU) | speedup vs NumPy (wall / CPU) | max rel err SciPy / NumPy |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
-    for b, r in res["batches"].items():
-        lines.append(
-            f"| {b} | {us(r['relaxation']['s_per_query'])} | {r['relaxation']['max_iterations']} | "
-            f"{us(r['scipy']['s_per_query'])} | {us(r['numpy']['s_per_query'])} ({r['numpy']['queries']}) | "
-            f"{r['speedup_vs_scipy']:.1f}x / {r['speedup_vs_scipy_cpu']:.1f}x | "
-            f"{r['speedup_vs_numpy']:.0f}x / {r['speedup_vs_numpy_cpu']:.0f}x | "
-            f"{r['scipy']['max_rel_err']:.1e} / {r['numpy']['max_rel_err']:.1e} |"
-        )
-    lines += [
-        "",
-        "## The host API on every CPU (`relax_batch`) against SciPy on as many processes",
-        "",
-        "`relax_batch(cost, target, workers=W)`: the batch in W chunks, each a call of the same jitted relaxation "
-        "(in sub-blocks of 64 grids, which measured best for concurrent calls; a single call uses 128), "
-        "issued from W threads (on the CPU backend one call spends much of its time splitting small loop "
-        "fusions across the thread pool; independent calls run side by side). Asserted bit-equal to the single "
-        "call above (distances and sweep counts). SciPy (W processes): the same per-query `dijkstra` loop split "
-        "over W worker processes (threads would not help: the loop holds the GIL), timing the transfer of cost "
-        "maps and distances but not the workers' start-up; the like-for-like ratio.",
-        "",
-        "| batch | W | JAX threads us/query | speedup vs SciPy loop | SciPy W processes us/query | "
-        "speedup vs SciPy W processes | speedup vs NumPy |",
-        "|---|---|---|---|---|---|---|",
-    ]
-    for b, r in res["batches"].items():
-        rt = r["relaxation_threads"]
-        sp_us = us(r["scipy_procs"]["s_per_query"]) if "scipy_procs" in r else "not run"
-        sp_x = f"{r['speedup_threads_vs_scipy_procs']:.1f}x" if "scipy_procs" in r else "-"
-        lines.append(
-            f"| {b} | {rt['workers']} | {us(rt['s_per_query'])} | {r['speedup_threads_vs_scipy']:.1f}x | "
-            f"{sp_us} | {sp_x} | "
-            f"{r['speedup_threads_vs_numpy']:.0f}x |"
-        )
-    ev = res.get("evaluation")
-    if ev:
-        lines += [
-            "",
-            f"## Whole evaluation (five scenes, horizon {ev['horizon']}, methods {', '.join(ev['methods'])})",
-            "",
-            "`evaluate(...)` timed twice in one process: the first run compiles and builds the databases, the "
-            "second is after compilation.",
-            "",
-            f"- first run: {ev['first_s']:.1f} s; **second run: {ev['second_s']:.1f} s** "
-            f"({ev['samples']} test samples)",
-            "- per method, second run (prediction only): "
-            + ", ".join(f"{k} {v:.2f} s" for k, v in ev["second_per_method_s"].items()),
-            f"- peak RSS: {ev['peak_rss_mib']:.0f} MiB",
-            "- average ADE/FDE: " + ", ".join(
-                f"{k} {ev['avg_ade'][k]:.3f}/{ev['avg_fde'][k]:.3f}" for k in ev["avg_ade"]),
-        ]
-    if gpu_note:
-        lines += ["", "## GPU (optional)", "", gpu_note]
-    return "\n".join(lines) + "\n"
-
-
-def write(res: dict, out: Path, gpu_note: str | None = None) -> None:
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "bench.json").write_text(json.dumps(res, indent=1, default=float))
-    (out / "bench.md").write_text(to_markdown(res, gpu_note))

@@ -1,6 +1,7 @@
 """Figures: the weight-updating panels of the paper's figure 5 and a figure-10 scene view.
 
-Matplotlib lives only here (the core never imports this module). Host-side throughout.
+Matplotlib lives only here (the core never imports this module; the CLI imports it only
+inside the commands that draw). Host-side throughout.
 
 * ``plot_sample``: one query in its agent frame (x along the observed heading, y to its
   left): a heat map per finite map term (``MapTerms``), the obstacle mask
@@ -12,6 +13,7 @@ Matplotlib lives only here (the core never imports this module). Host-side throu
 """
 from __future__ import annotations
 
+import copy
 import dataclasses
 from pathlib import Path
 
@@ -23,8 +25,8 @@ import numpy as np  # noqa: E402
 from matplotlib import colors as mcolors  # noqa: E402
 from matplotlib.patches import Circle, Patch  # noqa: E402
 
-from .grid import GridConfig  # noqa: E402
-from .types import Batch, to_local, to_world  # noqa: E402
+from pfmap_jax.grid import GridConfig  # noqa: E402
+from pfmap_jax.types import Batch, to_local, to_world  # noqa: E402
 
 # One colour per method, shared by both figures.
 METHOD_COLOURS = {
@@ -63,7 +65,7 @@ def sample_outputs(batch: Batch, i: int, model, predictors: dict | None = None) 
     """
     one = batch.take([i])
     single = _single_chunk(model)
-    traj, pred, fm, cand, cand_mask = single.predict_local(one, return_maps=True)
+    traj, pred, fm, cand, cand_mask = single.maps_local(one)
     out = {
         "batch": one,
         "grid": model.cfg.map.grid,
@@ -86,8 +88,6 @@ def sample_outputs(batch: Batch, i: int, model, predictors: dict | None = None) 
 
 def _single_chunk(model):
     """A shallow copy of a ``PFMap`` whose jitted chunk is one query (cheap for plots)."""
-    import copy
-
     if model.cfg.chunk == 1:
         return model
     one = copy.copy(model)

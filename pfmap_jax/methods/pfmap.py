@@ -1,4 +1,4 @@
-"""Registration of the full model (``pfmap``) and its named variants.
+"""The full model as methods (factories ``pfmap``, ``pfmap_plus``): options -> ``PFMap``.
 
 Options (``Context.options``, from ``pfmap evaluate --set KEY=VALUE``):
   ``terms_off``     comma list of map terms to switch off (ablation; see ``params.TERM_NAMES``)
@@ -7,7 +7,7 @@ Options (``Context.options``, from ``pfmap evaluate --set KEY=VALUE``):
   ``dest_w``        comma list ws_1..ws_k,wcs replacing eq. 14's weights (figure 11 sweep)
   ``normalise_destination``  ``1`` (default reading) or ``0`` (the literal weighted sum)
   Measured deviations (off in ``pfmap``; ``pfmap_plus`` sets them, see PLUS_OPTIONS):
-  ``smoothing``     ``none`` (cell-centre path) or ``shortcut`` (any-angle, smoothing.py)
+  ``smoothing``     ``none`` (cell-centre path) or ``shortcut`` (any-angle, path/smoothing.py)
   ``dcs_rule``      ``symmetric`` (paper reading of D_cs) or ``recent``; ``dcs_steps`` m
   ``speed_match``   ``1``: candidates rescaled to the query's speed
   ``residual``      ``1``: candidates as the query's CVM plus each match's own deviation
@@ -22,17 +22,16 @@ import dataclasses
 
 import jax.numpy as jnp
 
-from .io import DataError
-from .methods import Context, local_predictor, register
-from .model import ModelConfig, PFMap, params_from_json
-from .params import ALL_TERMS, K_MAX, MapConfig, default_params
+from pfmap_jax.data.database import build_database
+from pfmap_jax.errors import DataError
+from pfmap_jax.matching.candidates import matcher_for
+from pfmap_jax.methods.base import Context, Predictor
+from pfmap_jax.model import ModelConfig, PFMap, params_from_json
+from pfmap_jax.params import ALL_TERMS, K_MAX, MapConfig, default_params
 
 
 def model_from_context(ctx: Context, **overrides) -> PFMap:
     """Build the full model the context asks for (database = the scene's training split)."""
-    from .database import build_database
-    from .methods_sim import matcher_for
-
     opts = dict(ctx.options)
     opts.update(overrides)
     off = {t for t in str(opts.get("terms_off", "")).split(",") if t}
@@ -99,16 +98,11 @@ PLUS_OPTIONS = (
 )
 
 
-@register("pfmap", "the paper's full model: matched candidates, destination, personality map, shortest path")
-def _pfmap(ctx: Context):
-    model = model_from_context(ctx)
-    predictor = local_predictor(model.predict_local)
-    predictor.diagnostics = lambda: dict(model.last)
-    predictor.model = model
-    return predictor
+def make_pfmap(ctx: Context) -> Predictor:
+    """``pfmap``: the paper's full model, with its ``Diagnostics``."""
+    return Predictor(model_from_context(ctx).forecast_local)
 
 
-@register("pfmap_plus", "pfmap with measured deviations chosen on validation: any-angle path, CVM-point destination, light residual candidates")
-def _pfmap_plus(ctx: Context):
-    ctx = dataclasses.replace(ctx, options=PLUS_OPTIONS + tuple(ctx.options))
-    return _pfmap(ctx)
+def make_pfmap_plus(ctx: Context) -> Predictor:
+    """``pfmap_plus``: ``pfmap`` with ``PLUS_OPTIONS`` (the context's own options win)."""
+    return make_pfmap(dataclasses.replace(ctx, options=PLUS_OPTIONS + tuple(ctx.options)))

@@ -43,7 +43,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .similarity import res_direct, res_matrix, sq_dist
+from pfmap_jax.errors import DataError, check_choice
+from pfmap_jax.matching.similarity import res_direct, res_matrix, sq_dist
+
+MATCH_MODES = ("fast", "exact")
 
 
 class Matcher(NamedTuple):
@@ -119,7 +122,7 @@ def build_matcher(desc, n_reps: int = 28) -> Matcher:
     desc = jnp.asarray(desc, jnp.float32)
     N = int(desc.shape[0])
     if N == 0:
-        raise ValueError("cannot index an empty database")
+        raise DataError("cannot index an empty database")
     R = max(1, min(int(n_reps), N))
     rep_idx = farthest_point_sampling(desc, m=R)
     group, res = _assign(desc, rep_idx)
@@ -267,12 +270,11 @@ def match(
     representative trees with window half-width ``delta`` (metres of Res) and at most
     ``capacity`` window members scored per query (None: N).
     """
-    if mode not in ("fast", "exact"):
-        raise ValueError(f"mode must be 'fast' or 'exact', not {mode!r}")
+    check_choice("mode", mode, MATCH_MODES)
     q_all = np.asarray(query_desc, np.float32)
     B, N = q_all.shape[0], matcher.size
     if q_all.ndim != 2 or q_all.shape[1] != matcher.desc.shape[1]:
-        raise ValueError(f"query descriptors must be [B, {matcher.desc.shape[1]}], got {q_all.shape}")
+        raise DataError(f"query descriptors must be [B, {matcher.desc.shape[1]}], got {q_all.shape}")
     cap = N if capacity is None else max(0, min(int(capacity), N))
     delta = jnp.float32(delta)
     order = np.arange(B)

@@ -51,7 +51,8 @@ import functools
 import jax
 import jax.numpy as jnp
 
-from . import influence
+from pfmap_jax.errors import DataError
+from pfmap_jax.maps import influence
 
 
 @dataclasses.dataclass(frozen=True)
@@ -64,6 +65,16 @@ class DescriptorConfig:
     velocity_time: float = 1.0  # tau, seconds: m/s -> metres
     dt: float = 0.4  # seconds per step
     unit: float = 10.0  # Res units per metre of RMS (10: decimetres)
+
+    def __post_init__(self):
+        if self.n_neighbours < 0:
+            raise DataError(f"n_neighbours must be >= 0, got {self.n_neighbours}")
+        for name in ("central_weight", "neighbour_weight", "velocity_time"):
+            if getattr(self, name) < 0:
+                raise DataError(f"{name} must be >= 0, got {getattr(self, name)}")
+        for name in ("dt", "unit"):
+            if getattr(self, name) <= 0:
+                raise DataError(f"{name} must be > 0, got {getattr(self, name)}")
 
 
 def descriptor_dim(obs_len: int, cfg: DescriptorConfig = DescriptorConfig()) -> int:

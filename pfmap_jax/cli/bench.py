@@ -5,10 +5,10 @@ from pathlib import Path
 
 import click
 
-from .io import SCENES
+from pfmap_jax.data.readers import SCENES
 
 
-@click.command()
+@click.command("bench")
 @click.option("--batch", "batches", type=click.IntRange(1, 1 << 20), multiple=True,
               help="batch size (repeatable)  [default: 256 1024 4096]")
 @click.option("--scene", type=click.Choice(SCENES), default="univ", show_default=True,
@@ -24,9 +24,10 @@ from .io import SCENES
 @click.option("--eval/--no-eval", "with_eval", default=False, show_default=True,
               help="also time the five-scene evaluation of all methods twice (minutes)")
 @click.option("--out", type=click.Path(file_okay=False), default="out", show_default=True)
-def bench(batches, scene, horizon, numpy_sample, scipy_sample, workers, repeats, with_eval, out):
+def command(batches, scene, horizon, numpy_sample, scipy_sample, workers, repeats, with_eval, out):
     """Time matching, map, relaxation, path and the whole predictor; writes OUT/bench.json and bench.md."""
-    from . import bench as b
+    # SciPy (the references) only for the command that uses it (measured, see cli/__init__.py)
+    from pfmap_jax.harness import bench as b, bench_report
 
     cfg = b.BenchConfig(
         batches=tuple(batches) or (256, 1024, 4096), scene=scene, horizon=int(horizon),
@@ -36,6 +37,6 @@ def bench(batches, scene, horizon, numpy_sample, scipy_sample, workers, repeats,
     if with_eval:
         click.echo("bench: five-scene evaluation, twice ...", err=True)
         res["evaluation"] = b.time_evaluation()
-    b.write(res, Path(out))
-    click.echo(b.to_markdown(res))
+    bench_report.write(res, Path(out))
+    click.echo(bench_report.to_markdown(res))
     click.echo(f"wrote {Path(out) / 'bench.json'} and {Path(out) / 'bench.md'}")

@@ -1,13 +1,13 @@
 """The crowd database (section 3.1): one trajectory database structure per training window.
 
-A structure is a sample of the training windows (``windows.load_file``): the central
-agent's observed track, its neighbours' observed tracks (masked, at most K), and its true
-future, all in the structure's own agent frame, plus the similarity descriptor
-(``similarity``). Obstacles are not part of the descriptor (the bundled obstacle maps
+A structure (one row of a ``types.Database``) is a sample of the training windows
+(``windows.load_file``): the central agent's observed track, its neighbours' observed
+tracks (masked, at most K), and its true future, all in the structure's own agent frame,
+plus the similarity descriptor (``matching.similarity``). Obstacles are not part of the descriptor (the bundled obstacle maps
 cover only two scenes) and are not stored.
 
 Which data joins (leave-one-out): ``build_database(scene, ...)`` uses the files of the
-scene's **training** split (``io.split_files(scene, "train")``), so the test scene never
+scene's **training** split (``readers.split_files(scene, "train")``), so the test scene never
 contributes. The validation split does **not** join the database: it is kept for tuning
 (``part="val"`` builds a database from it, for experiments only). ``scene=None`` uses
 every bundled training file (``data_root()/"train"/*.txt``); that is the database of
@@ -19,39 +19,14 @@ Host-side module: file I/O and NumPy; the descriptor is computed by the jitted
 from __future__ import annotations
 
 import functools
-from typing import NamedTuple
 
 import numpy as np
 
-from . import similarity
-from .io import DataError, data_root, split_files
-from .windows import WindowConfig, concat, empty_batch, load_file
-
-
-class Database(NamedTuple):
-    """Fixed-shape structures, agent frames, metres.
-
-    The array fields are a pytree that jitted code may take; ``scene``, ``start_frame``
-    and ``agent_id`` are host-side bookkeeping (NumPy, ``scene`` holds strings) and must
-    not be passed to ``jax.jit``.
-    """
-
-    descriptor: np.ndarray  # [N, D] float32  similarity descriptor
-    obs: np.ndarray  # [N, f, 2]  central agent's observed track
-    nbr: np.ndarray  # [N, K, f, 2]  neighbours' observed tracks
-    nbr_mask: np.ndarray  # [N, K, f] bool
-    fut: np.ndarray  # [N, p, 2]  true future
-    scene: np.ndarray  # [N] str  source sequence
-    start_frame: np.ndarray  # [N] int  first observed frame
-    agent_id: np.ndarray  # [N]  agent id in the source file
-
-    @property
-    def size(self) -> int:
-        return int(self.descriptor.shape[0])
-
-    def take(self, idx) -> "Database":
-        """Rows ``idx`` of every field (host-side)."""
-        return Database(*(np.asarray(a)[idx] for a in self))
+from pfmap_jax.data.readers import data_root, split_files
+from pfmap_jax.data.windows import WindowConfig, concat, empty_batch, load_file
+from pfmap_jax.errors import DataError
+from pfmap_jax.matching import similarity
+from pfmap_jax.types import Database
 
 
 def database_files(scene: str | None, part: str = "train") -> list:

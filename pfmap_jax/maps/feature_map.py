@@ -4,7 +4,8 @@
 
 ``build_map`` is written for one query structure (agent frame: origin at the last
 observed position, x along the heading) and ``build_maps`` vmaps it over a batch, jitted
-with the ``MapConfig`` static. Each term is switched by ``cfg.terms``.
+with the ``MapConfig`` static. Each term is switched by ``cfg.terms``. The whole stage
+for one ``Query`` (personality, eq. 14 destination, this map) is ``maps.query.query_map``.
 
 The two infinite terms are not stored as infinities, so that nothing downstream ever
 meets ``inf - inf`` or ``0 * inf`` (NaN):
@@ -45,7 +46,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from pfmap_jax.influence import neighbour_influence
+from pfmap_jax.maps.influence import neighbour_influence
 from pfmap_jax.params import MapConfig, MapParams
 
 
@@ -269,31 +270,3 @@ def build_maps(
     kernel = functools.partial(build_map, params, cfg)
     return jax.vmap(kernel)(obs, nbr, nbr_mask, tuple(person), seg, seg_mask, circ, circ_mask,
                             cand, cand_mask, dest)
-
-
-@functools.partial(jax.jit, static_argnames=("cfg",))
-def _maps_from_arrays(params, cfg, obs, nbr, nbr_mask, hist, hist_mask, hist_nn, seg, seg_mask,
-                      circ, circ_mask, cand, cand_mask, obs_steps):
-    from pfmap_jax.destination import predict_destinations
-    from pfmap_jax.personality import personalities
-
-    person = personalities(hist, hist_mask, hist_nn, f=obs.shape[1])
-    dest = predict_destinations(params, cfg, obs, cand, cand_mask, obs_steps)
-    fm = build_maps(params, cfg, obs, nbr, nbr_mask, person, seg, seg_mask, circ, circ_mask,
-                    cand, cand_mask, dest)
-    return fm, dest, person
-
-
-def maps_for_batch(params: MapParams, cfg: MapConfig, batch, cand, cand_mask):
-    """Host-side convenience: personality, eq. 14 destination and the map for a ``Batch``.
-
-    batch: ``pfmap_jax.types.Batch`` (agent frames), cand [B, k, p, 2] candidate futures in
-    each query's frame, cand_mask [B, k]. ``D_cs`` uses ``batch.obs_steps`` (front-padded
-    short tracks) when the Batch has it. Returns (FeatureMap [B, ...], dest [B, 2],
-    Personality of [B] arrays).
-    """
-    return _maps_from_arrays(
-        params, cfg, batch.obs, batch.nbr, batch.nbr_mask, batch.hist, batch.hist_mask, batch.hist_nn,
-        batch.seg, batch.seg_mask, batch.circ, batch.circ_mask, cand, cand_mask,
-        getattr(batch, "obs_steps", None),
-    )

@@ -1,0 +1,107 @@
+"""Matched candidates of a batch of queries, the Sim-k weights, and the one matcher cache.
+
+The database is a ``types.Database`` (built by ``data.database``; this stage only reads
+it). A structure's future is stored in its own agent frame, which is the frame a
+prediction is made in, so a candidate's future *is* the query's predicted future in the
+query's frame. ``candidates`` serves the matching baselines (``methods.sim``) and the full
+model (``model.PFMap``); ``matcher_for`` is the only cache of representative indices, used
+by both and by ``tune`` (leave-one-sequence-out indices, ``without=``). Host-side.
+"""
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+
+from pfmap_jax.errors import DataError
+from pfmap_jax.matching import similarity
+from pfmap_jax.matching.index import Matcher, build_matcher, match
+from pfmap_jax.types import Database
+
+SIM_WEIGHTS = ("inverse", "softmax", "uniform")
+DEFAULT_REPS = 28  # representatives (the paper's m)
+
+_MATCHERS: dict = {}
+
+
+def matcher_for(db: Database, n_reps: int = DEFAULT_REPS, *, without: str | None = None) -> Matcher:
+    """The (cached, in-process) representative index of a database.
+
+    ``without``: index only the rows whose ``scene`` is not that sequence (``rows_without``),
+    the leave-one-sequence-out database of ``tune``; its row ``r`` is database row
+    ``rows_without(db, without)[r]``. Raises ``DataError`` when no row is left.
+    """
+    key = (id(db.descriptor), int(n_reps), without)
+    hit = _MATCHERS.get(key)
+    if hit is None or hit[0] is not db.descriptor:
+        if without is None:
+            desc = db.descriptor
+        else:
+            rows = rows_without(db, without)
+            if rows.size == 0:
+                raise DataError(f"no database structure outside {without!r}")
+            desc = jnp.asarray(db.descriptor[rows])
+        hit = (db.descriptor, build_matcher(desc, n_reps))
+        _MATCHERS[key] = hit
+    return hit[1]
+
+
+def rows_without(db: Database, stem: str) -> np.ndarray:
+    """Database rows not from sequence ``stem`` (ascending) -> [n] int."""
+    return np.flatnonzero(db.scene != stem)
+
+
+def candidates(
+    batch,
+    db: Database,
+    matcher: Matcher,
+    k: int = 3,
+    *,
+    mode: str = "fast",
+    delta: float = 2.0,
+    capacity: int | None = None,
+    desc_cfg: similarity.DescriptorConfig = similarity.DescriptorConfig(),
+    residual: bool = False,
+):
+    """Top-k matched futures of every query (agent frames, best first).
+
+    ``residual=True`` (a measured deviation, off in the paper) hands the query each
+    match's deviation from its own constant-velocity extrapolation, added to the query's:
+    ``fut_i(t) - t * v_i + t * v_q`` with v the last observed displacement of the match
+    and of the query.
+
+    Returns ``cand_fut [B, k, p, 2]`` (zeros where masked), ``cand_mask [B, k]`` (False
+    where the database holds fewer than k structures), ``res [B, k]`` (Res units, inf
+    where masked) and ``scored [B]`` (structures whose Res was computed).
+    """
+    p = batch.fut.shape[1]
+    if db.fut.shape[1] != p:
+        raise DataError(f"database horizon {db.fut.shape[1]} differs from the queries' {p}")
+    if batch.size == 0:
+        return np.zeros((0, k, p, 2)), np.zeros((0, k), bool), np.zeros((0, k)), np.zeros(0, np.int64)
+    q = similarity.batch_descriptors(batch, desc_cfg)
+    r = match(matcher, q, k, mode, delta=delta, capacity=capacity)
+    ok = r.idx >= 0
+    idx = np.maximum(r.idx, 0)
+    fut = db.fut[idx]  # [B, k, p, 2]
+    if residual:
+        t = np.arange(1, p + 1)[:, None]  # [p, 1]
+        v_c = db.obs[idx, -1] - db.obs[idx, -2]  # [B, k, 2]
+        v_q = np.asarray(batch.obs[:, -1] - batch.obs[:, -2])  # [B, 2]
+        fut = fut + t * (v_q[:, None, None, :] - v_c[:, :, None, :])
+    fut = np.where(ok[..., None, None], fut, 0.0)
+    return fut, ok, r.res, r.scored
+
+
+def sim_weights(res, mask, scheme: str = "inverse", *, eps: float = 1.0, temperature: float = 2.0):
+    """Sim-k weights [B, k] (rows sum to 1 over the unmasked candidates)."""
+    res = np.where(mask, res, np.inf)
+    if scheme == "inverse":
+        w = np.where(mask, 1.0 / (np.where(mask, res, 0.0) + eps), 0.0)
+    elif scheme == "softmax":
+        z = -(res - res.min(axis=1, keepdims=True)) / temperature
+        w = np.where(mask, np.exp(np.where(mask, z, 0.0)), 0.0)
+    elif scheme == "uniform":
+        w = mask.astype(float)
+    else:
+        raise DataError(f"unknown Sim-k weights {scheme!r}; choose from {', '.join(SIM_WEIGHTS)}")
+    return w / np.maximum(w.sum(axis=1, keepdims=True), 1e-300)
