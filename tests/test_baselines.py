@@ -65,3 +65,15 @@ def test_method_md_check_on_real_test_sets():
             assert round(row["ade"], 3) == pytest.approx(ade, abs=1e-9), (scene, method)
             assert round(row["fde"], 3) == pytest.approx(fde, abs=1e-9), (scene, method)
     assert [ev.samples[(s, 12)] for s in ["eth", "hotel", "univ", "zara1", "zara2"]] == [181, 1053, 24334, 2253, 5833]
+
+
+def test_single_protocol_against_method_md():
+    """METHOD.md s.1: windows with a single fully present agent counting too."""
+    ev = evaluate(["cvm"], horizons=[12], protocol="single", progress=False)
+    t = ev.table.set_index(["scene", "method"])
+    assert ev.protocol == "single" and ev.samples[("eth", 12)] == 364
+    for scene, (ade, fde) in {"eth": (1.075, 2.282), "avg": (0.534, 1.148)}.items():
+        assert round(t.loc[(scene, "cvm"), "ade"], 3) == pytest.approx(ade, abs=1e-9), scene
+        assert round(t.loc[(scene, "cvm"), "fde"], 3) == pytest.approx(fde, abs=1e-9), scene
+    sgan = dict(zip(["eth", "hotel", "univ", "zara1", "zara2"], [181, 1053, 24334, 2253, 5833]))
+    assert all(ev.samples[(s, 12)] >= n for s, n in sgan.items())  # single keeps every sgan window

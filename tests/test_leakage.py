@@ -1,9 +1,14 @@
-"""Leakage guard: every registered method ignores the futures of the batch it predicts."""
+"""Leakage guards: every method ignores the futures of the batch it predicts, and the
+database of a leave-one-out scene never holds any part of that scene's test sequences."""
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from pfmap_jax import methods
-from pfmap_jax.data.windows import WindowConfig, scene_batch
+from pfmap_jax.data import database
+from pfmap_jax.data.readers import SCENES, file_stem, split_files
+from pfmap_jax.data.windows import WindowConfig, empty_batch, scene_batch
 
 
 @pytest.mark.parametrize("name", sorted(methods.available()))
@@ -17,3 +22,28 @@ def test_futures_are_never_read(name):
     noisy = batch._replace(fut=rng.normal(scale=5.0, size=batch.fut.shape))
     np.testing.assert_array_equal(predictor(noisy), clean)
     assert np.isfinite(clean).all()
+
+
+@pytest.mark.parametrize("scene", SCENES)
+def test_database_reads_no_file_of_the_test_sequences(scene, monkeypatch):
+    """What ``build_database`` reads, recorded (the windows are not built: cheap)."""
+    read = []
+
+    def record(path, window):
+        read.append(Path(path))
+        return empty_batch(window)
+
+    monkeypatch.setattr(database, "_windows", record)
+    window = WindowConfig(pred_len=12)
+    assert database.build_database.__wrapped__(scene, window).size == 0  # the uncached function
+    test_stems = {file_stem(p) for p in split_files(scene, "test")}
+    assert read and len(test_stems) >= 1
+    assert not {file_stem(p) for p in read} & test_stems, scene  # no part of a test sequence
+    assert {p.parent.name for p in read} == {"train"}  # and no validation file either
+
+
+def test_built_database_holds_no_test_sequence():
+    window = WindowConfig(pred_len=8)  # the database the guard above used (cached)
+    db = database.build_database("hotel", window)
+    assert db.size > 1000
+    assert not set(db.scene) & {file_stem(p) for p in split_files("hotel", "test")}

@@ -121,6 +121,7 @@ def test_one_step_decreases_loss(data):
     raw0 = T.unconstrain(default_params())
     raw1, state1, loss0 = step(raw0, opt.init(raw0), mb)
     _, _, loss1 = step(raw1, state1, mb)  # the loss at raw1
+    assert step._cache_size() == 1  # both steps ran one compiled function (no recompilation)
     assert np.isfinite(float(loss0))
     assert float(loss1) < float(loss0) - 1e-4, (float(loss0), float(loss1))
     moved = [float(jnp.max(jnp.abs(a - b))) for a, b in zip(raw1, raw0)]

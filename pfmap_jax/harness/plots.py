@@ -1,7 +1,8 @@
 """Figures: the weight-updating panels of the paper's figure 5 and a figure-10 scene view.
 
 Matplotlib lives only here (the core never imports this module; the CLI imports it only
-inside the commands that draw). Host-side throughout.
+inside the commands that draw). Host-side throughout. Over 400 lines: both figures share
+one colour table and their drawing helpers, and each half alone would be a thin module.
 
 * ``plot_sample``: one query in its agent frame (x along the observed heading, y to its
   left): a heat map per finite map term (``MapTerms``), the obstacle mask

@@ -29,7 +29,7 @@ from pfmap_jax.methods.base import Context, Predictor, local_predictor
 def _setup(ctx: Context):
     opts = dict(ctx.options)
     kw = dict(mode=str(opts.get("match", "fast")), delta=float(opts.get("delta", 2.0)))
-    check_choice("match", kw["mode"], MATCH_MODES)
+    check_choice("match", kw["mode"], MATCH_MODES)  # before the (slow) database is built
     db = build_database(ctx.scene, ctx.window)
     m = matcher_for(db, int(opts.get("n_reps", DEFAULT_REPS)))
     return opts, db, m, kw
@@ -48,10 +48,10 @@ def make_sim1(ctx: Context) -> Predictor:
 
 def make_simk(ctx: Context) -> Predictor:
     """``simk``: the weighted mean of the top-k matched futures."""
+    scheme = str(dict(ctx.options).get("weights", "inverse"))
+    check_choice("weights", scheme, SIM_WEIGHTS)  # before the (slow) database is built
     opts, db, m, kw = _setup(ctx)
     k = int(opts.get("k", 3))
-    scheme = str(opts.get("weights", "inverse"))
-    check_choice("weights", scheme, SIM_WEIGHTS)
     eps, temp = float(opts.get("eps", 1.0)), float(opts.get("temperature", 2.0))
 
     def fn(batch):
