@@ -2,9 +2,10 @@
 status 2 and one line.
 
 Start-up: the subcommands that draw or time (``show``, ``tune``, ``bench``) import
-matplotlib or SciPy inside the command, not here; measured on the 2-core machine, loading
-both at start-up would add about a second to every ``pfmap`` call (``pfmap --help``
-included), which otherwise costs what importing the package (JAX) costs.
+matplotlib or SciPy inside the command, not here. Measured on the 2-core machine (best of
+5): ``pfmap --help`` takes 2.5 s with them lazy and 3.3 s with them imported here, and
+every other ``pfmap`` call would pay the same 0.8 s; the rest is importing the package
+(JAX).
 """
 from __future__ import annotations
 

@@ -19,7 +19,7 @@ from pfmap_jax.methods.pfmap import model_from_context
 @click.option("--out", required=True, type=click.Path(dir_okay=False), help="PNG file to write")
 def command(scene, sample, horizon, baselines, params, out):
     """Draw sample SAMPLE of SCENE's test set: map terms, final map, path, truth, baselines."""
-    # matplotlib only for the command that draws: it would add about a second to every
+    # matplotlib only for the command that draws: at the top it would add 0.8 s to every
     # `pfmap` start-up (measured, see cli/__init__.py)
     from pfmap_jax.harness.plots import plot_sample
 

@@ -222,7 +222,7 @@ def bench_batch(model, batch: Batch, cfg: BenchConfig) -> dict:
     row["relaxation_threads"] = {**_stage(rt, B), "workers": workers, "bitwise_equal_single_call": True}
 
     # path extraction + resampling
-    obs_last = f32(batch.obs[:, -1])
+    obs_last = jnp.asarray(batch.obs[:, -1], jnp.float32)
     pt = time_jitted(functools.partial(_paths, grid=grid, p=mcfg.horizon), (dist, cost, obs_last, dest), cfg.repeats)
     row["path"] = _stage(pt, B)
 
