@@ -12,7 +12,7 @@ Everything else lives in a namespace per pipeline stage (``docs/architecture.md`
 ``pf.maps``, ``pf.path``, ``pf.matching`` (kernels), ``pfmap_jax.model``, ``pf.data``,
 ``pf.methods``, ``pf.tune`` and ``pf.harness``.
 """
-from pfmap_jax import data, harness, maps, matching, methods, path, tune
+from pfmap_jax import data, harness, maps, matching, methods, path, tune  # noqa: F401  (the namespaces)
 from pfmap_jax.data.readers import read_obstacles, read_trajectories, split_files
 from pfmap_jax.data.windows import WindowConfig, fingerprint, load_file, scene_batch, windows_from_frame
 from pfmap_jax.errors import DataError

@@ -14,7 +14,7 @@ every bundled training file (``data_root()/"train"/*.txt``); that is the databas
 ``pfmap predict``.
 
 Host-side module: file I/O and NumPy; the descriptor is computed by the jitted
-``similarity.descriptors``.
+``matching.similarity.descriptors``.
 """
 from __future__ import annotations
 
