@@ -4,21 +4,17 @@ from __future__ import annotations
 
 import dataclasses
 
-import numpy as np
-
-from pfmap_jax.data.database import from_batch
 from pfmap_jax.data.windows import WindowConfig, scene_batch
 from pfmap_jax.harness import bench, bench_report
-from pfmap_jax.matching.candidates import matcher_for
-from pfmap_jax.model import ModelConfig, PFMap
-from pfmap_jax.params import MapConfig
+from pfmap_jax.methods import Context
+from pfmap_jax.methods.pfmap import model_from_context
 
 
 def test_bench_batch_runs_every_stage_and_checks_the_references():
     window = WindowConfig(pred_len=8)
     queries = scene_batch("hotel", "test", window)
-    db = from_batch(queries.take(np.arange(0, queries.size, 20)))  # any small real database
-    model = PFMap(db, matcher_for(db), cfg=ModelConfig(map=MapConfig(horizon=8), chunk=24), workers=1)
+    # the pfmap model of the golden and leakage tests (its database and compilation are shared)
+    model = model_from_context(Context(window=window, scene="hotel"))
     cfg = bench.BenchConfig(batches=(8,), scene="hotel", horizon=8, numpy_sample=2, scipy_sample=2,
                             workers=2, scipy_procs=False, repeats=1)
     row = bench.bench_batch(model, bench.tile_batch(queries, 8), cfg)
@@ -27,7 +23,7 @@ def test_bench_batch_runs_every_stage_and_checks_the_references():
     assert row["relaxation_threads"]["bitwise_equal_single_call"]
     assert row["scipy"]["max_rel_err"] <= bench.REL_TOL and row["numpy"]["max_rel_err"] <= bench.REL_TOL
     assert row["stages_match_predictor_max_abs"] < 1e-5  # the timed stages compose to the predictor
-    res = {"config": dataclasses.asdict(cfg), "database_size": db.size, "scene_test_queries": queries.size,
+    res = {"config": dataclasses.asdict(cfg), "database_size": model.db.size, "scene_test_queries": queries.size,
            "grid": list(model.cfg.map.grid.shape), "chunk": model.cfg.chunk, "predictor_workers": 1,
            "machine": bench.machine_info(), "batches": {"8": row}}
     md = bench_report.to_markdown(res)
