@@ -42,7 +42,7 @@ from pfmap_jax.errors import DataError
 
 MIN_OF_K_RULE = (
     "min_ade_k / min_fde_k: per agent, the smallest ADE and the smallest FDE over its k "
-    "samples, each minimum taken on its own (they may come from different samples), then "
+    "samples, taken independently (they may come from different samples), then "
     "averaged over agents (the Trajectron++ convention)."
 )
 SGAN_MIN_NOTE = (
@@ -195,15 +195,14 @@ def _collide(path, other, mask, radius, parts):
     nxt = jnp.concatenate([after[..., 1:], jnp.full(after.shape[:-1] + (1,), p, after.dtype)], axis=-1)
     seg = mask & (nxt < p)  # a segment from common frame t to the next common frame
     nxt = jnp.minimum(nxt, p - 1)[..., None]
-    path_end = jnp.take_along_axis(path, nxt, axis=-2)
-    other_end = jnp.take_along_axis(other, nxt, axis=-2)
+    # The i-th points of the two segments differ by d0 + (d1 - d0) * i / parts, d0 and d1 the
+    # offsets at the segment's two frames (np.linspace's points, to rounding): one gather.
+    d0 = path - other
+    d1 = jnp.take_along_axis(d0, nxt, axis=-2)
     lim = (2.0 * radius) ** 2
     hit = jnp.zeros(seg.shape, bool)
-    for i in range(parts + 1):  # points start + i * (end - start) / parts, the end exact (np.linspace)
-        if i == parts:
-            d = path_end - other_end
-        else:
-            d = (path + (path_end - path) * (i / parts)) - (other + (other_end - other) * (i / parts))
+    for i in range(parts + 1):
+        d = d1 if i == parts else d0 + (d1 - d0) * (i / parts)
         hit = hit | (jnp.sum(d * d, axis=-1) <= lim)
     return jnp.any(seg & hit, axis=-1)
 
@@ -246,12 +245,20 @@ def collisions(pred, others, others_mask, *, person_radius: float = PERSON_RADIU
     _need(mask.ndim == 4 and mask.shape[0] == b and mask.shape[1] in (1, k) and mask.shape[2:] == (kk, p),
           f"collisions: others_mask {tuple(np.shape(others_mask))} does not match others {tuple(others.shape)}")
     _need(int(inter_parts) >= 1, f"collisions: inter_parts must be >= 1, got {inter_parts}")
-    full = (b, k, kk, p)
     dtype = jnp.result_type(pred, others)
-    path = jnp.broadcast_to(pred[:, :, None].astype(dtype), full + (2,))
-    other = jnp.broadcast_to(others.astype(dtype), full + (2,))
-    mask = jnp.broadcast_to(mask, full)
-    hit = _collide(path, other, mask, jnp.asarray(person_radius, dtype), int(inter_parts))  # [B, k, K]
+    return _collisions(pred.astype(dtype), others.astype(dtype), mask, jnp.asarray(person_radius, dtype),
+                       int(inter_parts))
+
+
+@partial(jax.jit, static_argnames=("parts",))
+def _collisions(pred, others, mask, radius, parts):
+    """pred [B, k, p, 2], others [B, 1 or k, K, p, 2], mask [B, 1 or k, K, p] -> [B, k] bool.
+    Broadcast inside the jit, so XLA fuses it rather than materialising [B, k, K, p, 2] copies."""
+    b, k, p, _ = pred.shape
+    full = (b, k, others.shape[2], p)
+    path = jnp.broadcast_to(pred[:, :, None], full + (2,))
+    other = jnp.broadcast_to(others, full + (2,))
+    hit = _collide(path, other, jnp.broadcast_to(mask, full), radius, parts)  # [B, k, K]
     return jnp.any(hit, axis=-1)
 
 
