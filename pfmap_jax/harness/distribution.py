@@ -108,8 +108,10 @@ enough isotropic variance to lift the smallest eigenvalue to 1e-4 m^2. That cove
 standing agent (all samples identical: kernel 1e-4 I), collinear samples (a singular C),
 and near-singular ones (continuously: the jitter shrinks to 0 as lam reaches the floor).
 S = 1 has no sample covariance; C is taken as 0, so the kernel is 1e-4 I around the
-single sample. The floor sits below the kernel variance of any real sampler's first step
-(a few cm of spread times 20^(-1/3)), so it only decides the degenerate cases.
+single sample. The floor is well below the kernel variances of a non-degenerate sampler
+(a 5 cm sample spread with S = 20 gives 2.5e-3 * 20^(-1/3) = 9e-4 m^2), so in practice it
+decides only the degenerate cases. It also bounds the best score: a standing agent whose
+samples all sit on the truth gets nll = log(2 pi 1e-4) = -7.37 per step.
 """
 
 
@@ -404,8 +406,10 @@ def trajectory_type(obs, fut, nbr_obs, nbr_obs_mask, nbr_fut, nbr_fut_mask, *,
     _need(fut.shape[0] == b, f"trajectory_type: fut {tuple(fut.shape)} does not match obs {tuple(obs.shape)}")
     _check_xy(nbr_obs, 4, "trajectory_type nbr_obs", "[B, K, f, 2]")
     kk = nbr_obs.shape[1]
-    _need(nbr_obs.shape == (b, kk, f, 2), f"trajectory_type: nbr_obs {tuple(nbr_obs.shape)} does not match obs {tuple(obs.shape)}")
-    _need(nbr_fut.shape == (b, kk, p, 2), f"trajectory_type: nbr_fut {tuple(nbr_fut.shape)} does not match [B, K, p, 2] = {(b, kk, p, 2)}")
+    _need(nbr_obs.shape == (b, kk, f, 2),
+          f"trajectory_type: nbr_obs {tuple(nbr_obs.shape)} does not match obs {tuple(obs.shape)}")
+    _need(nbr_fut.shape == (b, kk, p, 2),
+          f"trajectory_type: nbr_fut {tuple(nbr_fut.shape)} is not [B, K, p, 2] = {(b, kk, p, 2)}")
     _need(om.shape == (b, kk, f), f"trajectory_type: nbr_obs_mask {tuple(om.shape)} is not [B, K, f] = {(b, kk, f)}")
     _need(fm.shape == (b, kk, p), f"trajectory_type: nbr_fut_mask {tuple(fm.shape)} is not [B, K, p] = {(b, kk, p)}")
     _need(int(stride) >= 1, f"trajectory_type: stride must be >= 1, got {stride}")
