@@ -1,0 +1,1 @@
+"""The data layer: track-file readers and writers, frame rates, and the bundled ETH/UCY copy (``eth_ucy/``)."""
