@@ -417,6 +417,27 @@ def test_model_rate_identity_and_phase(tmp_path, zara01):
     table, info = to_model_rate(read_tracks(p))
     assert info.resampled and list(table["frame"]) == [0, 10, 10, 20, 20]
     np.testing.assert_allclose(table[table["agent_id"] == 2]["x"], [0.5, 1.5])
+    assert info.notes == [
+        f"note: {p}: some tracks are annotated between the 0.4 s steps counted from the first frame 0; all are "
+        f"put onto those steps by linear interpolation inside each agent's observed span, never extrapolated: 6 rows -> 5"
+    ]
+
+
+def test_model_rate_limits(tmp_path):
+    p = _write(tmp_path, "t.txt", "0 1 0 0\n1 1 1 0\n")
+    assert _err(to_model_rate, read_tracks(p, fps=0.001)) == (
+        "--fps 0.001 with a frame step of 1 makes 0.4 s 0.0004 frames of the file, too small to resample; pass the "
+        "fps of the annotations (samples per second)"
+    )
+    big = _write(tmp_path, "b.txt", f"{2**53 - 2} 1 0 0\n{2**53 - 1} 1 1 0\n")
+    assert _err(to_model_rate, read_tracks(big, fps=0.0025)) == (
+        f"{big}: frame numbers up to {2**53 - 1} are too large to resample at 0.0025 fps")
+    huge = _write(tmp_path, "h.txt", f"0 1 0 0\n{2**61} 1 1 0\n")
+    assert _err(read_tracks, huge) == f"{huge}:2: frame number '{2**61}' is too large (at most 2**53 = {2**53})"
+    # timestamps as frame numbers (milliseconds, 10 Hz): fine at a whole model step
+    ms = _write(tmp_path, "ms.txt", "".join(f"{1_700_000_000_000 + 100 * i} 1 {i * 0.1} 0\n" for i in range(9)))
+    table, info = to_model_rate(read_tracks(ms, fps=10))
+    assert info.model_step == 400 and list(table["frame"] - 1_700_000_000_000) == [0, 400, 800]
 
 
 @needs_gc

@@ -218,6 +218,11 @@ def _validate(path, raw: dict, num: dict, line_no, lines, *, where="column", nam
         r = int(np.argmax(inf))
         raise DataError(f"{path}:{line_no[r]}: infinite value in line {lines[line_no[r] - 1].strip()!r}")
     for c in ints:
+        big = np.abs(df[c].to_numpy()) > 2**53
+        if big.any():
+            r = int(np.argmax(big))
+            what = "frame number" if c == "frame" else names[c]
+            raise DataError(f"{path}:{line_no[r]}: {what} {show(raw[c][r])} is too large (at most 2**53 = {2**53})")
         frac = df[c].to_numpy() % 1 != 0
         if frac.any():
             r = int(np.argmax(frac))
@@ -402,6 +407,9 @@ def _json_kind(v) -> str:
 
 def _json_num(values) -> np.ndarray:
     """JSON numbers -> float64, NaN for anything else (strings, null, booleans, lists)."""
+    col = pd.Series(values, dtype=None if values else np.float64)
+    if col.dtype.kind in "if":  # all numbers (None would be NaN here: the NaN check names it)
+        return col.to_numpy(np.float64)
     ok = np.fromiter((type(v) in (int, float) for v in values), bool, len(values))
     out = np.full(len(values), np.nan)
     if ok.any():
@@ -413,20 +421,41 @@ _SCENE_KEYS = ("id", "p", "s", "e")
 _TRACK_KEYS = ("f", "p", "x", "y")
 
 
+def _json_lines(path, lines):
+    """(line numbers, objects) of the non-blank lines; one parse of them all, line by line only
+    to name the first line that is not JSON."""
+    idx = [n for n, ln in enumerate(lines, start=1) if ln and not ln.isspace()]
+    try:
+        objs = json.loads("[" + ",".join(lines[n - 1] for n in idx) + "]")
+        if len(objs) == len(idx):
+            return idx, objs
+    except ValueError:
+        pass
+    for n in idx:
+        try:
+            json.loads(lines[n - 1])
+        except ValueError as err:
+            msg = getattr(err, "msg", str(err))
+            raise DataError(
+                f"{path}:{n}: not a JSON row ({msg}); expected {{\"scene\": {{...}}}} or {{\"track\": {{...}}}}"
+            ) from None
+    raise AssertionError("unreachable: every line parsed alone")  # pragma: no cover
+
+
 def _ndjson_rows(path, text, *, predictions: bool):
     """Parse every line: (lines, scenes, track dicts, their line numbers)."""
     lines = text.splitlines()
+    idx, objs = _json_lines(path, lines)
     scenes, tracks, t_lines = [], [], []
     seen_ids = {}
-    for n, ln in enumerate(lines, start=1):
-        s = ln.strip()
-        if not s:
-            continue
-        try:
-            obj = json.loads(s)
-        except ValueError as err:
-            msg = getattr(err, "msg", str(err))
-            raise DataError(f"{path}:{n}: not a JSON row ({msg}); expected {{\"scene\": {{...}}}} or {{\"track\": {{...}}}}") from None
+    for n, obj in zip(idx, objs):
+        row = obj.get("track") if type(obj) is dict and len(obj) == 1 else None
+        if type(row) is dict:  # the common case, checked inline
+            if "f" in row and "p" in row and "x" in row and "y" in row and (
+                    ("prediction_number" in row or "pred_number" in row) == predictions):
+                tracks.append(row)
+                t_lines.append(n)
+                continue
         kinds = [k for k in ("scene", "track") if isinstance(obj, dict) and k in obj]
         if len(kinds) != 1 or not isinstance(obj[kinds[0]], dict):
             raise DataError(f"{path}:{n}: expected one {{\"scene\": {{...}}}} or {{\"track\": {{...}}}} object per line")
@@ -594,6 +623,11 @@ def _model_step(fps: float, frame_step: int, dt: float = MODEL_DT):
     """File frames per model step as an exact Fraction (and the float it approximates)."""
     exact = dt * fps * frame_step
     frac = Fraction(exact).limit_denominator(1000)
+    if frac == 0:
+        raise DataError(
+            f"--fps {fps:g} with a frame step of {frame_step} makes 0.4 s {exact:.3g} frames of the file, "
+            f"too small to resample; pass the fps of the annotations (samples per second)"
+        )
     return frac, exact
 
 
@@ -613,6 +647,8 @@ def to_model_rate(tracks: Tracks):
         info = RateInfo(fps, step, int(step), 1, int(step), t0, False, [])
         return t.copy(), info
     num, den = ms.numerator, ms.denominator
+    if den > 1 and np.abs(f).max() > 2**62 // den:
+        raise DataError(f"{path}: frame numbers up to {np.abs(f).max()} are too large to resample at {fps:g} fps")
     a = t["agent_id"].to_numpy()
     order = np.lexsort((f, a))
     f, a = f[order], a[order]
@@ -649,11 +685,14 @@ def to_model_rate(tracks: Tracks):
     n_agents = len(np.unique(a))
     dropped = n_agents - len(np.unique(out["agent_id"].to_numpy()))
     m_txt = f"{num}" if den == 1 else f"{num}/{den}"
-    note = (
-        f"note: {path}: resampled from {fps:g} to {1 / MODEL_DT:g} samples per second (0.4 s = {m_txt} "
-        f"frames of the file) by linear interpolation inside each agent's observed span, never "
-        f"extrapolated: {len(t)} rows -> {len(out)}"
-    )
+    how = ("by linear interpolation inside each agent's observed span, never extrapolated: "
+           f"{len(t)} rows -> {len(out)}")
+    if ms == step:
+        note = (f"note: {path}: some tracks are annotated between the 0.4 s steps counted from the first "
+                f"frame {t0}; all are put onto those steps {how}")
+    else:
+        note = (f"note: {path}: resampled from {fps:g} to {1 / MODEL_DT:g} samples per second (0.4 s = "
+                f"{m_txt} frames of the file) {how}")
     if gaps:
         note += f"; {gaps} gap(s) inside tracks (frame differences above {step}) kept, never interpolated across"
     if dropped:
