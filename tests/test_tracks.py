@@ -19,7 +19,10 @@ from pfmap_jax.data.tracks import (
     write_predictions_csv,
     write_predictions_ndjson,
 )
-from pfmap_jax.io import read_trajectories
+try:  # io.py is becoming data/readers.py
+    from pfmap_jax.data.readers import read_trajectories
+except ImportError:
+    from pfmap_jax.io import read_trajectories
 
 DATA = T.bundled_root()
 ALL = sorted((DATA / "all").glob("*.txt"))
@@ -345,7 +348,7 @@ def test_10hz_resampled_equals_the_2p5hz_track(tmp_path, zara01):
         f"interpolation inside each agent's observed span, never extrapolated: {len(tr.table)} rows -> {len(zara01)}"
     ]
     # the windows a model sees are the same (frames in each file's own numbering)
-    from pfmap_jax.windows import WindowConfig, windows_from_frame
+    from pfmap_jax import WindowConfig, windows_from_frame
 
     part = expect["frame"] < 1200
     b10 = windows_from_frame(table[part.to_numpy()], WindowConfig(), future=False)
@@ -601,10 +604,10 @@ def test_overlap_by_content_not_name(tmp_path):
 
 @pytest.mark.parametrize("path", PARTS, ids=lambda p: p.stem)
 def test_overlap_of_train_and_val_parts(path):
-    assert bundled_overlap(read_trajectories(path)) == [T_stem(path)]
+    assert bundled_overlap(read_trajectories(path)) == [_stem(path)]
 
 
-def T_stem(path):
+def _stem(path):
     return path.stem.rsplit("_", 1)[0]
 
 

@@ -36,6 +36,21 @@ step 1: every 4th frame; 1.25 Hz with step 20: every 10 frames, half of them new
 is a fraction ``num/den`` (1.25 Hz with step 1: 0.5 frames), the table's frames are the file's
 multiplied by ``den`` (still int64, exact); ``RateInfo.file_frame`` maps them back to the file's
 numbering (then fractional), and the prediction writers write those.
+
+*Writers*: ``write_ndjson`` (observed tracks, exact positions: a round trip gives the same
+table), ``write_predictions_ndjson`` (TrajNet++ prediction rows with ``prediction_number`` and
+``scene_id``, one scene row per predicted sample, as TrajNet++'s own writer) and
+``write_predictions_csv`` (``agent_id, start_frame, [sample,] frame, step, x, y``);
+``read_predictions`` reads either back for scoring.
+
+*Self-matching guard*: ``bundled_overlap`` names the bundled sequences whose tracks are in a
+table, by content: positions rounded to 1 cm (TrajNet++'s own rounding) are hash-joined with
+each bundled sequence's; an input agent belongs to a sequence when at least 8 of its distinct
+positions (an observation window's worth) and at least 20% of them are that sequence's.
+Frame numbers, agent ids and row order play no part. Measured over the 56 ordered pairs of
+different bundled sequences, no agent of one shares more than 7 distinct positions with
+another, and none sharing 4 or more shares over 5.3% of its own; a copy of a bundled sequence
+shares 100% at 2.5 Hz, 50% once resampled from 1.25 Hz, 25% at 10 Hz (100% resampled).
 """
 from __future__ import annotations
 
@@ -90,7 +105,8 @@ class Tracks:
     fps         samples per second (float); one frame step is 1/fps seconds
     frame_step  int: the smallest frame difference inside one agent's track (module docstring)
     fmt         'text', 'csv' or 'ndjson'
-    scenes      ndjson scene rows as dicts id, p, s, e, fps, tag (None where absent); [] otherwise
+    scenes      ndjson scene rows as dicts id, p, s, e, fps, tag (None where absent) and line
+                (its line number); [] for text and CSV
     notes       one-line strings for stderr, each starting 'note: '
     path        the file read
     fps_source  'argument', 'file' or 'default'
@@ -245,16 +261,17 @@ def _line_count(text: str) -> int:
     return text.count("\n") + (0 if text.endswith("\n") or not text else 1)
 
 
-def _fast(text, *, sep, header):
-    """The C parser's float table when the file is clean, else None (the careful path then
-    finds the first problem and names its line). Clean: every line a row (no blank lines, so
-    line numbers are 1..N), no missing, non-numeric or infinite value. Same values as the
-    careful path (pandas' default float parser, which ``pd.to_numeric`` uses too)."""
+def _fast(text, *, sep):
+    """The C parser's float table of a headerless file when it is clean, else None (the
+    careful path then finds the first problem and names its line). Clean: every line a row
+    (no blank lines, so line numbers are 1..N), no missing, non-numeric or infinite value.
+    Same values as the careful path (pandas' default float parser, which ``pd.to_numeric``
+    uses too)."""
     try:
-        df = pd.read_csv(_io.StringIO(text), sep=sep, header=0 if header else None, engine="c", dtype=np.float64)
+        df = pd.read_csv(_io.StringIO(text), sep=sep, header=None, engine="c", dtype=np.float64)
     except (ValueError, pd.errors.ParserError, pd.errors.EmptyDataError, IndexError):
         return None
-    if len(df) + (1 if header else 0) != _line_count(text):
+    if len(df) != _line_count(text):
         return None
     vals = df.to_numpy(np.float64)
     if not np.isfinite(vals).all():
@@ -286,7 +303,7 @@ class _LazyRaw:
 def _parse_text(path, text):
     """Today's 4-column rules (``io.read_trajectories``), message for message: the C parser on a
     clean file, else today's careful code, which finds the first problem."""
-    vals = _fast(text, sep=r"\s+", header=False) if '"' not in text else None
+    vals = _fast(text, sep=r"\s+") if '"' not in text else None
     if vals is not None and vals.shape[1] == 4 and len(vals) and not (vals[:, 0] % 1).any():
         num = {c: vals[:, i] for i, c in enumerate(COLUMNS)}
         line_no = np.arange(1, len(vals) + 1)
@@ -737,7 +754,7 @@ def _whole(v):
     return v.astype(np.int64) if np.all(v % 1 == 0) else v
 
 
-def _track_lines(frame, agent, x, y, extra: str = "", extra_cols=()) -> pd.Series:
+def _track_lines(frame, agent, x, y, extra_cols=()) -> pd.Series:
     s = ('{"track": {"f": ' + _num_str(frame) + ', "p": ' + _num_str(agent)
          + ', "x": ' + pd.Series(np.asarray(x, np.float64)).astype(str)
          + ', "y": ' + pd.Series(np.asarray(y, np.float64)).astype(str))
