@@ -56,9 +56,9 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import io as _io
 import functools
 import gzip
+import io as _io
 import json
 import math
 from fractions import Fraction
