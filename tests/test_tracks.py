@@ -1,4 +1,5 @@
-"""pfmap_jax.data.tracks: formats, frame rates, writers and the bundled-overlap guard."""
+"""The track files of pfmap_jax.data (formats, parsing, ndjson, rates, writers, predictions,
+overlap): formats, frame rates, writers and the bundled-overlap guard."""
 import gzip
 import json
 from pathlib import Path
@@ -7,27 +8,18 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pfmap_jax.data import tracks as T
-from pfmap_jax.data.tracks import (
-    DataError,
-    bundled_overlap,
-    overlap_counts,
-    read_predictions,
-    read_tracks,
-    to_model_rate,
-    write_ndjson,
-    write_predictions_csv,
-    write_predictions_ndjson,
-)
-try:  # io.py is becoming data/readers.py
-    from pfmap_jax.data.readers import read_trajectories
-except ImportError:
-    from pfmap_jax.io import read_trajectories
+from pfmap_jax.data.formats import Tracks, read_tracks
+from pfmap_jax.data.overlap import bundled_overlap, overlap_counts
+from pfmap_jax.data.predictions import read_predictions
+from pfmap_jax.data.rates import to_model_rate
+from pfmap_jax.data.readers import data_root, read_trajectories
+from pfmap_jax.data.writers import write_ndjson, write_predictions_csv, write_predictions_ndjson
+from pfmap_jax.errors import DataError
 
-DATA = T.bundled_root()
+DATA = data_root()
 ALL = sorted((DATA / "all").glob("*.txt"))
 PARTS = sorted((DATA / "train").glob("*.txt")) + sorted((DATA / "val").glob("*.txt"))
-GC = Path("/work/shared/data/gc/grand_central.txt.gz")
+GC = DATA.parent / "gc" / "grand_central.txt.gz"
 SAMPLE = Path(__file__).parent / "data" / "trajnet_sample.ndjson"
 needs_gc = pytest.mark.skipif(not GC.is_file(), reason="Grand Central copy not present")
 
@@ -63,6 +55,10 @@ def gc():
 def test_text_reads_like_read_trajectories(path):
     tr = read_tracks(path)
     pd.testing.assert_frame_equal(tr.table, read_trajectories(path), check_exact=True)
+    # both share parsing.parse_text: check the values against an independent parser too
+    ref = np.loadtxt(path)
+    ref = ref[np.lexsort((ref[:, 1], ref[:, 0]))]
+    np.testing.assert_array_equal(tr.table[["frame", "agent_id", "x", "y"]].to_numpy(np.float64), ref)
     assert (tr.fmt, tr.fps, tr.frame_step, tr.fps_source, tr.scenes) == ("text", 2.5, 10, "default", [])
     assert len(tr.notes) == 1 and tr.notes[0].startswith(f"note: {path}: no frame rate in the file; assuming 2.5")
 
@@ -621,11 +617,11 @@ def test_overlap_of_a_mixture_and_at_other_rates(zara01):
     # a 10 Hz copy (a quarter of its positions are the originals) and its 0.4 s resampling
     fast = _upsample_10hz(zara01)
     assert bundled_overlap(fast) == ["crowds_zara01"]
-    tr = T.Tracks(table=fast, fps=10.0, frame_step=1, fmt="text", path="z10")
+    tr = Tracks(table=fast, fps=10.0, frame_step=1, fmt="text", path="z10")
     assert bundled_overlap(to_model_rate(tr)[0]) == ["crowds_zara01"]
     # a 1.25 Hz copy and its 0.4 s resampling (half the positions interpolated)
     slow = zara01[zara01["frame"] % 20 == 0].reset_index(drop=True)
-    tr = T.Tracks(table=slow, fps=1.25, frame_step=20, fmt="text", path="z125")
+    tr = Tracks(table=slow, fps=1.25, frame_step=20, fmt="text", path="z125")
     assert bundled_overlap(slow) == ["crowds_zara01"] == bundled_overlap(to_model_rate(tr)[0])
 
 

@@ -6,7 +6,6 @@ where one is to blame); the CLI turns it into exit status 2 without a traceback.
 """
 from __future__ import annotations
 
-import io as _io
 import json
 import xml.etree.ElementTree as ET
 from importlib import resources
@@ -15,9 +14,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from pfmap_jax.data.parsing import COLUMNS, parse_text, read_text
 from pfmap_jax.errors import DataError
 
-COLUMNS = ("frame", "agent_id", "x", "y")
 SCENES = ("eth", "hotel", "univ", "zara1", "zara2")
 
 
@@ -32,58 +31,11 @@ def read_trajectories(path) -> pd.DataFrame:
     Returns a DataFrame with columns frame (int64), agent_id (float64), x, y (float64),
     sorted by (frame, agent_id). Raises ``DataError`` for a missing or empty file, a line
     with the wrong number of fields, a non-numeric field, NaN/inf, or a duplicate
-    (frame, agent) row.
+    (frame, agent) row. The rules are ``parsing.parse_text``'s, the text format of
+    ``formats.read_tracks`` (one implementation).
     """
     path = Path(path)
-    if not path.is_file():
-        raise DataError(f"{path}: no such file")
-    try:
-        text = path.read_text()
-    except (OSError, UnicodeDecodeError) as err:
-        raise DataError(f"{path}: cannot read ({err.__class__.__name__})") from None
-    lines = text.splitlines()
-    numbered = [(n, ln) for n, ln in enumerate(lines, start=1) if ln.strip()]
-    if not numbered:
-        raise DataError(f"{path}: empty file (expected lines 'frame agent_id x y')")
-    for n, ln in numbered:
-        if len(ln.split()) != 4:
-            raise DataError(
-                f"{path}:{n}: expected 4 fields 'frame agent_id x y', got {len(ln.split())}"
-            )
-    raw = pd.read_csv(
-        _io.StringIO("\n".join(ln for _, ln in numbered)),
-        sep=r"\s+",
-        header=None,
-        names=list(COLUMNS),
-        dtype=str,
-        keep_default_na=False,
-    )
-    line_no = np.array([n for n, _ in numbered])
-    df = pd.DataFrame({c: pd.to_numeric(raw[c], errors="coerce") for c in COLUMNS})
-    bad = df.isna().any(axis=1).to_numpy()
-    if bad.any():
-        r = int(np.argmax(bad))
-        col = next(c for c in COLUMNS if pd.isna(df[c].iloc[r]))
-        val = raw[col].iloc[r]
-        kind = "NaN" if val.lower() == "nan" else "non-numeric"
-        raise DataError(f"{path}:{line_no[r]}: {kind} value {val!r} in column {col}")
-    vals = df.to_numpy()
-    inf = ~np.isfinite(vals).all(axis=1)
-    if inf.any():
-        r = int(np.argmax(inf))
-        raise DataError(f"{path}:{line_no[r]}: infinite value in line {lines[line_no[r] - 1].strip()!r}")
-    frac = df["frame"].to_numpy() % 1 != 0
-    if frac.any():
-        r = int(np.argmax(frac))
-        raise DataError(f"{path}:{line_no[r]}: frame number {raw['frame'].iloc[r]!r} is not an integer")
-    df["frame"] = df["frame"].astype(np.int64)
-    dup = df.duplicated(subset=["frame", "agent_id"]).to_numpy()
-    if dup.any():
-        r = int(np.argmax(dup))
-        raise DataError(
-            f"{path}:{line_no[r]}: duplicate row for frame {df['frame'].iloc[r]} "
-            f"agent {df['agent_id'].iloc[r]:g}"
-        )
+    df, _, _ = parse_text(path, read_text(path))
     return df.sort_values(["frame", "agent_id"], kind="stable").reset_index(drop=True)
 
 

@@ -1,0 +1,237 @@
+"""Frame rates: the ``--fps`` and ``--frame-step`` rules, and the move onto the model's 0.4 s grid.
+
+Host-side NumPy/pandas; nothing here runs under ``jax.jit``.
+
+*fps* is samples per second, as in TrajNet++'s scene rows (``formats.read_tracks`` says where
+it comes from; 2.5, the ETH/UCY convention, by default).
+
+*frame step* is the smallest difference between consecutive frame numbers of one agent's track
+(10 in ETH/UCY, 20 in Grand Central); one step is ``1/fps`` seconds. A file where no agent is
+seen twice falls back to the smallest difference between consecutive distinct frame numbers of
+the file (1 when it has one frame). Per agent rather than over the whole file, because agents
+annotated at the same rate but at offset frames (0, 10, 20 and 5, 15, 25) have a step of 10,
+not 5. Every frame difference inside a track must be a multiple of the step, else a one-line
+error says what to pass. A difference above one step is a *gap*: the track is split there.
+
+*Model rate*: the model works at 0.4 s per step. ``to_model_rate`` returns a file already on a
+0.4 s grid unchanged; any other file is resampled onto the grid ``origin + k * m`` (``origin``
+the first frame of the file, ``m = 0.4 * fps * frame_step`` file frames) by linear
+interpolation inside each gap-free segment of each track, never across a gap and never
+extrapolated. Output frame numbers are the file's own when ``m`` is an integer (10 Hz with
+step 1: every 4th frame; 1.25 Hz with step 20: every 10 frames, half of them new). When ``m``
+is a fraction ``num/den`` (1.25 Hz with step 1: 0.5 frames), the table's frames are the file's
+multiplied by ``den`` (still int64, exact); ``RateInfo.file_frame`` maps them back to the file's
+numbering (then fractional), and the prediction writers write those.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from fractions import Fraction
+
+import numpy as np
+import pandas as pd
+
+from pfmap_jax.errors import DataError
+
+MODEL_DT = 0.4  # seconds per model step (2.5 Hz, ETH/UCY)
+DEFAULT_FPS = 2.5  # samples per second assumed for text and CSV files
+
+
+@dataclasses.dataclass(frozen=True)
+class RateInfo:
+    """How ``to_model_rate`` mapped a file onto the 0.4 s grid.
+
+    fps, frame_step  the file's (as in ``Tracks``)
+    model_step       file frames per 0.4 s step: ``0.4 * fps * frame_step`` (int when whole)
+    frame_scale      table frame = file frame * frame_scale (1 unless model_step is fractional)
+    table_step       table frames per 0.4 s step (int; = model_step * frame_scale)
+    origin           file frame of the grid's first point (the file's first frame)
+    resampled        False when the table came back unchanged
+    notes            one-line strings for stderr
+    """
+
+    fps: float
+    frame_step: int
+    model_step: float
+    frame_scale: int
+    table_step: int
+    origin: int
+    resampled: bool
+    notes: list
+
+    def file_frame(self, frame):
+        """Table frame numbers -> the file's numbering (int64 when frame_scale is 1, else float64)."""
+        frame = np.asarray(frame)
+        if self.frame_scale == 1:
+            return frame.astype(np.int64)
+        return frame.astype(np.float64) / self.frame_scale
+
+
+
+def check_fps(fps) -> float:
+    """A user's ``--fps`` value as a float, or a one-line ``DataError`` saying what to pass."""
+    bad = isinstance(fps, bool)
+    try:
+        val = float(fps)
+    except (TypeError, ValueError):
+        bad = True
+    if bad or not math.isfinite(val) or val <= 0:
+        raise DataError(
+            f"--fps must be a positive number of samples per second (e.g. --fps 2.5 for ETH/UCY, "
+            f"--fps 10 for a 10 Hz file), got {fps!r}"
+        )
+    return val
+
+
+def check_frame_step(step) -> int:
+    ok = not isinstance(step, bool) and isinstance(step, (int, np.integer, float, str))
+    try:
+        val = float(step)
+    except (TypeError, ValueError):
+        ok = False
+    if not ok or not math.isfinite(val) or val < 1 or val % 1:
+        raise DataError(f"--frame-step must be a positive whole number of frames, got {step!r}")
+    return int(val)
+
+
+
+def frame_step_of(path, df, line_no, override):
+    """(step, message-ready facts) with the divisibility check; see the module docstring."""
+    f = df["frame"].to_numpy()
+    a = df["agent_id"].to_numpy()
+    order = np.lexsort((f, a))
+    fs, as_ = f[order], a[order]
+    same = as_[1:] == as_[:-1]
+    d = np.diff(fs)[same]
+    notes = []
+    if override is not None:
+        step = override
+    elif d.size:
+        step = int(d.min())
+    else:
+        u = np.unique(f)
+        step = int(np.diff(u).min()) if len(u) > 1 else 1
+        notes.append(
+            f"note: {path}: no agent is seen twice; the frame step is taken as {step}"
+            + (" (the smallest difference between frame numbers)" if len(u) > 1 else " (one frame only)")
+        )
+    bad = d % step != 0
+    if bad.any():
+        later = order[1:][same][bad]
+        earlier = order[:-1][same][bad]
+        i = int(np.argmin(line_no[later]))
+        r, r0 = later[i], earlier[i]
+        g = int(np.gcd.reduce(d))
+        how = (
+            f"the frame step {step} given does not divide it; pass a step that divides every frame "
+            f"difference inside a track (their greatest common divisor is {g})"
+            if override is not None else
+            f"not a multiple of the frame step {step} (the smallest frame difference inside any track); "
+            f"the tracks mix sampling rates: resample the file to one rate, or pass --frame-step {g} "
+            f"with the --fps of that step"
+        )
+        raise DataError(
+            f"{path}:{line_no[r]}: agent {a[r]:g} goes from frame {f[r0]} to {f[r]} ({f[r] - f[r0]} frames), {how}"
+        )
+    return step, notes
+
+
+def median_speed(df, step, fps):
+    """Median speed (m/s) over consecutive one-step pairs of the same agent, or None."""
+    s = df.sort_values(["agent_id", "frame"], kind="stable")
+    a, f = s["agent_id"].to_numpy(), s["frame"].to_numpy()
+    xy = s[["x", "y"]].to_numpy()
+    one = (a[1:] == a[:-1]) & (np.diff(f) == step)
+    if not one.any():
+        return None
+    return float(np.median(np.linalg.norm(np.diff(xy, axis=0)[one], axis=1)) * fps)
+
+
+
+def model_step(fps: float, frame_step: int, dt: float = MODEL_DT):
+    """File frames per model step as an exact Fraction (and the float it approximates)."""
+    exact = dt * fps * frame_step
+    frac = Fraction(exact).limit_denominator(1000)
+    if frac == 0:
+        raise DataError(
+            f"--fps {fps:g} with a frame step of {frame_step} makes 0.4 s {exact:.3g} frames of the file, "
+            f"too small to resample; pass the fps of the annotations (samples per second)"
+        )
+    return frac, exact
+
+
+def to_model_rate(tracks):
+    """``(table, RateInfo)``: a ``formats.Tracks`` on the model's 0.4 s grid (module docstring).
+
+    Unchanged when the file already is on the grid (its step is 0.4 s and every frame is the
+    first frame plus a whole number of steps); otherwise linearly interpolated inside each
+    gap-free segment of each agent's track, never across a gap and never extrapolated.
+    """
+    t = tracks.table
+    path, fps, step = tracks.path, tracks.fps, tracks.frame_step
+    ms, exact = model_step(fps, step)
+    f = t["frame"].to_numpy(np.int64)
+    t0 = int(f.min())
+    if ms == step and not ((f - t0) % step).any():
+        info = RateInfo(fps, step, int(step), 1, int(step), t0, False, [])
+        return t.copy(), info
+    num, den = ms.numerator, ms.denominator
+    if den > 1 and np.abs(f).max() > 2**62 // den:
+        raise DataError(f"{path}: frame numbers up to {np.abs(f).max()} are too large to resample at {fps:g} fps")
+    a = t["agent_id"].to_numpy()
+    order = np.lexsort((f, a))
+    f, a = f[order], a[order]
+    x, y = t["x"].to_numpy()[order], t["y"].to_numpy()[order]
+    T = f * den  # source times in table units (exact integers)
+    new = np.r_[True, (a[1:] != a[:-1]) | (np.diff(f) > step)]
+    gaps = int(np.sum(new[1:] & (a[1:] == a[:-1])))
+    seg = np.cumsum(new) - 1
+    starts = np.flatnonzero(new)
+    ends = np.r_[starts[1:], len(f)] - 1
+    base = t0 * den
+    k_lo = -((base - T[starts]) // num)  # ceil((T_start - base) / num)
+    k_hi = (T[ends] - base) // num
+    cnt = np.maximum(k_hi - k_lo + 1, 0)
+    q_seg = np.repeat(np.arange(len(starts)), cnt)
+    first = np.cumsum(cnt) - cnt
+    q_k = k_lo[q_seg] + (np.arange(int(cnt.sum())) - first[q_seg])
+    Q = base + q_k * num
+    # one increasing key over all segments: offset of the segment + time inside it
+    span = T[ends] - T[starts]
+    off = np.r_[0, np.cumsum(span + 1)[:-1]]
+    src_key = off[seg] + (T - T[starts][seg])
+    q_key = off[q_seg] + (Q - T[starts][q_seg])
+    left = np.searchsorted(src_key, q_key, side="right") - 1
+    right = np.minimum(left + 1, ends[q_seg])
+    dT = T[right] - T[left]
+    w = np.where(dT > 0, (Q - T[left]) / np.where(dT > 0, dT, 1), 0.0)
+    out = pd.DataFrame({
+        "frame": Q.astype(np.int64),
+        "agent_id": a[left],
+        "x": x[left] + w * (x[right] - x[left]),
+        "y": y[left] + w * (y[right] - y[left]),
+    }).sort_values(["frame", "agent_id"], kind="stable").reset_index(drop=True)
+    n_agents = len(np.unique(a))
+    dropped = n_agents - len(np.unique(out["agent_id"].to_numpy()))
+    m_txt = f"{num}" if den == 1 else f"{num}/{den}"
+    how = ("by linear interpolation inside each agent's observed span, never extrapolated: "
+           f"{len(t)} rows -> {len(out)}")
+    if ms == step:
+        note = (f"note: {path}: some tracks are annotated between the 0.4 s steps counted from the first "
+                f"frame {t0}; all are put onto those steps {how}")
+    else:
+        note = (f"note: {path}: resampled from {fps:g} to {1 / MODEL_DT:g} samples per second (0.4 s = "
+                f"{m_txt} frames of the file) {how}")
+    if gaps:
+        note += f"; {gaps} gap(s) inside tracks (frame differences above {step}) kept, never interpolated across"
+    if dropped:
+        note += f"; {dropped} of {n_agents} agents have no sample on the 0.4 s grid and are left out"
+    if den > 1:
+        note += f"; frame numbers are the file's times {den} (file frame = frame / {den})"
+    if not math.isclose(float(ms), exact, rel_tol=1e-9):
+        note += f"; 0.4 s taken as {m_txt} frames (asked {exact:.9g})"
+    notes = [note]
+    info = RateInfo(fps, step, num if den == 1 else num / den, den, num, t0, True, notes)
+    return out, info
+
