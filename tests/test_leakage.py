@@ -8,6 +8,7 @@ import pytest
 from pfmap_jax import methods
 from pfmap_jax.data import database
 from pfmap_jax.data.readers import SCENES, file_stem, split_files
+from pfmap_jax.matching.similarity import DescriptorConfig
 from pfmap_jax.data.windows import WindowConfig, empty_batch, scene_batch
 
 
@@ -35,11 +36,23 @@ def test_database_reads_no_file_of_the_test_sequences(scene, monkeypatch):
 
     monkeypatch.setattr(database, "_windows", record)
     window = WindowConfig(pred_len=12)
-    assert database.build_database.__wrapped__(scene, window).size == 0  # the uncached function
+    files = tuple(str(p) for p in database.database_files(scene))  # what build_database(scene) builds from
+    assert database._build.__wrapped__(files, window, DescriptorConfig()).size == 0  # the uncached function
     test_stems = {file_stem(p) for p in split_files(scene, "test")}
     assert read and len(test_stems) >= 1
     assert not {file_stem(p) for p in read} & test_stems, scene  # no part of a test sequence
     assert {p.parent.name for p in read} == {"train"}  # and no validation file either
+
+
+def test_excluding_a_sequence_is_its_scenes_training_split():
+    """The self-matching guard of ``pfmap predict`` (all bundled training files but the excluded
+    sequences') gives, for a scene's test sequences, exactly that scene's training split."""
+    for scene in SCENES:
+        stems = {file_stem(p) for p in split_files(scene, "test")}
+        assert database.database_files(None, exclude=frozenset(stems)) == split_files(scene, "train"), scene
+    assert [p.name for p in database.database_files(None, exclude={"biwi_hotel"})] == [
+        "biwi_eth_train.txt", "crowds_zara01_train.txt", "crowds_zara02_train.txt", "crowds_zara03_train.txt",
+        "students001_train.txt", "students003_train.txt", "uni_examples_train.txt"]
 
 
 def test_built_database_holds_no_test_sequence():

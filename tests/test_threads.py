@@ -72,5 +72,5 @@ def test_workers_option_parsing():
     assert workers_option({}) is None
     assert workers_option({"workers": "3"}) == 3
     for bad in ("0", "-2", "two", "1.5"):
-        with pytest.raises(DataError, match="workers must be a positive integer"):
+        with pytest.raises(DataError, match="workers=.*expected integer in 1..1024"):
             workers_option({"workers": bad})

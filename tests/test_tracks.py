@@ -499,7 +499,7 @@ def test_write_predictions_csv(tmp_path):
     assert (back["sample"] == 0).all() and back["frame"].dtype == np.int64
     # k samples: a sample column, (b, sample, step) order
     pred = _preds(B=2, k=3, p=2)
-    write_predictions_csv(out, pred, [1, 2], [0, 0], [70, 70], 10, float_format="%.17g")
+    write_predictions_csv(out, pred, [1, 2], [0, 0], [70, 70], 10, decimals=None)
     raw = pd.read_csv(out)
     assert list(raw.columns) == ["agent_id", "start_frame", "sample", "frame", "step", "x", "y"]
     assert list(raw["sample"]) == [0, 0, 1, 1, 2, 2] * 2
@@ -510,7 +510,7 @@ def test_write_predictions_csv(tmp_path):
 def test_write_predictions_ndjson_reads_back_like_the_csv(tmp_path):
     pred = _preds(B=2, k=3, p=4, seed=1)
     args = (pred, [5.0, 6.0], [100, 130], [170, 200], 10)
-    write_predictions_csv(tmp_path / "p.csv", *args, float_format="%.17g")
+    write_predictions_csv(tmp_path / "p.csv", *args, decimals=None)
     assert write_predictions_ndjson(tmp_path / "p.ndjson", *args) == 24
     lines = [json.loads(ln) for ln in (tmp_path / "p.ndjson").read_text().splitlines()]
     assert lines[0] == {"scene": {"id": 0, "p": 5, "s": 100, "e": 210, "fps": 2.5, "tag": 0}}

@@ -13,7 +13,7 @@ import sys
 
 import click
 
-from pfmap_jax.cli import bench, evaluate, methods, predict, show, tune
+from pfmap_jax.cli import bench, evaluate, methods, predict, score, show, tune
 from pfmap_jax.errors import DataError
 
 
@@ -25,22 +25,40 @@ def cli():
 cli.add_command(evaluate.command)
 cli.add_command(methods.command)
 cli.add_command(predict.command)
+cli.add_command(score.command)
 cli.add_command(show.command)
 cli.add_command(tune.command)
 cli.add_command(bench.command)
 
 
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
 def main(argv=None):
-    """Entry point: DataError -> one line on stderr, exit status 2."""
+    """Entry point: every input problem -> one line on stderr, exit status 2 (never a traceback).
+
+    ``DataError`` (bad files, option values, names) and click's usage errors (an unknown flag,
+    a value of the wrong type, a missing option) print ``error: ...`` on one line; so does an
+    ``OSError`` from a path the user gave (an output folder that cannot be written).
+    """
     try:
         cli.main(args=argv, prog_name="pfmap", standalone_mode=False)
-    except click.exceptions.Abort:
+    except (click.exceptions.Abort, KeyboardInterrupt):
         click.echo("aborted", err=True)
         sys.exit(130)
+    except click.UsageError as err:
+        where = f" (see `{err.ctx.command_path} --help`)" if err.ctx is not None else ""
+        click.echo(f"error: {_one_line(err.format_message())}{where}", err=True)
+        sys.exit(2)
     except click.ClickException as err:
-        err.show()
-        sys.exit(err.exit_code)
+        click.echo(f"error: {_one_line(err.format_message())}", err=True)
+        sys.exit(2)
     except DataError as err:
-        click.echo(f"error: {err}", err=True)
+        click.echo(f"error: {_one_line(err)}", err=True)
+        sys.exit(2)
+    except OSError as err:
+        what = f"{err.filename}: " if getattr(err, "filename", None) else ""
+        click.echo(f"error: {what}{_one_line(err.strerror or err)}", err=True)
         sys.exit(2)
     sys.exit(0)

@@ -4,25 +4,40 @@ from __future__ import annotations
 import click
 
 from pfmap_jax.cli.common import parse_settings
-from pfmap_jax.harness.predict import predict_file
-from pfmap_jax.methods import available
+from pfmap_jax.harness.predict import PREDICT_CHUNK, predict_file
+from pfmap_jax.methods import check_name
 
 
 @click.command("predict")
-@click.option("--input", "input_", required=True, type=click.Path(dir_okay=False), help="4-column file: frame agent_id x y")
-@click.option("--horizon", type=click.IntRange(1, 48), default=12, show_default=True)
-@click.option("--method", default="cvm", show_default=True)
+@click.option("--input", "input_", required=True, type=click.Path(dir_okay=False),
+              help="track file: 4-column text 'frame agent_id x y', headed CSV or TrajNet++ ndjson (.gz read too)")
+@click.option("--format", "fmt", type=click.Choice(["text", "csv", "ndjson"]), default=None,
+              help="input format  [default: by extension: .csv, .ndjson/.json, else text]")
+@click.option("--fps", default=None, metavar="F",
+              help="samples per second of the file (one frame step = 1/F s)  [default: the ndjson scene rows' "
+                   "fps, else 2.5, the ETH/UCY rate]")
+@click.option("--frame-step", default=None, metavar="N",
+              help="file frames per sample  [default: the smallest frame difference inside a track]")
+@click.option("--horizon", type=click.IntRange(1, 48), default=12, show_default=True, help="predicted 0.4 s steps")
+@click.option("--method", default="cvm", show_default=True, help="see `pfmap methods`")
 @click.option("--obstacles", type=click.Path(dir_okay=False), default=None, help="OpenTraj map.xml in the file's coordinates")
-@click.option("--params", type=click.Path(dir_okay=False), default=None)
-@click.option("--set", "settings", multiple=True, metavar="KEY=VALUE", help="method option, repeatable")
-@click.option("--out", required=True, type=click.Path(dir_okay=False))
-def command(input_, horizon, method, obstacles, params, settings, out):
-    """Predict every window of a user's own track file; writes agent_id,start_frame,step,x,y."""
-    if method not in available():
-        raise click.BadParameter(f"unknown method {method!r}; choose from {', '.join(sorted(available()))}",
-                                 param_hint="--method")
-    n, notes = predict_file(input_, out, horizon=horizon, method=method, obstacles=obstacles, params=params,
-                            options=parse_settings(settings))
-    for line in notes:
-        click.echo(line, err=True)
-    click.echo(f"wrote predictions for {n} windows ({n * horizon} rows) to {out}")
+@click.option("--params", type=click.Path(dir_okay=False), default=None, help="tuned weights (JSON from `pfmap tune`)")
+@click.option("--set", "settings", multiple=True, metavar="KEY=VALUE",
+              help="method option, repeatable; `pfmap methods --options` lists them")
+@click.option("--chunk", type=click.IntRange(1, 1 << 22), default=PREDICT_CHUNK, show_default=True,
+              help="windows predicted and written at a time (bounds the memory)")
+@click.option("--out", required=True, type=click.Path(dir_okay=False),
+              help="predictions: CSV agent_id,start_frame,frame,step,x,y, or TrajNet++ ndjson for a .ndjson name")
+def command(input_, fmt, fps, frame_step, horizon, method, obstacles, params, settings, chunk, out):
+    """Predict every window of 8 observed frames of a track file; notes go to stderr.
+
+    The file is resampled to the model's 0.4 s steps when its rate differs (linear
+    interpolation inside each track, never extrapolated); output frames are the file's own.
+    When the file holds tracks of a bundled ETH/UCY sequence, that sequence leaves the
+    database of the data-driven methods (said on stderr).
+    """
+    check_name(method)
+    rep = predict_file(input_, out, horizon=horizon, method=method, fmt=fmt, fps=fps, frame_step=frame_step,
+                       obstacles=obstacles, params=params, options=parse_settings(settings), chunk=chunk,
+                       note=lambda line: click.echo(line, err=True))
+    click.echo(f"wrote predictions for {rep.windows} windows ({rep.rows} rows) to {out}")

@@ -11,7 +11,10 @@ scene's **training** split (``readers.split_files(scene, "train")``), so the tes
 contributes. The validation split does **not** join the database: it is kept for tuning
 (``part="val"`` builds a database from it, for experiments only). ``scene=None`` uses
 every bundled training file (``data_root()/"train"/*.txt``); that is the database of
-``pfmap predict``.
+``pfmap predict``. ``exclude`` names sequences (``biwi_hotel``...) whose files leave it: the
+self-matching guard of ``pfmap predict`` (a file holding the tracks of a bundled sequence is
+predicted from the other sequences only). All bundled training files but ``biwi_hotel``'s are
+exactly the hotel scene's leave-one-out training split, and the two share one cached database.
 
 Host-side module: file I/O and NumPy; the descriptor is computed by the jitted
 ``matching.similarity.descriptors``.
@@ -22,23 +25,28 @@ import functools
 
 import numpy as np
 
-from pfmap_jax.data.readers import data_root, split_files
+from pfmap_jax.data.readers import data_root, file_stem, split_files
 from pfmap_jax.data.windows import WindowConfig, concat, empty_batch, load_file
 from pfmap_jax.errors import DataError
 from pfmap_jax.matching import similarity
 from pfmap_jax.types import Database
 
 
-def database_files(scene: str | None, part: str = "train") -> list:
-    """Files a database is built from (see the module docstring)."""
+def database_files(scene: str | None, part: str = "train", exclude=frozenset()) -> list:
+    """Files a database is built from (see the module docstring), less those of the
+    sequences in ``exclude``."""
     if part not in ("train", "val"):
         raise DataError(f"a database is built from 'train' (or 'val' for tuning), not {part!r}")
     if scene is None:
         files = sorted((data_root() / part).glob("*.txt"))
         if not files:
             raise DataError(f"{data_root() / part}: no bundled {part} files")
-        return files
-    return split_files(scene, part)
+    else:
+        files = split_files(scene, part)
+    kept = [p for p in files if file_stem(p) not in exclude]
+    if not kept:
+        raise DataError(f"no bundled {part} files left once {', '.join(sorted(exclude))} are excluded")
+    return kept
 
 
 @functools.lru_cache(maxsize=64)
@@ -65,18 +73,27 @@ def from_batch(batch, desc_cfg: similarity.DescriptorConfig = similarity.Descrip
     )
 
 
-@functools.lru_cache(maxsize=32)
 def build_database(
     scene: str | None,
     window: WindowConfig,
     part: str = "train",
     desc_cfg: similarity.DescriptorConfig = similarity.DescriptorConfig(),
+    *,
+    exclude=frozenset(),
 ) -> Database:
     """One structure per window of the scene's training split (cached in-process).
 
     ``scene=None``: all bundled training files. The validation split never joins the
     training database (``part="val"`` builds the validation one, for tuning only).
+    ``exclude``: sequence stems whose files leave it. Cached by the list of files, so two
+    ways of naming the same files share one database.
     """
-    batches = [_windows(str(p), window) for p in database_files(scene, part)]
+    files = tuple(str(p) for p in database_files(scene, part, frozenset(exclude)))
+    return _build(files, window, desc_cfg)
+
+
+@functools.lru_cache(maxsize=32)
+def _build(files: tuple, window: WindowConfig, desc_cfg: similarity.DescriptorConfig) -> Database:
+    batches = [_windows(p, window) for p in files]
     batch = concat(batches) if batches else empty_batch(window)
     return from_batch(batch, desc_cfg)

@@ -99,11 +99,14 @@ def _nearest_other(T_f, XY_f, fptr):
     return out
 
 
-def build_index(df: pd.DataFrame, cfg, *, future: bool = True, min_agents: int = 2) -> WindowIndex | None:
+def build_index(df: pd.DataFrame, cfg, *, future: bool = True, min_agents: int = 2,
+                context: bool = True) -> WindowIndex | None:
     """Sort once, find the samples (loop version's order), precompute the per-frame index.
 
     ``cfg`` is a ``windows.WindowConfig``; ``min_agents``: the fewest fully present agents a
     window needs (its protocol's; 1 when ``future`` is False). None when there are no samples.
+    ``context=False`` skips the neighbour-candidate CSR and the nearest-other distances (for
+    batches without neighbours and history, ``window_batch(context=False)``).
     """
     f = cfg.obs_len
     p = f + cfg.pred_len if future else f
@@ -151,6 +154,14 @@ def build_index(df: pd.DataFrame, cfg, *, future: bool = True, min_agents: int =
     if len(s_agent) == 0:
         return None
 
+    X = np.append(XY[:, 0], 0.0)
+    Y = np.append(XY[:, 1], 0.0)
+    samples = (s_agent.astype(np.int64), s_last.astype(np.int64), s_n.astype(np.int64), s_start.astype(np.int64))
+    if not context:
+        z, zf = np.zeros(1, np.int64), np.zeros(1)
+        return WindowIndex(frames, agents, T, Ag, X, Y, np.full(R + 1, np.inf), astart, np.zeros(F + 1, np.int64),
+                           z[:0], z[:0], z, zf, zf, np.full((1, f), -1, np.int32), np.zeros(R, np.int64), *samples)
+
     # neighbour candidates by last observed frame e: row j is the last presence of its agent
     # in frames e-f+1..e for e in [T[j], min(T[j] + f - 1, next T - 1, F - 1)]
     nxt = np.full(R, np.iinfo(np.int64).max // 4)
@@ -184,11 +195,8 @@ def build_index(df: pd.DataFrame, cfg, *, future: bool = True, min_agents: int =
     nn_f = _nearest_other(T[fo], XY[fo], fptr)
     nn = np.full(R + 1, np.inf)
     nn[fo] = nn_f
-    X = np.append(XY[:, 0], 0.0)
-    Y = np.append(XY[:, 1], 0.0)
     return WindowIndex(frames, agents, T, Ag, X, Y, nn, astart, cptr, c_agent, rows.astype(np.int64), c_step,
-                       c_x, c_y, pair_rows, self_pair,
-                       s_agent.astype(np.int64), s_last.astype(np.int64), s_n.astype(np.int64), s_start.astype(np.int64))
+                       c_x, c_y, pair_rows, self_pair, *samples)
 
 
 # ----------------------------------------------------------------------------- samples
@@ -294,8 +302,9 @@ def _heading(ox, oy, hx, hy, hist_mask, min_move):
     return rot
 
 
-def _fill(ix: WindowIndex, lo: int, hi: int, cfg, obstacles, future: bool, out: dict, o: int):
-    """Samples lo..hi of the index into rows o.. of the output arrays."""
+def _fill(ix: WindowIndex, lo: int, hi: int, cfg, obstacles, future: bool, out: dict, o: int,
+          context: bool = True):
+    """Samples lo..hi of the index into rows o.. of the output arrays (``window_batch``)."""
     f, P, L, K = cfg.obs_len, cfg.pred_len, cfg.history_len, cfg.max_neighbours
     sa, sl, sn = ix.s_agent[lo:hi], ix.s_last[lo:hi], ix.s_n[lo:hi]
     b = slice(o, o + hi - lo)
@@ -316,6 +325,8 @@ def _fill(ix: WindowIndex, lo: int, hi: int, cfg, obstacles, future: bool, out: 
     else:
         z = np.zeros((hi - lo, P))
         _to_local(z, z, ox0, oy0, rot, out["fut"][b])
+    if not context:  # the arrays stay as allocated: zeros, masks False, nn inf
+        return
     out["hist_mask"][b] = hmask
     out["hist_nn"][b] = np.take(ix.nn, hj)
     _to_local(hx, hy, ox0, oy0, rot, out["hist"][b], hmask)
@@ -344,22 +355,30 @@ def _fill(ix: WindowIndex, lo: int, hi: int, cfg, obstacles, future: bool, out: 
         out["circ_mask"][b, :n] = True
 
 
-def window_batch(ix: WindowIndex, lo: int, hi: int, cfg, name, obstacles, future: bool, sub: int = 2048) -> Batch:
-    """Samples lo..hi as one Batch (built in sub-blocks of ``sub`` samples, cache-sized)."""
+def window_batch(ix: WindowIndex, lo: int, hi: int, cfg, name, obstacles, future: bool, sub: int = 2048,
+                 context: bool = True) -> Batch:
+    """Samples lo..hi as one Batch (built in sub-blocks of ``sub`` samples, cache-sized).
+
+    ``context=False``: the samples' own tracks only (obs, fut, origin, rotation, the same
+    numbers as with context); neighbours, history and obstacles are left empty (zeros, masks
+    False, ``hist_nn`` inf), for methods that read none of them (``Predictor.context``).
+    """
     f, P, L, K = cfg.obs_len, cfg.pred_len, cfg.history_len, cfg.max_neighbours
     B = hi - lo
     segs, circs = obstacles if obstacles is not None else (np.zeros((0, 4)), np.zeros((0, 3)))
     S = max(cfg.max_segments, len(segs))
     C = max(cfg.max_circles, len(circs))
+    new = np.empty if context else np.zeros  # without context these stay empty
     out = dict(
-        obs=np.empty((B, f, 2)), fut=np.empty((B, P, 2)), nbr=np.empty((B, K, f, 2)),
-        nbr_mask=np.empty((B, K, f), bool), hist=np.empty((B, L, 2)), hist_mask=np.empty((B, L), bool),
-        hist_nn=np.empty((B, L)), seg=np.zeros((B, S, 4)), seg_mask=np.zeros((B, S), bool),
+        obs=np.empty((B, f, 2)), fut=np.empty((B, P, 2)), nbr=new((B, K, f, 2)),
+        nbr_mask=new((B, K, f), bool), hist=new((B, L, 2)), hist_mask=new((B, L), bool),
+        hist_nn=np.empty((B, L)) if context else np.full((B, L), np.inf), seg=np.zeros((B, S, 4)),
+        seg_mask=np.zeros((B, S), bool),
         circ=np.zeros((B, C, 3)), circ_mask=np.zeros((B, C), bool), origin=np.empty((B, 2)),
         rotation=np.empty((B, 2, 2)),
     )
     for s in range(lo, hi, sub):
-        _fill(ix, s, min(hi, s + sub), cfg, (segs, circs), future, out, s - lo)
+        _fill(ix, s, min(hi, s + sub), cfg, (segs, circs), future, out, s - lo, context)
     return Batch(
         fut_known=np.full(B, future),
         scene=np.full(B, name, dtype=object),

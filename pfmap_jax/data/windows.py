@@ -53,7 +53,8 @@ class WindowConfig:
 
 
 def windows_from_frame(
-    df: pd.DataFrame, cfg: WindowConfig, *, name: str = "", obstacles=None, future: bool = True
+    df: pd.DataFrame, cfg: WindowConfig, *, name: str = "", obstacles=None, future: bool = True,
+    context: bool = True,
 ) -> Batch:
     """All samples of one trajectory table under ``cfg.protocol``. Host-side, vectorised
     (``window_index``).
@@ -66,31 +67,37 @@ def windows_from_frame(
     consecutive frames is never dropped: it gets one sample ending at its last frame,
     its track front-padded with its first position (so an agent seen once is predicted
     to stand still); ``Batch.obs_steps`` counts its real observed steps.
+
+    ``context=False`` fills only the samples' own tracks (obs, fut, origin, rotation: the
+    same numbers) and leaves neighbours, history and obstacles empty (masks False), for
+    methods that read none of them (``methods.Predictor.context``); several times faster.
     """
-    ix = build_index(df, cfg, future=future, min_agents=PROTOCOLS[cfg.protocol])
+    ix = build_index(df, cfg, future=future, min_agents=PROTOCOLS[cfg.protocol], context=context)
     if ix is None:
         return empty_batch(cfg)
-    return window_batch(ix, 0, len(ix.s_agent), cfg, name, obstacles, future)
+    return window_batch(ix, 0, len(ix.s_agent), cfg, name, obstacles, future, context=context)
 
 
 def iter_windows(
-    df: pd.DataFrame, cfg: WindowConfig, *, chunk: int = 65536, name: str = "", obstacles=None, future: bool = True
+    df: pd.DataFrame, cfg: WindowConfig, *, chunk: int = 65536, name: str = "", obstacles=None, future: bool = True,
+    context: bool = True,
 ) -> Iterator[Batch]:
     """``windows_from_frame``'s samples in order, as Batches of at most ``chunk`` samples.
 
     ``concat`` of what it yields equals ``windows_from_frame(df, cfg, ...)`` field by field.
     Memory: the per-file index (a few arrays of the rows, of the samples and of the
     (frame, candidate) pairs) plus one chunk. Yields one empty batch when there are none.
+    ``context`` as in ``windows_from_frame``.
     """
     if chunk < 1:
         raise DataError(f"chunk must be a positive number of samples, got {chunk}")
-    ix = build_index(df, cfg, future=future, min_agents=PROTOCOLS[cfg.protocol])
+    ix = build_index(df, cfg, future=future, min_agents=PROTOCOLS[cfg.protocol], context=context)
     if ix is None:
         yield empty_batch(cfg)
         return
     B = len(ix.s_agent)
     for lo in range(0, B, chunk):
-        yield window_batch(ix, lo, min(B, lo + chunk), cfg, name, obstacles, future)
+        yield window_batch(ix, lo, min(B, lo + chunk), cfg, name, obstacles, future, context=context)
 
 
 def empty_batch(cfg: WindowConfig) -> Batch:

@@ -4,8 +4,9 @@
 table); ``write_predictions_ndjson`` writes TrajNet++ prediction rows with
 ``prediction_number`` and ``scene_id``, one scene row per predicted sample, as TrajNet++'s own
 writer does; ``write_predictions_csv`` writes ``agent_id, start_frame, [sample,] frame, step,
-x, y``. ``predictions.read_predictions`` reads either back for scoring. A ``.gz`` name is
-compressed.
+x, y``; ``PredictionWriter`` streams either, chunk by chunk, with the text built by ``textout``
+(``pfmap predict``'s writer: memory bounded by a chunk). ``predictions.read_predictions`` reads
+them back for scoring. A ``.gz`` name is compressed.
 """
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from pfmap_jax.data import textout
 from pfmap_jax.data.formats import Tracks
 from pfmap_jax.data.parsing import whole
 from pfmap_jax.data.rates import DEFAULT_FPS, check_fps
@@ -96,17 +98,14 @@ def write_ndjson(path, tracks, *, fps=None, scenes=None) -> int:
     return len(table)
 
 
-def _pred_arrays(pred, agent_id, start_frame, last_frame, frame_step):
-    """Shapes: pred [B, p, 2] or [B, k, p, 2]; agent_id, start_frame, last_frame [B]; frame_step scalar.
-
-    Returns flat arrays in (b, sample, step) order and k.
-    """
+def _check_pred(pred, agent_id, start_frame, last_frame):
+    """pred [B, p, 2] or [B, k, p, 2] -> [B, k, p, 2] float64 and the three [B] arrays, checked."""
     pred = np.asarray(pred, dtype=np.float64)
     if pred.ndim == 3:
         pred = pred[:, None]
     if pred.ndim != 4 or pred.shape[-1] != 2:
         raise ValueError(f"pred must be [B, p, 2] or [B, k, p, 2], got shape {pred.shape}")
-    B, k, p, _ = pred.shape
+    B = pred.shape[0]
     agent_id = np.asarray(agent_id, np.float64).reshape(-1)
     start_frame = np.asarray(start_frame).reshape(-1)
     last_frame = np.asarray(last_frame).reshape(-1)
@@ -115,60 +114,116 @@ def _pred_arrays(pred, agent_id, start_frame, last_frame, frame_step):
             raise ValueError(f"{name} must have shape [{B}], got {arr.shape}")
     if not np.isfinite(pred).all():
         raise DataError("a prediction is not finite (NaN or infinity); nothing written")
-    step = np.tile(np.arange(1, p + 1), B * k)
-    b = np.repeat(np.arange(B), k * p)
-    sample = np.tile(np.repeat(np.arange(k), p), B)
-    frame = whole(last_frame[b] + step * frame_step)
-    return dict(b=b, sample=sample, step=step, frame=frame, agent_id=agent_id[b],
-                start_frame=whole(start_frame[b]), x=pred[..., 0].ravel(), y=pred[..., 1].ravel(), k=k, p=p, B=B)
+    return pred, agent_id, start_frame, last_frame
 
 
-def write_predictions_csv(path, pred, agent_id, start_frame, last_frame, frame_step, *, float_format="%.4f") -> int:
+class PredictionWriter:
+    """Predictions streamed to one file, chunk by chunk: our CSV or TrajNet++ ndjson.
+
+    ``fmt``: ``csv`` or ``ndjson`` (default: ``ndjson`` for a ``.ndjson``/``.json`` name, else
+    ``csv``; a ``.gz`` name is compressed). ``decimals``: digits of x and y after the point
+    (``textout.fixed``), or None for each float's shortest exact repr (slower). ``k``: samples
+    per window (the CSV gains a ``sample`` column when k > 1). ``fps``: the ndjson scene rows'
+    rate (the predictions' own: 2.5 samples per second at the model's 0.4 s steps).
+
+    ``write(pred, agent_id, start_frame, last_frame, frame_step)`` appends one chunk (shapes and
+    frame rules as ``write_predictions_csv``) and returns its row count; scene ids count on
+    across chunks. Text is built by ``textout`` (no Python loop over rows); ``close()`` (or the
+    ``with`` block) finishes the file.
+    """
+
+    def __init__(self, path, *, fmt=None, k: int = 1, decimals: int | None = 4, fps=DEFAULT_FPS):
+        path = Path(path)
+        if fmt is None:
+            name = path.name.lower().removesuffix(".gz")
+            fmt = "ndjson" if name.endswith((".ndjson", ".json")) else "csv"
+        if fmt not in ("csv", "ndjson"):
+            raise DataError(f"prediction format must be csv or ndjson, got {fmt!r}")
+        self.fmt, self.k, self.decimals, self.fps = fmt, int(k), decimals, check_fps(fps)
+        self.path, self.rows, self.windows = path, 0, 0
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self._fh = gzip.open(path, "wb") if path.suffix.lower() == ".gz" else open(path, "wb")
+        if fmt == "csv":
+            cols = ["agent_id", "start_frame"] + (["sample"] if self.k > 1 else []) + ["frame", "step", "x", "y"]
+            self._fh.write((",".join(cols) + "\n").encode())
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def close(self):
+        self._fh.close()
+
+    def _xy(self, v):
+        return textout.exact(v) if self.decimals is None else textout.fixed(v, self.decimals)
+
+    def write(self, pred, agent_id, start_frame, last_frame, frame_step) -> int:
+        pred, agent_id, start_frame, last_frame = _check_pred(pred, agent_id, start_frame, last_frame)
+        B, k, p, _ = pred.shape
+        if k != self.k:
+            raise ValueError(f"pred has {k} samples per window, the writer {self.k}")
+        if B == 0:
+            return 0
+        n = B * k * p
+        step = np.tile(np.arange(1, p + 1), B * k)
+        b = np.repeat(np.arange(B), k * p)
+        sample = np.tile(np.repeat(np.arange(k), p), B)
+        frame = whole(last_frame[b] + step * frame_step)
+        x, y = self._xy(pred[..., 0].reshape(-1)), self._xy(pred[..., 1].reshape(-1))
+        comma = textout.literal(",", n)
+        if self.fmt == "csv":
+            cols = [textout.number(agent_id)[b], comma, textout.number(start_frame)[b], comma]
+            if k > 1:
+                cols += [textout.integers(sample), comma]
+            cols += [textout.number(frame), comma, textout.integers(step), comma, x, comma, y]
+            self._fh.write(textout.join(cols))
+        else:
+            sid = self.windows + np.arange(B)
+            L = textout.literal
+            scene = textout.rows([
+                L('{"scene": {"id": ', B), textout.integers(sid), L(', "p": ', B), textout.number(agent_id),
+                L(', "s": ', B), textout.number(start_frame), L(', "e": ', B),
+                textout.number(frame.reshape(B, k * p)[:, -1]),
+                L(f', "fps": {_json_value(self.fps)}, "tag": 0}}}}', B)])
+            track = textout.rows([
+                L('{"track": {"f": ', n), textout.number(frame), L(', "p": ', n), textout.number(agent_id)[b],
+                L(', "x": ', n), x, L(', "y": ', n), y, L(', "prediction_number": ', n), textout.integers(sample),
+                L(', "scene_id": ', n), textout.integers(sid)[b], L("}}", n)])
+            w = max(scene.shape[1], track.shape[1])
+            block = np.concatenate([textout.pad_to(scene, w)[:, None], textout.pad_to(track, w).reshape(B, k * p, w)],
+                                   axis=1)  # [B, 1 + k p, w]: each scene row, then its tracks
+            self._fh.write(textout.squeeze(block))
+        self.rows += n
+        self.windows += B
+        return n
+
+
+def write_predictions_csv(path, pred, agent_id, start_frame, last_frame, frame_step, *, decimals=4) -> int:
     """Write predictions as our CSV; returns the number of rows.
 
     pred [B, p, 2] (world metres) or [B, k, p, 2] (k samples); agent_id [B]; start_frame [B]
     (first observed frame) and last_frame [B] (last observed frame), both in the file's own
     numbering (``RateInfo.file_frame``); frame_step: file frames per prediction step
     (``RateInfo.model_step``). Step j (1..p) is at frame ``last_frame + j * frame_step``.
-    Columns: agent_id, start_frame, [sample 0..k-1 when k > 1], frame, step, x, y.
+    Columns: agent_id, start_frame, [sample 0..k-1 when k > 1], frame, step, x, y; x and y with
+    ``decimals`` digits (None: exact). Whole ids and frames are written as integers.
     """
-    d = _pred_arrays(pred, agent_id, start_frame, last_frame, frame_step)
-    cols = {"agent_id": whole(d["agent_id"]), "start_frame": d["start_frame"]}
-    if d["k"] > 1:
-        cols["sample"] = d["sample"]
-    cols.update(frame=d["frame"], step=d["step"], x=d["x"], y=d["y"])
-    table = pd.DataFrame(cols)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    table.to_csv(path, index=False, float_format=float_format)
-    return len(table)
+    pred, agent_id, start_frame, last_frame = _check_pred(pred, agent_id, start_frame, last_frame)
+    with PredictionWriter(path, fmt="csv", k=pred.shape[1], decimals=decimals) as w:
+        return w.write(pred, agent_id, start_frame, last_frame, frame_step)
 
 
-def write_predictions_ndjson(path, pred, agent_id, start_frame, last_frame, frame_step, *, scene_id=None,
-                             fps=DEFAULT_FPS) -> int:
+def write_predictions_ndjson(path, pred, agent_id, start_frame, last_frame, frame_step, *, fps=DEFAULT_FPS,
+                             decimals=None) -> int:
     """Write predictions as TrajNet++ ndjson; returns the number of track rows.
 
-    Arguments as ``write_predictions_csv``; ``scene_id`` [B] defaults to 0..B-1. Each sample b
-    gets a scene row (id, p = its agent, s = start_frame, e = its last predicted frame, fps,
+    Arguments as ``write_predictions_csv`` (x and y exact by default). Window b gets scene id
+    b and a scene row (id, p = its agent, s = start_frame, e = its last predicted frame, fps,
     tag 0, as TrajNet++'s own prediction writer does), then track rows f, p, x, y,
     prediction_number (0..k-1) and scene_id, frames continuing the observed spacing.
     """
-    d = _pred_arrays(pred, agent_id, start_frame, last_frame, frame_step)
-    fps = check_fps(fps)
-    B, k, p = d["B"], d["k"], d["p"]
-    sid = np.arange(B) if scene_id is None else np.asarray(scene_id).reshape(-1)
-    if sid.shape != (B,):
-        raise ValueError(f"scene_id must have shape [{B}], got {sid.shape}")
-    last = d["frame"].reshape(B, k * p)[:, -1]
-    sc = ('{"scene": {"id": ' + _num_str(sid) + ', "p": ' + _num_str(np.asarray(agent_id, np.float64).reshape(-1))
-          + ', "s": ' + _num_str(whole(np.asarray(start_frame).reshape(-1))) + ', "e": ' + _num_str(last)
-          + f', "fps": {_json_value(fps)}, "tag": 0}}}}')
-    tr = _track_lines(d["frame"], d["agent_id"], d["x"], d["y"],
-                      extra_cols=(("prediction_number", d["sample"]), ("scene_id", sid[d["b"]])))
-    # each scene row followed by its tracks
-    order = np.argsort(np.r_[np.arange(B) * (k * p + 1), np.arange(B * k * p) + d["b"] + 1], kind="stable")
-    lines = pd.concat([sc, tr], ignore_index=True).to_numpy()[order]
-    with open_write(path) as fh:
-        fh.write("\n".join(lines) + "\n")
-    return B * k * p
-
+    pred, agent_id, start_frame, last_frame = _check_pred(pred, agent_id, start_frame, last_frame)
+    with PredictionWriter(path, fmt="ndjson", k=pred.shape[1], decimals=decimals, fps=fps) as w:
+        return w.write(pred, agent_id, start_frame, last_frame, frame_step)

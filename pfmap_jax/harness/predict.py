@@ -1,51 +1,152 @@
-"""``pfmap predict``: predictions for a user's own track file. Host-side."""
+"""``pfmap predict``: predictions for a user's own track file, streamed. Host-side.
+
+The file is read in any format (``data.formats.read_tracks``), put on the model's 0.4 s grid
+(``data.rates.to_model_rate``), cut into windows of f observed frames in chunks
+(``data.windows.iter_windows``), predicted chunk by chunk and written as it goes
+(``data.writers.PredictionWriter``), so that memory is the table, its window index and one
+chunk, never every window of the file at once. A method that reads only the agent's own track
+(``Predictor.context`` False: cvm, linear) gets windows without neighbours and history, the
+same predictions several times faster.
+
+Self-matching guard: the database of data-driven methods is all the bundled training data,
+less every bundled sequence whose tracks the input holds (``data.overlap``, by content, on the
+resampled table): a user who predicts on a copy of ``students003.txt`` is not scored on the
+model's memory of the answer. A note on stderr names them.
+"""
 from __future__ import annotations
 
+import dataclasses
+import time
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 
-from pfmap_jax.data.readers import read_obstacles, read_trajectories
-from pfmap_jax.data.windows import WindowConfig, windows_from_frame
+from pfmap_jax.data.formats import read_tracks
+from pfmap_jax.data.overlap import overlap_counts
+from pfmap_jax.data.rates import MODEL_DT, to_model_rate
+from pfmap_jax.data.readers import read_obstacles
+from pfmap_jax.data.windows import WindowConfig, iter_windows
+from pfmap_jax.data.writers import PredictionWriter
 from pfmap_jax.errors import DataError
-from pfmap_jax.methods import Context, make as make_method
+from pfmap_jax.methods import Context, check_name, make as make_method, uses_database
+from pfmap_jax.methods.options import resolve as resolve_options
+
+PREDICT_CHUNK = 8192  # windows per predicted and written chunk
 
 
-def predict_file(path, out, *, horizon=12, method="cvm", obstacles=None, params=None, options=()):
-    """Predict every f-frame window of ``path``; write ``out`` CSV. Returns (rows, notes).
+@dataclasses.dataclass
+class PredictReport:
+    """What ``predict_file`` did: counts, the notes it printed, and where the time went."""
 
-    The database of data-driven methods is all the bundled training data (``scene=None``).
+    windows: int
+    rows: int
+    notes: list
+    excluded: tuple  # bundled sequences left out of the database
+    seconds: dict  # wall s: read (+ resample, guard), build (the method: database, matcher), windows,
+    # predict, write, total; the predictor's own share is build + predict, the rest is host work
+    diagnostics: dict | None = None  # the method's Diagnostics summed over the chunks
+
+
+def _sum_diagnostics(acc: dict | None, diag, n: int) -> dict:
+    d = diag._asdict()
+    if acc is None:
+        return d
+    out = {}
+    for key, v in d.items():
+        if key == "mean_scored":  # a mean over queries: weighted by chunk size
+            out[key] = (acc[key] * acc["n"] + v * n) / max(acc["n"] + n, 1)
+        elif key == "max_iterations":
+            out[key] = max(acc[key], v)
+        else:
+            out[key] = acc[key] + v
+    return out
+
+
+def guard_notes(path, table, method: str) -> tuple[tuple, list]:
+    """(excluded stems, notes): the bundled sequences whose tracks ``table`` holds."""
+    if not uses_database(method):
+        return (), []
+    counts = overlap_counts(table)
+    if counts.empty:
+        return (), []
+    stems = tuple(sorted(counts["stem"]))
+    what = ", ".join(f"{r.stem} ({r.agents} agents, {r.fraction:.0%} of the rows)" for r in counts.itertuples())
+    return stems, [
+        f"note: {path} holds tracks of bundled sequence(s) {what}; they leave the database of {method} "
+        f"(built from every bundled training file but {', '.join(stems)}'s), so the model does not "
+        f"match the file against its own answers"
+    ]
+
+
+def predict_file(path, out, *, horizon=12, method="cvm", fmt=None, fps=None, frame_step=None, obstacles=None,
+                 params=None, options=(), out_format=None, chunk: int = PREDICT_CHUNK, note=None) -> PredictReport:
+    """Predict every f-frame window of ``path``; write ``out`` (CSV, or ndjson by name or
+    ``out_format``). ``note(line)`` is called with each note as soon as it is known.
+
+    Output frames are the file's own numbering: step j of a window is at its last observed
+    frame plus j model steps (``RateInfo.model_step`` file frames).
     """
-    df = read_trajectories(path)
-    window = WindowConfig(pred_len=horizon)
-    obs = read_obstacles(obstacles) if obstacles else None
-    batch = windows_from_frame(df, window, name=Path(path).stem, obstacles=obs, future=False)
-    predictor = make_method(method, Context(window=window, scene=None, params=params, options=options))
-    forecast = predictor.predict(batch)
-    pred = forecast.world  # [B, p, 2]
-    if not np.isfinite(pred).all():
-        raise DataError(f"{path}: method {method} produced a non-finite prediction")
-    B, p = pred.shape[:2]
-    table = pd.DataFrame(
-        {
-            "agent_id": np.repeat(batch.agent_id, p),
-            "start_frame": np.repeat(batch.start_frame, p),
-            "step": np.tile(np.arange(1, p + 1), B),
-            "x": pred[..., 0].ravel(),
-            "y": pred[..., 1].ravel(),
-        }
-    )
-    Path(out).parent.mkdir(parents=True, exist_ok=True)
-    table.to_csv(out, index=False, float_format="%.4f")
+    t0 = time.perf_counter()
+    say = note or (lambda line: None)
     notes = []
-    short = batch.obs_steps < window.obs_len
-    if short.any():
-        ids = ", ".join(f"{a:g}" for a in batch.agent_id[short][:10])
-        notes.append(
-            f"note: {short.sum()} agent(s) seen in fewer than {window.obs_len} consecutive frames were "
-            f"predicted from a front-padded track (one seen once stands still): {ids}"
-        )
-    if forecast.diagnostics is not None:
-        notes += [f"note: {k} = {v}" for k, v in forecast.diagnostics._asdict().items()]
-    return B, notes
+
+    def emit(lines):
+        for line in lines:
+            notes.append(line)
+            say(line)
+
+    check_name(method)
+    resolve_options(method, options)  # every option checked before the file is read
+    if chunk < 1:
+        raise DataError(f"chunk must be a positive number of windows, got {chunk}")
+    tracks = read_tracks(path, fmt=fmt, fps=fps, frame_step=frame_step)
+    emit(tracks.notes)
+    table, rate = to_model_rate(tracks)
+    emit(rate.notes)
+    obs = read_obstacles(obstacles) if obstacles else None
+    excluded, guard = guard_notes(path, table, method)
+    emit(guard)
+    t_read = time.perf_counter() - t0
+
+    window = WindowConfig(pred_len=horizon)
+    t = time.perf_counter()
+    predictor = make_method(method, Context(window=window, scene=None, params=params, options=tuple(options),
+                                            exclude=excluded))
+    t_build = time.perf_counter() - t
+    frames = np.unique(table["frame"].to_numpy())
+    t_windows = t_predict = t_write = 0.0
+    n_short, short_ids, diag = 0, [], None
+    with PredictionWriter(out, fmt=out_format, fps=1.0 / MODEL_DT) as writer:
+        t = time.perf_counter()
+        for batch in iter_windows(table, window, chunk=chunk, name=Path(path).stem, obstacles=obs, future=False,
+                                  context=predictor.context):
+            t1 = time.perf_counter()
+            t_windows += t1 - t
+            forecast = predictor.predict(batch)
+            t2 = time.perf_counter()
+            t_predict += t2 - t1
+            if batch.size == 0:
+                t = time.perf_counter()
+                continue
+            if not np.isfinite(forecast.world).all():
+                raise DataError(f"{path}: method {method} produced a non-finite prediction")
+            last = frames[np.searchsorted(frames, batch.start_frame) + batch.obs_steps - 1]
+            writer.write(forecast.world, batch.agent_id, rate.file_frame(batch.start_frame), rate.file_frame(last),
+                         rate.model_step)
+            short = batch.obs_steps < window.obs_len
+            n_short += int(short.sum())
+            short_ids += list(batch.agent_id[short][: max(0, 10 - len(short_ids))])
+            if forecast.diagnostics is not None:
+                diag = _sum_diagnostics(diag, forecast.diagnostics, batch.size)
+            t = time.perf_counter()
+            t_write += t - t2
+    if n_short:
+        ids = ", ".join(f"{a:g}" for a in short_ids)
+        emit([f"note: {n_short} agent(s) seen in fewer than {window.obs_len} consecutive frames were "
+              f"predicted from a front-padded track (one seen once stands still): {ids}"])
+    if diag is not None:
+        emit([f"note: {k} = {v}" for k, v in diag.items()])
+    total = time.perf_counter() - t0
+    seconds = {"read": t_read, "build": t_build, "windows": t_windows, "predict": t_predict, "write": t_write,
+               "total": total}
+    return PredictReport(writer.windows, writer.rows, notes, excluded, seconds, diag)

@@ -4,40 +4,65 @@
   ``baselines``  ``cvm`` and ``linear``
   ``sim``        ``sim1`` and ``simk`` (matching only)
   ``pfmap``      ``pfmap`` (the paper's model) and ``pfmap_plus`` (measured deviations)
+  ``options``    every ``--set`` key of every method, declared once (``OPTIONS``)
 
 ``make(name, ctx)`` builds one; ``available()`` lists them. Nothing registers itself on
 import: a new method is a row of ``METHODS``.
 """
 from __future__ import annotations
 
-from typing import Callable
+from typing import Callable, NamedTuple
 
 from pfmap_jax.errors import DataError
-from pfmap_jax.methods import baselines, pfmap, sim
+from pfmap_jax.methods import baselines, options, pfmap, sim
 from pfmap_jax.methods.base import Context, Forecast, Predictor, local_predictor
 
-METHODS: dict[str, tuple[Callable[[Context], Predictor], str]] = {
-    "cvm": (baselines.make_cvm, "constant velocity: the last observed displacement repeated"),
-    "linear": (baselines.make_linear, "least-squares line through the observed points, extrapolated"),
-    "sim1": (sim.make_sim1, "Sim-1: the future of the most similar database structure"),
-    "simk": (sim.make_simk, "Sim-k: weighted mean of the top-k matched futures (k=3, weights 1/(Res+eps))"),
-    "pfmap": (pfmap.make_pfmap,
-              "the paper's full model: matched candidates, destination, personality map, shortest path"),
-    "pfmap_plus": (pfmap.make_pfmap_plus, "pfmap with measured deviations chosen on validation: any-angle path, "
-                                          "CVM-point destination, light residual candidates"),
+
+class Method(NamedTuple):
+    """A row of ``METHODS``."""
+
+    factory: Callable[[Context], Predictor]
+    description: str
+    database: bool  # it matches against the crowd database (so ``Context.exclude`` matters)
+
+
+METHODS: dict[str, Method] = {
+    "cvm": Method(baselines.make_cvm, "constant velocity: the last observed displacement repeated", False),
+    "linear": Method(baselines.make_linear, "least-squares line through the observed points, extrapolated", False),
+    "sim1": Method(sim.make_sim1, "Sim-1: the future of the most similar database structure", True),
+    "simk": Method(sim.make_simk, "Sim-k: weighted mean of the top-k matched futures (k=3, weights 1/(Res+eps))",
+                   True),
+    "pfmap": Method(pfmap.make_pfmap,
+                    "the paper's full model: matched candidates, destination, personality map, shortest path", True),
+    "pfmap_plus": Method(pfmap.make_pfmap_plus, "pfmap with measured deviations chosen on validation: any-angle "
+                                                "path, CVM-point destination, light residual candidates", True),
 }
 
 
 def available() -> dict[str, str]:
     """Method name -> one-line description."""
-    return {name: desc for name, (_, desc) in METHODS.items()}
+    return {name: row.description for name, row in METHODS.items()}
+
+
+def check_name(name: str) -> None:
+    """A one-line ``DataError`` unless ``name`` is a method."""
+    if name not in METHODS:
+        raise DataError(f"unknown method {name!r}; choose from {', '.join(sorted(METHODS))}")
+
+
+def uses_database(name: str) -> bool:
+    """Whether method ``name`` matches against the crowd database."""
+    check_name(name)
+    return METHODS[name].database
 
 
 def make(name: str, ctx: Context) -> Predictor:
-    """The predictor of method ``name`` for ``ctx`` (one-line ``DataError`` if unknown)."""
-    if name not in METHODS:
-        raise DataError(f"unknown method {name!r}; choose from {', '.join(sorted(METHODS))}")
-    return METHODS[name][0](ctx)
+    """The predictor of method ``name`` for ``ctx``: a one-line ``DataError`` if the name is
+    unknown or an option is not one ``name`` reads (``options.resolve``), before anything is built."""
+    check_name(name)
+    options.resolve(name, ctx.options)
+    return METHODS[name].factory(ctx)
 
 
-__all__ = ["Context", "Forecast", "METHODS", "Predictor", "available", "local_predictor", "make"]
+__all__ = ["Context", "Forecast", "METHODS", "Method", "Predictor", "available", "check_name", "local_predictor",
+           "make", "uses_database"]

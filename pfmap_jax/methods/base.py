@@ -24,12 +24,16 @@ class Context:
 
     ``scene``: the leave-one-out test scene (its training split is the database), or None
     for all bundled training data. ``params``: optional path of tuned weights (JSON).
+    ``options``: (key, value) pairs of method settings, declared in ``methods.options``.
+    ``exclude``: bundled sequence stems (``biwi_hotel``...) whose files leave the database,
+    the self-matching guard of ``pfmap predict`` (``data.overlap``).
     """
 
     window: WindowConfig
     scene: str | None = None
     params: str | None = None
     options: tuple = ()  # (key, value) pairs for method-specific settings
+    exclude: tuple = ()  # sequence stems left out of the database
 
 
 class Forecast(NamedTuple):
@@ -45,12 +49,17 @@ LocalFn = Callable[[Batch], tuple]
 
 class Predictor:
     """A method bound to its context. Built from ``local(batch) -> (agent-frame predictions
-    [B, p, 2], Diagnostics | None)``; brings the predictions back to the world frame."""
+    [B, p, 2], Diagnostics | None)``; brings the predictions back to the world frame.
 
-    __slots__ = ("_local",)
+    ``context``: whether the method reads anything of a sample but its own observed track
+    (neighbours, history, obstacles); when False, a batch built with
+    ``windows.iter_windows(..., context=False)`` gives the same predictions, faster."""
 
-    def __init__(self, local: LocalFn):
+    __slots__ = ("_local", "context")
+
+    def __init__(self, local: LocalFn, *, context: bool = True):
         self._local = local
+        self.context = context
 
     def predict(self, batch: Batch) -> Forecast:
         """World-frame predictions [B, p, 2] of ``batch`` and their diagnostics."""
@@ -65,6 +74,6 @@ class Predictor:
         return self.predict(batch).world
 
 
-def local_predictor(fn: Callable[[Batch], np.ndarray]) -> Predictor:
+def local_predictor(fn: Callable[[Batch], np.ndarray], *, context: bool = True) -> Predictor:
     """A ``Predictor`` from ``fn(batch) -> agent-frame predictions [B, p, 2]`` (no diagnostics)."""
-    return Predictor(lambda batch: (fn(batch), None))
+    return Predictor(lambda batch: (fn(batch), None), context=context)

@@ -34,10 +34,10 @@ def linear(obs, *, p: int):
 def make_cvm(ctx: Context) -> Predictor:
     """``cvm``: the last observed displacement repeated."""
     p = ctx.window.pred_len
-    return local_predictor(lambda b: constant_velocity(jnp.asarray(b.obs, jnp.float32), p=p))
+    return local_predictor(lambda b: constant_velocity(jnp.asarray(b.obs, jnp.float32), p=p), context=False)
 
 
 def make_linear(ctx: Context) -> Predictor:
     """``linear``: the least-squares line through the observed points, extrapolated."""
     p = ctx.window.pred_len
-    return local_predictor(lambda b: linear(jnp.asarray(b.obs, jnp.float32), p=p))
+    return local_predictor(lambda b: linear(jnp.asarray(b.obs, jnp.float32), p=p), context=False)

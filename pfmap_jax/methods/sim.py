@@ -4,40 +4,33 @@ The database of a method is ``build_database(ctx.scene, ctx.window)`` (the scene
 training split; all training files when ``ctx.scene`` is None); the candidates come from
 ``matching.candidates``, in each query's own frame.
 
-Options (``Context.options``), checked when the method is made:
-  ``match``    ``fast`` (representative trees, default) or ``exact`` (brute force)
-  ``delta``    range-search half-width in Res units (default 2; see ``matching.similarity``)
-  ``n_reps``   representatives (default 28)
-  ``k``        Sim-k candidates (default 3)
-  ``weights``  Sim-k weights: ``inverse`` (default) w_i ~ 1 / (Res_i + eps), ``softmax``
-               w_i ~ exp(-Res_i / temperature), or ``uniform``
-  ``eps``      inverse weights' offset (default 1 Res = 0.1 m RMS: a perfect match gets
-               a large but finite weight)
-  ``temperature``  softmax temperature in Res units (default 2 = delta)
+Options (``Context.options``; declared in ``methods.options``, checked when the method is
+made, before the database is built): ``match`` (``fast`` representative trees or ``exact``),
+``delta`` (range-search half-width in Res units), ``n_reps`` (representatives), and for Sim-k
+``k``, ``weights`` (``inverse`` w_i ~ 1 / (Res_i + eps), ``softmax`` w_i ~ exp(-Res_i /
+temperature), or ``uniform``), ``eps`` (default 1 Res = 0.1 m RMS: a perfect match gets a large
+but finite weight) and ``temperature`` (default 2 = delta).
 """
 from __future__ import annotations
 
 import numpy as np
 
 from pfmap_jax.data.database import build_database
-from pfmap_jax.errors import check_choice
-from pfmap_jax.matching.candidates import DEFAULT_REPS, SIM_WEIGHTS, candidates, matcher_for, sim_weights
-from pfmap_jax.matching.index import MATCH_MODES
+from pfmap_jax.matching.candidates import candidates, matcher_for, sim_weights
 from pfmap_jax.methods.base import Context, Predictor, local_predictor
+from pfmap_jax.methods.options import resolve
 
 
-def _setup(ctx: Context):
-    opts = dict(ctx.options)
-    kw = dict(mode=str(opts.get("match", "fast")), delta=float(opts.get("delta", 2.0)))
-    check_choice("match", kw["mode"], MATCH_MODES)  # before the (slow) database is built
-    db = build_database(ctx.scene, ctx.window)
-    m = matcher_for(db, int(opts.get("n_reps", DEFAULT_REPS)))
-    return opts, db, m, kw
+def _setup(ctx: Context, method: str):
+    o = resolve(method, ctx.options)  # before the (slow) database is built
+    db = build_database(ctx.scene, ctx.window, exclude=frozenset(ctx.exclude))
+    m = matcher_for(db, o["n_reps"])
+    return o, db, m, dict(mode=o["match"], delta=o["delta"])
 
 
 def make_sim1(ctx: Context) -> Predictor:
     """``sim1``: the future of the most similar database structure."""
-    _, db, m, kw = _setup(ctx)
+    _, db, m, kw = _setup(ctx, "sim1")
 
     def fn(batch):
         fut, _, _, _ = candidates(batch, db, m, 1, **kw)
@@ -48,11 +41,8 @@ def make_sim1(ctx: Context) -> Predictor:
 
 def make_simk(ctx: Context) -> Predictor:
     """``simk``: the weighted mean of the top-k matched futures."""
-    scheme = str(dict(ctx.options).get("weights", "inverse"))
-    check_choice("weights", scheme, SIM_WEIGHTS)  # before the (slow) database is built
-    opts, db, m, kw = _setup(ctx)
-    k = int(opts.get("k", 3))
-    eps, temp = float(opts.get("eps", 1.0)), float(opts.get("temperature", 2.0))
+    o, db, m, kw = _setup(ctx, "simk")
+    k, scheme, eps, temp = o["k"], o["weights"], o["eps"], o["temperature"]
 
     def fn(batch):
         fut, mask, res, _ = candidates(batch, db, m, k, **kw)

@@ -1,0 +1,235 @@
+"""``pfmap score``: any model's predictions scored against a track file, under our protocol.
+
+Host-side. Which windows are scored: the truth file is read like ``pfmap predict`` reads its
+input (any format, put on the 0.4 s grid) and cut into the windows of the printed protocol
+(``sgan`` by default: Social-GAN's rule, as ``pfmap evaluate``); a prediction is scored when
+its (agent_id, start_frame) is one of those samples. Predictions of other windows are counted
+(``no_truth``), never scored; truth windows without a prediction are counted too.
+
+Metrics, with the conventions they follow:
+
+* ``ade``, ``fde``, ``success_1_2s``, ``success_final`` (``harness.metrics.summarize``) of the
+  first sample of each window (the lowest ``sample`` / ``prediction_number``: TrajNet++ scores
+  prediction 0 as the model's prediction and the others only in its multimodal metrics);
+* ``min_ade_k``, ``min_fde_k``: best of the k samples per window, ADE and FDE each their own
+  minimum (Trajectron++; ``harness.distribution.min_of_k``);
+* ``col_gt``: TrajNet++ Col-II, the fraction of samples that come within 2 x 0.1 m of the true
+  future of another agent, the others being every agent seen in the window's observed frames
+  (TrajNet++ compares with every other track of the scene), over the frames both exist
+  (``harness.distribution.collisions``).
+
+Predictions must line up with the truth, else a one-line ``DataError``: every window has the
+same k samples of the same p steps 1..p (``--horizon`` p when given), and where the file has
+a frame column each frame is on the truth's grid (its first frame plus whole 0.4 s steps) and
+step j of a scored window is the truth's j-th future frame. A truth window whose frames are not
+evenly spaced (SGAN counts a window across a frame nobody was annotated in) is left out with
+a note: its step j is not j x 0.4 s after the last observation.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from pfmap_jax.data.formats import read_tracks
+from pfmap_jax.data.predictions import read_predictions
+from pfmap_jax.data.readers import file_stem
+from pfmap_jax.data.rates import to_model_rate
+from pfmap_jax.data.windows import WindowConfig, fingerprint, windows_from_frame
+from pfmap_jax.errors import DataError
+from pfmap_jax.harness.distribution import collisions, min_of_k
+from pfmap_jax.harness.evaluate import world_future
+from pfmap_jax.harness.metrics import summarize
+
+METRICS = ["n", "ade", "fde", "success_1_2s", "success_final", "min_ade_k", "min_fde_k", "col_gt"]
+_OTHERS_CHUNK = 2048  # windows per block of the others' futures [Bc, M, p, 2]
+
+
+@dataclasses.dataclass
+class Score:
+    """A finished scoring: the metrics and what they were computed on."""
+
+    metrics: dict  # METRICS -> value
+    protocol: str
+    horizon: int
+    k: int  # samples per window
+    fingerprint: str  # of the scored windows (data.windows.fingerprint)
+    truth_windows: int  # samples of the truth file under the protocol
+    scored: int
+    no_truth: int  # predicted windows that are no sample of the truth
+    unpredicted: int  # truth windows without a prediction
+    uneven: int  # truth windows left out: frames not evenly spaced
+    notes: list
+
+    def header(self) -> str:
+        return (f"protocol: {self.protocol}, p={self.horizon}, k={self.k}: {self.scored} of {self.truth_windows} truth "
+                f"windows scored, windows {self.fingerprint}; {self.no_truth} predicted windows have no ground "
+                f"truth, {self.unpredicted} truth windows no prediction")
+
+    def row(self) -> dict:
+        return {"protocol": self.protocol, "horizon": self.horizon, "k": self.k, "fingerprint": self.fingerprint,
+                "truth_windows": self.truth_windows, "no_truth": self.no_truth, "unpredicted": self.unpredicted,
+                **self.metrics}
+
+
+def _pred_windows(path, preds: pd.DataFrame, horizon):
+    """Validated predictions -> (keys DataFrame agent_id, start_frame [W], xy [W, k, p, 2], frames [W, k, p])."""
+    if preds["start_frame"].isna().any():
+        raise DataError(f"{path}: predictions without a start frame (an ndjson scene without a scene row, or a "
+                        f"start_frame column with gaps) cannot be matched to windows")
+    g = preds.groupby(["agent_id", "start_frame", "sample"], sort=False)["step"]
+    size, top = g.size().to_numpy(), g.max().to_numpy()
+    p = int(size[0])
+    bad = np.flatnonzero((size != p) | (top != size))
+    if bad.size:
+        key = g.size().index[bad[0]]
+        raise DataError(f"{path}: agent {key[0]:g} start_frame {key[1]:g} sample {key[2]} has steps missing "
+                        f"(every window needs steps 1..p once; another has {p})")
+    if horizon is not None and p != horizon:
+        raise DataError(f"{path}: predictions have {p} steps per window but --horizon is {horizon}")
+    per = preds.groupby(["agent_id", "start_frame"], sort=False)["sample"].nunique()
+    k = int(per.iloc[0])
+    if (per != k).any():
+        key = per.index[np.argmax(per.to_numpy() != k)]
+        raise DataError(f"{path}: agent {key[0]:g} start_frame {key[1]:g} has {per.loc[key]} samples, another "
+                        f"window {k}; every window needs the same number of samples")
+    W = len(per)
+    xy = preds[["x", "y"]].to_numpy(np.float64).reshape(W, k, p, 2)
+    frames = preds["frame"].to_numpy(np.float64).reshape(W, k, p)
+    keys = per.index.to_frame(index=False)
+    return keys, xy, frames
+
+
+def _others(table, frames, s_idx, agent, f: int, p: int, lo: int, hi: int):
+    """True futures of the other agents seen in windows lo..hi's observed frames.
+
+    table sorted by frame; s_idx [B] first observed frame index, agent [B] agent index.
+    Returns others [Bc, M, p, 2] (world) and mask [Bc, M, p].
+    """
+    T, A, xy, fptr, rowkey = table
+    nA = int(A.max()) + 1
+    s, a = s_idx[lo:hi], agent[lo:hi]
+    Bc = hi - lo
+    r0, r1 = fptr[s], fptr[s + f]  # rows of frames s .. s+f-1 are contiguous
+    cnt = r1 - r0
+    w = np.repeat(np.arange(Bc), cnt)
+    rows = np.arange(int(cnt.sum())) - np.repeat(np.cumsum(cnt) - cnt, cnt) + np.repeat(r0, cnt)
+    key = np.unique(w.astype(np.int64) * nA + A[rows])
+    pw, pa = key // nA, key % nA
+    keep = pa != a[pw]
+    pw, pa = pw[keep], pa[keep]
+    start = np.searchsorted(pw, np.arange(Bc))
+    rank = np.arange(len(pw)) - start[pw]
+    M = int(rank.max()) + 1 if len(pw) else 0
+    others = np.zeros((Bc, max(M, 1), p, 2))
+    mask = np.zeros((Bc, max(M, 1), p), bool)
+    F = len(frames)
+    for j in range(p):
+        t = s[pw] + f + j
+        q = pa * F + np.minimum(t, F - 1)
+        i = np.minimum(np.searchsorted(rowkey, q), len(rowkey) - 1)
+        hit = (rowkey[i] == q) & (t < F)
+        others[pw[hit], rank[hit], j] = xy[i[hit]]
+        mask[pw[hit], rank[hit], j] = True
+    return others, mask
+
+
+def score_file(pred_path, truth_path, *, horizon=None, protocol: str = "sgan", fmt=None, pred_format=None,
+               fps=None, frame_step=None) -> Score:
+    """Score the predictions file ``pred_path`` against the track file ``truth_path`` (module docstring)."""
+    notes = []
+    preds = read_predictions(pred_path, fmt=pred_format)
+    keys, xy, pframes = _pred_windows(pred_path, preds, horizon)
+    W, k, p, _ = xy.shape
+    tracks = read_tracks(truth_path, fmt=fmt, fps=fps, frame_step=frame_step)
+    table, rate = to_model_rate(tracks)
+    notes += tracks.notes + rate.notes
+    window = WindowConfig(pred_len=p, protocol=protocol)
+    batch = windows_from_frame(table, window, name=file_stem(truth_path), context=False)
+    frames = np.unique(table["frame"].to_numpy())
+    f = window.obs_len
+    s_idx = np.searchsorted(frames, batch.start_frame)
+    fut_fr = frames[np.minimum(s_idx[:, None] + f + np.arange(p), len(frames) - 1)]  # [B, p] table numbering
+    last_fr = frames[s_idx + f - 1]
+    even = np.all(fut_fr == last_fr[:, None] + rate.table_step * np.arange(1, p + 1), axis=1)
+
+    # predictions on the truth's grid (table numbering: file frame * frame_scale)
+    have_frames = not np.isnan(pframes).any()
+    if have_frames:
+        tf = pframes * rate.frame_scale
+        off = np.abs(tf - np.rint(tf)) > 1e-6
+        off |= (np.rint(tf).astype(np.int64) - rate.origin * rate.frame_scale) % rate.table_step != 0
+        if off.any():
+            w_, s_, j_ = np.argwhere(off)[0]
+            raise DataError(
+                f"{pred_path}: agent {keys['agent_id'][w_]:g} start_frame {keys['start_frame'][w_]:g} step {j_ + 1} "
+                f"is at frame {pframes[w_, s_, j_]:g}, not on the frame grid of {truth_path} (frame "
+                f"{rate.origin:g} plus multiples of {rate.model_step:g})")
+    else:
+        notes.append(f"note: {pred_path} has no frame column; step j is taken as the truth's j-th future frame")
+
+    # match (agent, start_frame) to the truth's samples
+    tkey = pd.DataFrame({"agent_id": batch.agent_id.astype(np.float64),
+                         "start_frame": rate.file_frame(batch.start_frame).astype(np.float64),
+                         "t": np.arange(batch.size)})
+    pkey = keys.astype(np.float64).assign(w=np.arange(W))
+    m = pkey.merge(tkey, on=["agent_id", "start_frame"], how="inner").sort_values("t", kind="stable")
+    wi, ti = m["w"].to_numpy(), m["t"].to_numpy()
+    uneven = int((~even[ti]).sum())
+    if uneven:
+        notes.append(f"note: {uneven} truth window(s) span frames nobody was annotated in (their frames are not "
+                     f"evenly spaced); left out: their step j is not j x 0.4 s after the last observation")
+        wi, ti = wi[even[ti]], ti[even[ti]]
+    if have_frames and len(wi):
+        want = rate.file_frame(fut_fr[ti])  # [S, p]
+        bad = pframes[wi] != want[:, None, :]
+        if bad.any():
+            r, s_, j_ = np.argwhere(bad)[0]
+            raise DataError(
+                f"{pred_path}: agent {keys['agent_id'][wi[r]]:g} start_frame {keys['start_frame'][wi[r]]:g} step "
+                f"{j_ + 1} is at frame {pframes[wi[r], s_, j_]:g} but that window's step {j_ + 1} in {truth_path} is "
+                f"frame {want[r, j_]:g}; predictions do not line up with the truth")
+    scored = batch.take(ti)
+    samples = xy[wi]  # [S, k, p, 2]
+    truth = world_future(scored)
+    met = summarize(samples[:, 0], truth)
+    if len(ti):
+        mn_ade, mn_fde = min_of_k(samples, truth)
+        met["min_ade_k"], met["min_fde_k"] = float(np.mean(mn_ade)), float(np.mean(mn_fde))
+        met["col_gt"] = _col_gt(table, frames, s_idx[ti], batch.agent_id[ti], samples, f, p)
+    else:
+        met.update(min_ade_k=np.nan, min_fde_k=np.nan, col_gt=np.nan)
+        notes.append(f"note: no prediction of {pred_path} is a {protocol} window of {truth_path}; nothing scored")
+    return Score({c: met[c] for c in METRICS}, protocol, p, k, fingerprint(scored, window), batch.size, len(ti),
+                 W - len(m), batch.size - len(m), uneven, notes)
+
+
+def _col_gt(table, frames, s_idx, agent_id, samples, f, p) -> float:
+    """Mean over windows and samples of TrajNet++ Col-II (module docstring)."""
+    T = np.searchsorted(frames, table["frame"].to_numpy())
+    agents, A = np.unique(table["agent_id"].to_numpy(), return_inverse=True)
+    A = A.reshape(-1).astype(np.int64)
+    xy = table[["x", "y"]].to_numpy(np.float64)
+    fptr = np.concatenate([[0], np.cumsum(np.bincount(T, minlength=len(frames) + f))]).astype(np.int64)
+    order = np.argsort(A * len(frames) + T, kind="stable")
+    rowkey = (A * len(frames) + T)[order]
+    idx = (T, A, xy[order], fptr, rowkey)
+    a = np.searchsorted(agents, agent_id)
+    hits = 0
+    for lo in range(0, len(s_idx), _OTHERS_CHUNK):
+        hi = min(len(s_idx), lo + _OTHERS_CHUNK)
+        others, mask = _others(idx, frames, s_idx, a, f, p, lo, hi)
+        hits += int(np.asarray(collisions(samples[lo:hi], others, mask)).sum())
+    return hits / (len(s_idx) * samples.shape[1])
+
+
+def write(score: Score, out: Path) -> None:
+    """``out/score.csv`` (one row) and ``out/score.json`` (the row, the counts and the notes)."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    pd.DataFrame([score.row()]).to_csv(out / "score.csv", index=False, float_format="%.4f")
+    (out / "score.json").write_text(json.dumps({**score.row(), "scored": score.scored, "uneven": score.uneven,
+                                                "notes": score.notes}, indent=1, default=float) + "\n")
