@@ -13,13 +13,21 @@ import sys
 
 import click
 
-from pfmap_jax.cli import bench, evaluate, methods, predict, score, show, tune
+from pfmap_jax.cli import bench, cache, evaluate, methods, predict, score, show, tune
 from pfmap_jax.errors import DataError
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
-def cli():
-    """pfmap: personality-aware probabilistic-map pedestrian trajectory prediction (JAX)."""
+@click.option("--no-cache", is_flag=True,
+              help="do not use the compilation cache in ~/.cache/pfmap_jax (also PFMAP_NO_CACHE=1; the folder: "
+                   "PFMAP_CACHE_DIR or XDG_CACHE_HOME)")
+def cli(no_cache):
+    """pfmap: personality-aware probabilistic-map pedestrian trajectory prediction (JAX).
+
+    Compiled programs are cached on disk, so a second process starts warm.
+    """
+    if not no_cache:
+        cache.enable()
 
 
 cli.add_command(evaluate.command)

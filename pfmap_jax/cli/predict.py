@@ -40,4 +40,8 @@ def command(input_, fmt, fps, frame_step, horizon, method, obstacles, params, se
     rep = predict_file(input_, out, horizon=horizon, method=method, fmt=fmt, fps=fps, frame_step=frame_step,
                        obstacles=obstacles, params=params, options=parse_settings(settings), chunk=chunk,
                        note=lambda line: click.echo(line, err=True))
-    click.echo(f"wrote predictions for {rep.windows} windows ({rep.rows} rows) to {out}")
+    t = rep.seconds
+    host = t["read"] + t["windows"] + t["write"]
+    click.echo(f"wrote predictions for {rep.windows} windows ({rep.rows} rows) to {out} in {t['total']:.1f} s: "
+               f"host {host:.1f} s (read {t['read']:.1f}, windows {t['windows']:.1f}, write {t['write']:.1f}), "
+               f"method {t['build'] + t['predict']:.1f} s (build {t['build']:.1f}, predict {t['predict']:.1f})")

@@ -7,6 +7,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from pfmap_jax.harness.sections import keep_sections
+
 
 def to_markdown(res: dict, gpu_note: str | None = None) -> str:
     """results/bench.md from a ``run_bench`` result (plus ``evaluation`` when present)."""
@@ -109,4 +111,5 @@ def write(res: dict, out: Path, gpu_note: str | None = None) -> None:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "bench.json").write_text(json.dumps(res, indent=1, default=float))
-    (out / "bench.md").write_text(to_markdown(res, gpu_note))
+    # the sections other scripts own (experiments/warm_start.py) survive a rerun of the bench
+    (out / "bench.md").write_text(keep_sections(out / "bench.md", to_markdown(res, gpu_note)))

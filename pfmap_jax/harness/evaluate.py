@@ -14,6 +14,7 @@ from pfmap_jax.data.readers import SCENES
 from pfmap_jax.data.windows import WindowConfig, fingerprint, scene_batch
 from pfmap_jax.harness.metrics import summarize
 from pfmap_jax.methods import Context, make as make_method
+from pfmap_jax.methods.options import split as split_options
 from pfmap_jax.types import Batch, to_world
 
 COLUMNS = ["scene", "method", "horizon", "n", "ade", "fde", "success_1_2s", "success_final"]
@@ -67,7 +68,10 @@ def evaluate(
     looking at the test set; the database is always the training split).
     ``max_samples``: a scene with more samples is scored on an even-stride subsample
     (the printed counts and fingerprints say which samples were scored).
+    ``options``: (key, value) pairs; each method receives only the keys it reads, and a key
+    that no method in ``methods`` reads is an error (``methods.options.split``).
     """
+    per_method = split_options(methods, options)  # checked before anything is built
     rows, samples, prints, seconds, extra = [], {}, {}, {}, {}
     jobs = [(h, s, m) for h in horizons for s in scenes for m in methods]
     bar = tqdm(jobs, desc="evaluate", disable=not progress, file=sys.stderr, leave=False)
@@ -79,7 +83,7 @@ def evaluate(
             batch = batch.take(np.arange(0, batch.size, -(-batch.size // max_samples)))
         samples[(scene, h)] = batch.size
         prints[(scene, h)] = fingerprint(batch, window)
-        ctx = Context(window=window, scene=scene, params=params, options=options)
+        ctx = Context(window=window, scene=scene, params=params, options=per_method[method])
         predictor = make_method(method, ctx)
         t0 = time.perf_counter()
         forecast = predictor.predict(batch)
@@ -107,6 +111,22 @@ def format_table(table: pd.DataFrame, digits: int = 3) -> str:
     sep = "|" + "|".join("---" for _ in t.columns) + "|"
     body = ["| " + " | ".join(str(v) for v in row) + " |" for row in t.itertuples(index=False)]
     return "\n".join([head, sep, *body])
+
+
+def compact_table(table: pd.DataFrame, digits: int = 3) -> str:
+    """Method x scene table of ``ade/fde`` per horizon (the avg column last), for the terminal."""
+    out = []
+    for h, t in table.groupby("horizon", sort=False):
+        scenes = [s for s in dict.fromkeys(t["scene"]) if s != "avg"] + (["avg"] if (t["scene"] == "avg").any() else [])
+        cell = {(r.method, r.scene): f"{r.ade:.{digits}f}/{r.fde:.{digits}f}" for r in t.itertuples()}
+        methods = list(dict.fromkeys(t["method"]))
+        w0 = max(len("method"), *(len(m) for m in methods))
+        ws = [max(len(s), *(len(cell.get((m, s), "")) for m in methods)) for s in scenes]
+        out.append(f"ADE/FDE (m), p = {h}")
+        out.append("  ".join([f"{'method':{w0}s}"] + [f"{s:>{w}s}" for s, w in zip(scenes, ws)]))
+        for m in methods:
+            out.append("  ".join([f"{m:{w0}s}"] + [f"{cell.get((m, s), '-'):>{w}s}" for s, w in zip(scenes, ws)]))
+    return "\n".join(out)
 
 
 def write(ev: Evaluation, out: Path) -> None:

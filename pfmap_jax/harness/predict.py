@@ -99,11 +99,11 @@ def predict_file(path, out, *, horizon=12, method="cvm", fmt=None, fps=None, fra
     resolve_options(method, options)  # every option checked before the file is read
     if chunk < 1:
         raise DataError(f"chunk must be a positive number of windows, got {chunk}")
+    obs = read_obstacles(obstacles) if obstacles else None  # every input checked before a note is printed
     tracks = read_tracks(path, fmt=fmt, fps=fps, frame_step=frame_step)
     emit(tracks.notes)
     table, rate = to_model_rate(tracks)
     emit(rate.notes)
-    obs = read_obstacles(obstacles) if obstacles else None
     excluded, guard = guard_notes(path, table, method)
     emit(guard)
     t_read = time.perf_counter() - t0

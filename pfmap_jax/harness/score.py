@@ -82,12 +82,12 @@ def _pred_windows(path, preds: pd.DataFrame, horizon):
                         f"start_frame column with gaps) cannot be matched to windows")
     g = preds.groupby(["agent_id", "start_frame", "sample"], sort=False)["step"]
     size, top = g.size().to_numpy(), g.max().to_numpy()
-    p = int(size[0])
+    p = int(size.max())
     bad = np.flatnonzero((size != p) | (top != size))
     if bad.size:
         key = g.size().index[bad[0]]
         raise DataError(f"{path}: agent {key[0]:g} start_frame {key[1]:g} sample {key[2]} has steps missing "
-                        f"(every window needs steps 1..p once; another has {p})")
+                        f"(every window needs steps 1..p once; p is {p} elsewhere in the file)")
     if horizon is not None and p != horizon:
         raise DataError(f"{path}: predictions have {p} steps per window but --horizon is {horizon}")
     per = preds.groupby(["agent_id", "start_frame"], sort=False)["sample"].nunique()

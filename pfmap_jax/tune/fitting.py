@@ -8,6 +8,7 @@ weights), keeping the best. The data and its leave-one-out candidates come from
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 
 import numpy as np
@@ -74,6 +75,10 @@ class TuneConfig:
         unknown = set(self.frozen) - set(RawParams._fields)
         if unknown:
             raise DataError(f"unknown leaves {sorted(unknown)}; known: {RawParams._fields}")
+        for name, least in (("lr", "> 0"), ("tau", "> 0"), ("fde_weight", ">= 0")):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and (v > 0 if least == "> 0" else v >= 0)):
+                raise DataError(f"{name} must be a finite number {least}, got {v}")
 
 
 @dataclasses.dataclass

@@ -1,0 +1,201 @@
+"""pfmap predict (formats, rates, streaming, the self-matching guard) and pfmap score."""
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from pfmap_jax import methods
+from pfmap_jax.cli import main
+from pfmap_jax.data.readers import data_root, read_trajectories, split_files
+from pfmap_jax.data.windows import WindowConfig, fingerprint, scene_batch, windows_from_frame
+from pfmap_jax.data.writers import write_ndjson, write_predictions_csv
+from pfmap_jax.errors import DataError
+from pfmap_jax.harness.evaluate import evaluate, world_future
+from pfmap_jax.harness.predict import predict_file
+from pfmap_jax.harness.score import score_file
+
+HOTEL = data_root() / "all" / "biwi_hotel.txt"
+ZARA01 = data_root() / "all" / "crowds_zara01.txt"
+ROUND = np.sqrt(2) * 5e-5  # the CSV's 4 decimals move a point by at most this
+
+
+def _write_text(path, df):
+    df.to_csv(path, sep=" ", header=False, index=False, float_format="%.17g")
+    return path
+
+
+@pytest.fixture(scope="module")
+def hotel_runs(tmp_path_factory):
+    """predict (cvm and simk) on the bundled hotel test file, and evaluate on the same scene."""
+    d = tmp_path_factory.mktemp("hotel")
+    reps = {m: predict_file(HOTEL, d / f"{m}.csv", method=m) for m in ("cvm", "simk")}
+    ev = evaluate(["cvm", "simk"], ["hotel"], [12], progress=False)
+    return d, reps, ev
+
+
+def test_score_of_predict_equals_evaluate(hotel_runs):
+    """Required: scoring predict's output on a bundled test file gives evaluate's numbers on the
+    same windows. The self-matching guard took biwi_hotel out of predict's database, which
+    leaves every bundled training file but biwi_hotel's: exactly hotel's leave-one-out training
+    split (tests/test_leakage.py checks the file lists), so simk matches against the same database."""
+    d, reps, ev = hotel_runs
+    window = WindowConfig(pred_len=12)
+    for m, rep in reps.items():
+        assert rep.excluded == (("biwi_hotel",) if m == "simk" else ())
+        sc = score_file(d / f"{m}.csv", HOTEL)
+        row = ev.table[(ev.table.scene == "hotel") & (ev.table.method == m)].iloc[0]
+        assert sc.scored == sc.truth_windows == row["n"] == ev.samples[("hotel", 12)]
+        assert sc.fingerprint == ev.fingerprints[("hotel", 12)] == fingerprint(scene_batch("hotel", "test", window),
+                                                                               window)
+        assert sc.no_truth == rep.windows - sc.scored and sc.unpredicted == 0
+        for c in ("ade", "fde"):
+            assert abs(sc.metrics[c] - row[c]) <= ROUND, (m, c)
+        for c in ("success_1_2s", "success_final"):
+            assert abs(sc.metrics[c] - row[c]) <= 2 / row["n"], (m, c)  # a 0.8 m threshold moved by rounding
+        assert sc.metrics["min_ade_k"] == pytest.approx(sc.metrics["ade"], rel=1e-6)  # k = 1 (float32 in JAX)
+        assert 0 <= sc.metrics["col_gt"] <= 1
+
+
+def test_ndjson_copy_predicts_the_same(hotel_runs, tmp_path):
+    """Target: predict on an ndjson copy of a text file gives the same predictions."""
+    d, _, _ = hotel_runs
+    nd = tmp_path / "hotel.ndjson"
+    write_ndjson(nd, read_trajectories(HOTEL))
+    rep = predict_file(nd, tmp_path / "simk.csv", method="simk")
+    assert rep.excluded == ("biwi_hotel",)
+    assert (tmp_path / "simk.csv").read_text() == (d / "simk.csv").read_text()
+    # and ndjson predictions score like the CSV ones
+    predict_file(nd, tmp_path / "cvm.ndjson", method="cvm")
+    a, b = score_file(tmp_path / "cvm.ndjson", HOTEL), score_file(d / "cvm.csv", HOTEL)
+    assert a.metrics == pytest.approx(b.metrics, abs=ROUND) and a.fingerprint == b.fingerprint
+
+
+def test_10hz_file_predicts_like_its_2p5hz_track(tmp_path):
+    """Target: a 10 Hz file with --fps 10 gives cvm predictions equal to 1e-6 m to those of the
+    same track at 2.5 Hz (the 10 Hz file: each gap-free step split into 4 by linear interpolation)."""
+    src = read_trajectories(ZARA01)
+    src = src[src["frame"] < 3000]
+    rows = []
+    for a, g in src.groupby("agent_id"):
+        f, x, y = g["frame"].to_numpy(), g["x"].to_numpy(), g["y"].to_numpy()
+        for i in range(len(f)):
+            rows.append((f[i] * 4 // 10, a, x[i], y[i]))
+            if i + 1 < len(f) and f[i + 1] - f[i] == 10:
+                for q in (1, 2, 3):
+                    rows.append((f[i] * 4 // 10 + q, a, x[i] + (x[i + 1] - x[i]) * q / 4, y[i] + (y[i + 1] - y[i]) * q / 4))
+    fast = pd.DataFrame(rows, columns=["frame", "agent_id", "x", "y"]).sort_values(["frame", "agent_id"])
+    p10, p25 = _write_text(tmp_path / "z10.txt", fast), _write_text(tmp_path / "z25.txt", src)
+    notes = []
+    predict_file(p10, tmp_path / "a.csv", fps=10, note=notes.append)
+    predict_file(p25, tmp_path / "b.csv")
+    assert any("resampled from 10 to 2.5 samples per second" in n for n in notes)
+    a, b = pd.read_csv(tmp_path / "a.csv"), pd.read_csv(tmp_path / "b.csv")
+    assert len(a) == len(b) > 1000
+    np.testing.assert_array_equal(a[["agent_id", "step"]], b[["agent_id", "step"]])
+    np.testing.assert_array_equal(a["frame"], b["frame"] * 4 // 10)  # the 10 Hz file's own numbering
+    np.testing.assert_array_equal(a["start_frame"], b["start_frame"] * 4 // 10)
+    assert np.abs(a[["x", "y"]].to_numpy() - b[["x", "y"]].to_numpy()).max() <= 1e-6
+
+
+def test_self_matching_guard_on_a_relabelled_shifted_copy(tmp_path, capsys):
+    """A part of a bundled sequence with new ids and shifted frames, under an innocent name:
+    its sequence leaves the database (stderr says so), and the predictions are those of a
+    database without it (zara1's leave-one-out training split), not of all training files."""
+    src = read_trajectories(ZARA01)
+    part = src[src["frame"] < 1500]
+    ids = part["agent_id"].unique()
+    copy = part.assign(frame=part["frame"] + 70000, agent_id=part["agent_id"].map(dict(zip(ids, ids[::-1] + 900.0))))
+    path = _write_text(tmp_path / "my_street.txt", copy.sort_values(["frame", "agent_id"]))
+    with pytest.raises(SystemExit) as info:
+        main(["predict", "--input", str(path), "--method", "sim1", "--out", str(tmp_path / "p.csv")])
+    assert info.value.code == 0
+    err = capsys.readouterr().err
+    assert "holds tracks of bundled sequence(s) crowds_zara01" in err and "leave the database of sim1" in err
+    got = pd.read_csv(tmp_path / "p.csv")
+    window = WindowConfig(pred_len=12)
+    batch = windows_from_frame(copy, window, future=False)
+    want = methods.make("sim1", methods.Context(window=window, scene="zara1"))(batch)
+    np.testing.assert_allclose(got[["x", "y"]].to_numpy(), want.reshape(-1, 2), atol=ROUND)
+    leaky = methods.make("sim1", methods.Context(window=window))(batch)  # all files: it finds itself
+    assert np.abs(leaky.reshape(-1, 2) - want.reshape(-1, 2)).max() > 0.1
+    assert split_files("zara1", "test") == [ZARA01]
+
+
+def test_streamed_chunks_write_the_same_file(tmp_path):
+    """Chunks of 97 windows give the same rows; the values to float32 rounding (XLA's code for
+    another batch shape may differ in the last bit, which can flip a 4th decimal)."""
+    a = predict_file(ZARA01, tmp_path / "a.csv", method="linear", chunk=97)
+    b = predict_file(ZARA01, tmp_path / "b.csv", method="linear")
+    assert a.windows == b.windows > 97 * 10 and a.rows == b.rows
+    x, y = pd.read_csv(tmp_path / "a.csv"), pd.read_csv(tmp_path / "b.csv")
+    pd.testing.assert_frame_equal(x.drop(columns=["x", "y"]), y.drop(columns=["x", "y"]))
+    assert np.abs(x[["x", "y"]].to_numpy() - y[["x", "y"]].to_numpy()).max() <= 1.01e-4
+
+
+# ------------------------------------------------------------------------------ score
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    """Two agents walking side by side, 1 m apart, 20 frames: one sgan window at p = 12."""
+    d = tmp_path_factory.mktemp("tiny")
+    rows = [(10 * t, a, 0.4 * t, float(a)) for t in range(20) for a in (1, 2)]
+    truth = _write_text(d / "truth.txt", pd.DataFrame(rows, columns=["frame", "agent_id", "x", "y"]))
+    return d, truth
+
+
+def _truth_fut(truth):
+    batch = windows_from_frame(read_trajectories(truth), WindowConfig(pred_len=12))
+    return batch, world_future(batch)
+
+
+def test_min_of_k_and_col_gt_by_hand(tiny):
+    d, truth = tiny
+    batch, fut = _truth_fut(truth)
+    assert batch.size == 2 and list(batch.agent_id) == [1, 2]
+    wrong = fut + np.array([0.0, 0.5])  # 0.5 m to the side: ADE 0.5
+    onto = fut[::-1]  # each agent walks on the other's true path: a collision with it
+    pred = np.stack([np.stack([wrong[0], fut[0]]), np.stack([onto[1], wrong[1]])])  # [2, k=2, 12, 2]
+    write_predictions_csv(d / "k2.csv", pred, batch.agent_id, batch.start_frame, batch.start_frame + 70, 10)
+    sc = score_file(d / "k2.csv", truth)
+    assert sc.k == 2 and sc.scored == 2
+    # sample 0: agent 1 off by 0.5 m, agent 2 exactly on agent 1's path, 1 m from its own
+    assert sc.metrics["ade"] == pytest.approx((0.5 + 1.0) / 2, abs=ROUND)
+    assert sc.metrics["min_ade_k"] == pytest.approx((0.0 + 0.5) / 2, abs=ROUND)
+    assert sc.metrics["min_fde_k"] == pytest.approx((0.0 + 0.5) / 2, abs=ROUND)
+    # of the 4 samples only agent 2's sample 0 meets the other's true future (0.5 m > 2 x 0.1 m)
+    assert sc.metrics["col_gt"] == pytest.approx(1 / 4)
+
+
+def test_score_counts_predictions_without_truth(tiny):
+    d, truth = tiny
+    batch, fut = _truth_fut(truth)
+    pred = np.concatenate([fut, fut[:1]])
+    write_predictions_csv(d / "extra.csv", pred, [1, 2, 1], [0, 0, 10], [70, 70, 80], 10)
+    sc = score_file(d / "extra.csv", truth)
+    assert (sc.scored, sc.no_truth, sc.unpredicted) == (2, 1, 0) and sc.metrics["ade"] == pytest.approx(0, abs=ROUND)
+
+
+def _csv(d, name, df):
+    df.to_csv(d / name, index=False)
+    return d / name
+
+
+def test_score_refuses_predictions_that_do_not_line_up(tiny):
+    d, truth = tiny
+    batch, fut = _truth_fut(truth)
+    write_predictions_csv(d / "ok.csv", fut, batch.agent_id, batch.start_frame, batch.start_frame + 70, 10)
+    ok = pd.read_csv(d / "ok.csv")
+    cases = {
+        "off_grid": (ok.assign(frame=ok["frame"] + np.r_[3, np.zeros(len(ok) - 1, int)]), "not on the frame grid"),
+        "shifted": (ok.assign(frame=ok["frame"] + 10), "do not line up with the truth"),
+        "missing": (ok.drop(index=5), "has steps missing"),
+        "duplicate": (pd.concat([ok, ok.iloc[[3]]]), "duplicate prediction"),
+    }
+    for name, (df, words) in cases.items():
+        with pytest.raises(DataError, match=words):
+            score_file(_csv(d, f"{name}.csv", df), truth)
+    with pytest.raises(DataError, match="12 steps per window but --horizon is 8"):
+        score_file(d / "ok.csv", truth, horizon=8)
+    assert score_file(d / "ok.csv", truth, horizon=12).scored == 2
