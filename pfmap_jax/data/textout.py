@@ -22,27 +22,29 @@ _ZERO, _MINUS, _DOT = ord("0"), ord("-"), ord(".")
 
 
 def _digits(a: np.ndarray) -> np.ndarray:
-    """Digits of non-negative int64 values: [N] (1 for 0)."""
+    """Digits of non-negative integer values: [N] (1 for 0)."""
     return np.maximum(np.searchsorted(_POW10, a, side="right"), 1)
+
+
+def _unsigned(a: np.ndarray) -> np.ndarray:
+    """Non-negative int64 -> uint32 when they fit (division is several times faster), else uint64."""
+    return a.astype(np.uint32) if a.size and a.max() < 2**32 else a.astype(np.uint64)
+
+
+def _digit_cols(out, q, col: int, n: int) -> int:
+    """Write the n lowest decimal digits of q into columns col, col-1, ...; returns the next column."""
+    for _ in range(n):
+        q, r = np.divmod(q, 10)
+        out[:, col] = r
+        out[:, col] += _ZERO
+        col -= 1
+    return col
 
 
 def integers(v) -> np.ndarray:
     """int64 values [N] -> characters [N, W]."""
     v = np.asarray(v, dtype=np.int64).reshape(-1)
-    if v.size == 0:
-        return np.zeros((0, 1), np.uint8)
-    neg = v < 0
-    a = np.abs(v)
-    nd = _digits(a)
-    w = int(nd.max()) + int(neg.any())
-    out = np.zeros((len(v), w), np.uint8)
-    for i in range(int(nd.max())):
-        d = (a // _POW10[i]) % 10
-        out[:, w - 1 - i] = np.where(i < nd, _ZERO + d, 0)
-    if neg.any():
-        r = np.flatnonzero(neg)
-        out[r, w - 1 - nd[r]] = _MINUS
-    return out
+    return _number(v, 0)
 
 
 def fixed(x, decimals: int) -> np.ndarray:
@@ -50,23 +52,33 @@ def fixed(x, decimals: int) -> np.ndarray:
     x = np.asarray(x, dtype=np.float64).reshape(-1)
     if not np.isfinite(x).all():
         raise ValueError("fixed(): values must be finite")
-    q = np.rint(x * 10.0**decimals).astype(np.int64)
-    scale = _POW10[decimals]
-    a = np.abs(q)
-    whole = integers(np.where(q < 0, -(a // scale), a // scale))  # sign on the whole part ...
-    neg0 = (q < 0) & (a // scale == 0)  # ... and where that is 0 (-0.25), a "-" before its "0"
-    if neg0.any():
-        whole = np.concatenate([np.zeros((len(q), 1), np.uint8), whole], axis=1)
-        r = np.flatnonzero(neg0)
-        whole[r, -2] = _MINUS
-    if decimals == 0:
-        return whole
-    frac = np.empty((len(q), decimals + 1), np.uint8)
-    frac[:, 0] = _DOT
-    f = a % scale
-    for i in range(decimals):
-        frac[:, decimals - i] = _ZERO + (f // _POW10[i]) % 10
-    return np.concatenate([whole, frac], axis=1)
+    return _number(np.rint(x * 10.0**decimals).astype(np.int64), decimals)
+
+
+def _number(q: np.ndarray, d: int) -> np.ndarray:
+    """q / 10**d written with d decimals, for int64 q [N] -> [N, W]."""
+    n = len(q)
+    if n == 0:
+        return np.zeros((0, 1), np.uint8)
+    neg = q < 0
+    a = _unsigned(np.abs(q))
+    nw = _digits(a // _POW10[d])  # digits of the whole part
+    mw = int(nw.max())
+    frac = d + 1 if d else 0
+    w = int(neg.any()) + mw + frac
+    out = np.empty((n, w), np.uint8)
+    col = _digit_cols(out, a, w - 1, d) if d else w - 1
+    if d:
+        out[:, col] = _DOT
+        col -= 1
+        a = a // a.dtype.type(_POW10[d])
+    _digit_cols(out, a, col, mw)
+    first = w - frac - nw  # first column of each row's whole part
+    out[np.arange(w)[None, :] < first[:, None]] = 0
+    if neg.any():
+        r = np.flatnonzero(neg)
+        out[r, first[r] - 1] = _MINUS
+    return out
 
 
 def strings(values) -> np.ndarray:

@@ -176,8 +176,9 @@ class PredictionWriter:
         if self.fmt == "csv":
             cols = [textout.number(agent_id)[b], comma, textout.number(start_frame)[b], comma]
             if k > 1:
-                cols += [textout.integers(sample), comma]
-            cols += [textout.number(frame), comma, textout.integers(step), comma, x, comma, y]
+                cols += [np.tile(np.repeat(textout.integers(np.arange(k)), p, axis=0), (B, 1)), comma]
+            steps = np.tile(textout.integers(np.arange(1, p + 1)), (B * k, 1))  # [n, w], formatted once
+            cols += [textout.number(frame), comma, steps, comma, x, comma, y]
             self._fh.write(textout.join(cols))
         else:
             sid = self.windows + np.arange(B)
