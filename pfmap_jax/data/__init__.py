@@ -6,6 +6,7 @@
   ``formats``      ``read_tracks``: text, headed CSV or ndjson -> ``Tracks`` (with the fps rules)
   ``rates``        the frame step, ``--fps`` checks and ``to_model_rate`` (resampling to 0.4 s)
   ``writers``      ndjson tracks, prediction CSV / ndjson (whole arrays or streamed in chunks)
+  ``textout``      numeric columns to text bytes without a loop over rows (the writers' fast path)
   ``predictions``  prediction files read back for scoring
   ``overlap``      which bundled sequences a table's tracks come from (the self-matching guard)
   ``windows``      tables -> padded ``types.Batch`` of query structures under a named protocol

@@ -74,7 +74,7 @@ def _number(q: np.ndarray, d: int) -> np.ndarray:
         a = a // a.dtype.type(_POW10[d])
     _digit_cols(out, a, col, mw)
     first = w - frac - nw  # first column of each row's whole part
-    out[np.arange(w)[None, :] < first[:, None]] = 0
+    out *= np.arange(w, dtype=np.int32)[None, :] >= first[:, None]  # leading zeros -> unused (0)
     if neg.any():
         r = np.flatnonzero(neg)
         out[r, first[r] - 1] = _MINUS

@@ -171,7 +171,8 @@ class PredictionWriter:
         b = np.repeat(np.arange(B), k * p)
         sample = np.tile(np.repeat(np.arange(k), p), B)
         frame = whole(last_frame[b] + step * frame_step)
-        x, y = self._xy(pred[..., 0].reshape(-1)), self._xy(pred[..., 1].reshape(-1))
+        xy = self._xy(pred.reshape(-1))  # x and y in one pass: [2n, w]
+        x, y = xy[0::2], xy[1::2]
         comma = textout.literal(",", n)
         if self.fmt == "csv":
             cols = [textout.number(agent_id)[b], comma, textout.number(start_frame)[b], comma]
