@@ -28,7 +28,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 GC = ROOT / "pfmap_jax" / "data" / "gc" / "grand_central.txt.gz"
 LINE = re.compile(r"wrote predictions for (\d+) windows \((\d+) rows\) to .* in ([\d.]+) s: host ([\d.]+) s "
-                  r"\(read ([\d.]+), windows ([\d.]+), write ([\d.]+)\), method ([\d.]+) s \(build ([\d.]+), "
+                  r"\(read ([\d.]+), windows ([\d.]+), write ([\d.]+) overlapped\), method ([\d.]+) s \(build ([\d.]+), "
                   r"predict ([\d.]+)\)")
 TARGET_S, TARGET_MIB, TARGET_RATIO = 15.0, 2048.0, 1.5
 
@@ -83,7 +83,7 @@ def to_markdown(res: dict) -> str:
         "--no-cache predict` process on the 1.25 Hz file with `--fps 1.25` (resampled to 2.5 Hz inside each "
         "track), peak RSS from `getrusage`.",
         "",
-        "| run | windows | wall s | CPU s | peak RSS MiB | host s (read / windows / write) | method s (build / predict) |",
+        "| run | windows | wall s | CPU s | peak RSS MiB | host s (read / windows / write, overlapped) | method s (build / predict) |",
         "|---|---|---|---|---|---|---|",
         *(f"| {name} | {r['windows']} | {r['wall_s']:.1f} | {r['cpu_s']:.1f} | {r['peak_rss_mib']:.0f} | "
           f"{r['host_s']:.1f} ({r['read_s']:.1f} / {r['windows_s']:.1f} / {r['write_s']:.1f}) | "

@@ -41,7 +41,8 @@ def command(input_, fmt, fps, frame_step, horizon, method, obstacles, params, se
                        obstacles=obstacles, params=params, options=parse_settings(settings), chunk=chunk,
                        note=lambda line: click.echo(line, err=True))
     t = rep.seconds
-    host = t["read"] + t["windows"] + t["write"]
+    method_s = t["build"] + t["predict"]
     click.echo(f"wrote predictions for {rep.windows} windows ({rep.rows} rows) to {out} in {t['total']:.1f} s: "
-               f"host {host:.1f} s (read {t['read']:.1f}, windows {t['windows']:.1f}, write {t['write']:.1f}), "
-               f"method {t['build'] + t['predict']:.1f} s (build {t['build']:.1f}, predict {t['predict']:.1f})")
+               f"host {t['total'] - method_s:.1f} s (read {t['read']:.1f}, windows {t['windows']:.1f}, write "
+               f"{t['write']:.1f} overlapped), method {method_s:.1f} s (build {t['build']:.1f}, predict "
+               f"{t['predict']:.1f})")

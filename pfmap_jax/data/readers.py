@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from pfmap_jax.data.parsing import COLUMNS, parse_text, read_text
+from pfmap_jax.data.parsing import parse_text, read_text
 from pfmap_jax.errors import DataError
 
 SCENES = ("eth", "hotel", "univ", "zara1", "zara2")

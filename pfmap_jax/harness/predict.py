@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -43,7 +44,8 @@ class PredictReport:
     notes: list
     excluded: tuple  # bundled sequences left out of the database
     seconds: dict  # wall s: read (+ resample, guard), build (the method: database, matcher), windows,
-    # predict, write, total; the predictor's own share is build + predict, the rest is host work
+    # predict, write (the writer thread's busy time, overlapped with the rest), total; the method's
+    # own share is build + predict, host work the rest of total
     diagnostics: dict | None = None  # the method's Diagnostics summed over the chunks
 
 
@@ -114,32 +116,46 @@ def predict_file(path, out, *, horizon=12, method="cvm", fmt=None, fps=None, fra
                                             exclude=excluded))
     t_build = time.perf_counter() - t
     frames = np.unique(table["frame"].to_numpy())
-    t_windows = t_predict = t_write = 0.0
+    t_windows = t_predict = 0.0
+    t_write = [0.0]  # busy time of the writer thread
     n_short, short_ids, diag = 0, [], None
-    with PredictionWriter(out, fmt=out_format, fps=1.0 / MODEL_DT) as writer:
+
+    def write(writer, args):
+        t = time.perf_counter()
+        writer.write(*args)
+        t_write[0] += time.perf_counter() - t
+
+    # The text of chunk i is built and written on a second thread while chunk i + 1 is windowed
+    # and predicted (NumPy releases the GIL in the formatting); one chunk in flight at a time,
+    # so memory stays two chunks.
+    with PredictionWriter(out, fmt=out_format, fps=1.0 / MODEL_DT) as writer, ThreadPoolExecutor(1) as pool:
+        pending = None
         t = time.perf_counter()
         for batch in iter_windows(table, window, chunk=chunk, name=Path(path).stem, obstacles=obs, future=False,
                                   context=predictor.context):
             t1 = time.perf_counter()
             t_windows += t1 - t
             forecast = predictor.predict(batch)
-            t2 = time.perf_counter()
-            t_predict += t2 - t1
+            t_predict += time.perf_counter() - t1
+            t = time.perf_counter()
             if batch.size == 0:
-                t = time.perf_counter()
                 continue
             if not np.isfinite(forecast.world).all():
                 raise DataError(f"{path}: method {method} produced a non-finite prediction")
             last = frames[np.searchsorted(frames, batch.start_frame) + batch.obs_steps - 1]
-            writer.write(forecast.world, batch.agent_id, rate.file_frame(batch.start_frame), rate.file_frame(last),
-                         rate.model_step)
+            args = (forecast.world, batch.agent_id, rate.file_frame(batch.start_frame), rate.file_frame(last),
+                    rate.model_step)
+            if pending is not None:
+                pending.result()  # raises what the writer raised
+            pending = pool.submit(write, writer, args)
             short = batch.obs_steps < window.obs_len
             n_short += int(short.sum())
             short_ids += list(batch.agent_id[short][: max(0, 10 - len(short_ids))])
             if forecast.diagnostics is not None:
                 diag = _sum_diagnostics(diag, forecast.diagnostics, batch.size)
             t = time.perf_counter()
-            t_write += t - t2
+        if pending is not None:
+            pending.result()
     if n_short:
         ids = ", ".join(f"{a:g}" for a in short_ids)
         emit([f"note: {n_short} agent(s) seen in fewer than {window.obs_len} consecutive frames were "
@@ -147,6 +163,6 @@ def predict_file(path, out, *, horizon=12, method="cvm", fmt=None, fps=None, fra
     if diag is not None:
         emit([f"note: {k} = {v}" for k, v in diag.items()])
     total = time.perf_counter() - t0
-    seconds = {"read": t_read, "build": t_build, "windows": t_windows, "predict": t_predict, "write": t_write,
+    seconds = {"read": t_read, "build": t_build, "windows": t_windows, "predict": t_predict, "write": t_write[0],
                "total": total}
     return PredictReport(writer.windows, writer.rows, notes, excluded, seconds, diag)
