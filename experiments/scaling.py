@@ -2,7 +2,7 @@
 
     python experiments/scaling.py [--out results] [--report-only]
 
-Batch: every stage of ``pfmap_jax.bench`` (steady state, compile excluded) at growing
+Batch: every stage of ``pfmap_jax.harness.bench`` (steady state, compile excluded) at growing
 batch sizes on the ``univ`` database; the predictor runs with ``chunk = min(1024, B)`` so a
 small batch is not padded to a full chunk. Database: the ``univ`` training database
 subsampled (every n-th structure), re-indexed, and matching plus the whole predictor timed
@@ -21,15 +21,13 @@ import pandas as pd
 
 from matching_report import md_table  # experiments/ is on sys.path when run as a script
 
-from pfmap_jax import bench as b
-from pfmap_jax.database import Database
-from pfmap_jax.evaluate import scene_batch
-from pfmap_jax.matching import build_matcher
+from pfmap_jax.data.windows import WindowConfig, scene_batch
+from pfmap_jax.harness import bench as b
+from pfmap_jax.matching import build_matcher, matcher_for
 from pfmap_jax.methods import Context
-from pfmap_jax.methods_pfmap import model_from_context
-from pfmap_jax.methods_sim import matcher_for
+from pfmap_jax.methods.pfmap import model_from_context
 from pfmap_jax.model import PFMap
-from pfmap_jax.windows import WindowConfig
+from pfmap_jax.types import Database
 
 SCENE = "univ"
 
@@ -44,14 +42,14 @@ def _steady(fn, repeats=3):
     return float(np.min(ts))
 
 
-def batch_scaling(model, queries, sizes, ref):
+def batch_scaling(model, queries, sizes):
     rows = []
     cfg = b.BenchConfig(numpy_sample=4, scipy_sample=64, repeats=3, scipy_procs=False)
     for B in sizes:
         print(f"batch {B}", file=sys.stderr, flush=True)
         qb = b.tile_batch(queries, B)
         m = PFMap(model.db, model.matcher, model.params, dataclasses.replace(model.cfg, chunk=min(1024, B)))
-        r = b.bench_batch(m, qb, cfg, ref)
+        r = b.bench_batch(m, qb, cfg)
         rows.append({"batch": B, **{f"{k}_s": r[k]["run_s"] for k in ("matching", "map", "relaxation",
                                                                      "relaxation_threads", "path", "predictor")}})
     return pd.DataFrame(rows)
@@ -152,9 +150,8 @@ def main(argv=None):
     window = WindowConfig(pred_len=12)
     queries = scene_batch(SCENE, "test", window)
     model = model_from_context(Context(window=window, scene=SCENE))
-    ref = b._dijkstra_ref_module()
 
-    bt = batch_scaling(model, queries, [int(x) for x in args.batches.split(",")], ref)
+    bt = batch_scaling(model, queries, [int(x) for x in args.batches.split(",")])
     bt.to_csv(out / "scaling_batch.csv", index=False, float_format="%.5f")
     cols = ["predictor_s", "matching_s", "map_s", "relaxation_s", "relaxation_threads_s", "path_s"]
     plot(bt, "batch", cols, out / "scaling_batch.png", f"cost vs batch size ({SCENE}, 2-core CPU)")

@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from pfmap_jax import shortest_path as sp
+from pfmap_jax import path as sp
 from pfmap_jax.grid import GridConfig
 from pfmap_jax.threads import default_workers, map_chunks
 
@@ -66,11 +66,11 @@ def test_relax_batch_equals_vmapped_relaxation():
 
 
 def test_workers_option_parsing():
-    from pfmap_jax.io import DataError
-    from pfmap_jax.methods_pfmap import workers_option
+    from pfmap_jax.errors import DataError
+    from pfmap_jax.methods.pfmap import workers_option
 
     assert workers_option({}) is None
     assert workers_option({"workers": "3"}) == 3
     for bad in ("0", "-2", "two", "1.5"):
-        with pytest.raises(DataError, match="workers must be a positive integer"):
+        with pytest.raises(DataError, match="workers=.*expected integer in 1..1024"):
             workers_option({"workers": bad})

@@ -1,0 +1,152 @@
+"""Host-side windowing: trajectory files -> padded ``Batch`` of query structures.
+
+Protocols (named, printed and recorded with every evaluation):
+
+``sgan``   (default) the Social-GAN loader: slide a window of ``f + p`` consecutive frame
+           numbers (those present in the file), stride 1; an agent present in all of
+           them is fully present; the window counts when at least two agents are fully
+           present, and each of them is a sample.
+``single`` the same, but a window with a single fully present agent counts too.
+
+Neighbours are the other agents seen in the window's observed frames (the K nearest at
+the last observed step, each with a per-step mask). The long-term history of a sample
+is every position of its agent in the file up to its last observed frame (the most
+recent ``history_len``), with the distance to its nearest other agent at each of them.
+"""
+from __future__ import annotations
+
+import dataclasses
+import functools
+import hashlib
+from typing import Iterator
+
+import numpy as np
+import pandas as pd
+
+from pfmap_jax.data.window_index import build_index, window_batch
+from pfmap_jax.data.readers import bundled_obstacles, file_stem, read_trajectories, split_files
+from pfmap_jax.errors import DataError, check_choice
+from pfmap_jax.types import Batch
+
+PROTOCOLS = {"sgan": 2, "single": 1}  # name -> fewest fully present agents a window needs
+
+
+@dataclasses.dataclass(frozen=True)
+class WindowConfig:
+    """Static windowing configuration (fixes the Batch's shapes)."""
+
+    obs_len: int = 8  # f
+    pred_len: int = 12  # p
+    protocol: str = "sgan"
+    max_neighbours: int = 12  # K
+    history_len: int = 64  # L
+    max_segments: int = 16  # S (grown to fit a scene with more)
+    max_circles: int = 8  # C
+    min_move: float = 1e-6  # metres: below this an agent "has not moved" for its heading
+
+    def __post_init__(self):
+        check_choice("protocol", self.protocol, tuple(PROTOCOLS))
+        if self.obs_len < 2:
+            raise DataError("obs_len must be at least 2")
+        if self.pred_len < 1:
+            raise DataError("pred_len must be at least 1")
+
+
+def windows_from_frame(
+    df: pd.DataFrame, cfg: WindowConfig, *, name: str = "", obstacles=None, future: bool = True,
+    context: bool = True,
+) -> Batch:
+    """All samples of one trajectory table under ``cfg.protocol``. Host-side, vectorised
+    (``window_index``).
+
+    ``obstacles`` is ``(segments [S, 4], circles [C, 3])`` in world coordinates, or None.
+
+    ``future=False`` is the prediction mode of ``pfmap predict``: windows span only the
+    ``f`` observed frames, every agent fully present in one is a sample (a lone agent
+    too), ``fut`` is zeros and ``fut_known`` False. An agent seen in fewer than ``f``
+    consecutive frames is never dropped: it gets one sample ending at its last frame,
+    its track front-padded with its first position (so an agent seen once is predicted
+    to stand still); ``Batch.obs_steps`` counts its real observed steps.
+
+    ``context=False`` fills only the samples' own tracks (obs, fut, origin, rotation: the
+    same numbers) and leaves neighbours, history and obstacles empty (masks False), for
+    methods that read none of them (``methods.Predictor.context``); several times faster.
+    """
+    ix = build_index(df, cfg, future=future, min_agents=PROTOCOLS[cfg.protocol], context=context)
+    if ix is None:
+        return empty_batch(cfg)
+    return window_batch(ix, 0, len(ix.s_agent), cfg, name, obstacles, future, context=context)
+
+
+def iter_windows(
+    df: pd.DataFrame, cfg: WindowConfig, *, chunk: int = 65536, name: str = "", obstacles=None, future: bool = True,
+    context: bool = True,
+) -> Iterator[Batch]:
+    """``windows_from_frame``'s samples in order, as Batches of at most ``chunk`` samples.
+
+    ``concat`` of what it yields equals ``windows_from_frame(df, cfg, ...)`` field by field.
+    Memory: the per-file index (a few arrays of the rows, of the samples and of the
+    (frame, candidate) pairs) plus one chunk. Yields one empty batch when there are none.
+    ``context`` as in ``windows_from_frame``.
+    """
+    if chunk < 1:
+        raise DataError(f"chunk must be a positive number of samples, got {chunk}")
+    ix = build_index(df, cfg, future=future, min_agents=PROTOCOLS[cfg.protocol], context=context)
+    if ix is None:
+        yield empty_batch(cfg)
+        return
+    B = len(ix.s_agent)
+    for lo in range(0, B, chunk):
+        yield window_batch(ix, lo, min(B, lo + chunk), cfg, name, obstacles, future, context=context)
+
+
+def empty_batch(cfg: WindowConfig) -> Batch:
+    """A batch with no samples and the shapes ``cfg`` fixes."""
+    f, p, K, L = cfg.obs_len, cfg.pred_len, cfg.max_neighbours, cfg.history_len
+    z = np.zeros
+    return Batch(
+        z((0, f, 2)), z((0, p, 2)), z(0, bool), z((0, K, f, 2)), z((0, K, f), bool),
+        z((0, L, 2)), z((0, L), bool), z((0, L)), z((0, cfg.max_segments, 4)),
+        z((0, cfg.max_segments), bool), z((0, cfg.max_circles, 3)), z((0, cfg.max_circles), bool),
+        z((0, 2)), z((0, 2, 2)), np.zeros(0, dtype=object), z(0, np.int64), z(0), z(0, np.int64),
+    )
+
+
+def concat(batches: list[Batch]) -> Batch:
+    """Concatenate batches along B, padding S and C to the largest."""
+    batches = [b for b in batches if b.size] or batches[:1]
+    S = max(b.seg.shape[1] for b in batches)
+    C = max(b.circ.shape[1] for b in batches)
+
+    def pad(a, n, axis=1):
+        w = [(0, 0)] * a.ndim
+        w[axis] = (0, n - a.shape[axis])
+        return np.pad(a, w)
+
+    fixed = [
+        b._replace(seg=pad(b.seg, S), seg_mask=pad(b.seg_mask, S), circ=pad(b.circ, C), circ_mask=pad(b.circ_mask, C))
+        for b in batches
+    ]
+    return Batch(*(np.concatenate(parts, axis=0) for parts in zip(*fixed)))
+
+
+def load_file(path, cfg: WindowConfig, *, obstacles=None) -> Batch:
+    """Windows of one file. Bundled sequences get their bundled obstacles automatically."""
+    stem = file_stem(path)
+    if obstacles is None:
+        obstacles = bundled_obstacles(stem)
+    return windows_from_frame(read_trajectories(path), cfg, name=stem, obstacles=obstacles)
+
+
+@functools.lru_cache(maxsize=32)
+def scene_batch(scene: str, part: str, window: WindowConfig) -> Batch:
+    """All samples of one scene's split (``test``, ``train`` or ``val``), concatenated (cached)."""
+    return concat([load_file(p, window) for p in split_files(scene, part)])
+
+
+def fingerprint(batch: Batch, cfg: WindowConfig) -> str:
+    """Short hash of the protocol and the (scene, first frame, agent) of every sample."""
+    h = hashlib.sha1(f"{cfg.protocol}|{cfg.obs_len}|{cfg.pred_len}|".encode())
+    for s, fr, a in zip(batch.scene, batch.start_frame, batch.agent_id):
+        h.update(f"{s}:{int(fr)}:{float(a):g};".encode())
+    return h.hexdigest()[:12]

@@ -1,0 +1,52 @@
+"""Matching-only baselines Sim-1 and Sim-k (method factories ``sim1``, ``simk``).
+
+The database of a method is ``build_database(ctx.scene, ctx.window)`` (the scene's
+training split; all training files when ``ctx.scene`` is None); the candidates come from
+``matching.candidates``, in each query's own frame.
+
+Options (``Context.options``; declared in ``methods.options``, checked when the method is
+made, before the database is built): ``match`` (``fast`` representative trees or ``exact``),
+``delta`` (range-search half-width in Res units), ``n_reps`` (representatives), and for Sim-k
+``k``, ``weights`` (``inverse`` w_i ~ 1 / (Res_i + eps), ``softmax`` w_i ~ exp(-Res_i /
+temperature), or ``uniform``), ``eps`` (default 1 Res = 0.1 m RMS: a perfect match gets a large
+but finite weight) and ``temperature`` (default 2 = delta).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from pfmap_jax.data.database import build_database
+from pfmap_jax.matching.candidates import candidates, matcher_for, sim_weights
+from pfmap_jax.methods.base import Context, Predictor, local_predictor
+from pfmap_jax.methods.options import resolve
+
+
+def _setup(ctx: Context, method: str):
+    o = resolve(method, ctx.options)  # before the (slow) database is built
+    db = build_database(ctx.scene, ctx.window, exclude=frozenset(ctx.exclude))
+    m = matcher_for(db, o["n_reps"])
+    return o, db, m, dict(mode=o["match"], delta=o["delta"])
+
+
+def make_sim1(ctx: Context) -> Predictor:
+    """``sim1``: the future of the most similar database structure."""
+    _, db, m, kw = _setup(ctx, "sim1")
+
+    def fn(batch):
+        fut, _, _, _ = candidates(batch, db, m, 1, **kw)
+        return fut[:, 0]
+
+    return local_predictor(fn)
+
+
+def make_simk(ctx: Context) -> Predictor:
+    """``simk``: the weighted mean of the top-k matched futures."""
+    o, db, m, kw = _setup(ctx, "simk")
+    k, scheme, eps, temp = o["k"], o["weights"], o["eps"], o["temperature"]
+
+    def fn(batch):
+        fut, mask, res, _ = candidates(batch, db, m, k, **kw)
+        w = sim_weights(res, mask, scheme, eps=eps, temperature=temp)
+        return np.einsum("bk,bkpc->bpc", w, fut)
+
+    return local_predictor(fn)
