@@ -20,12 +20,16 @@ import jax.numpy as jnp
 import numpy as np
 
 from pfmap_jax.errors import DataError, check_choice
+from pfmap_jax.maps.batch import batch_query_map
 from pfmap_jax.maps.feature_map import FeatureMap
 from pfmap_jax.maps.query import query_map
 from pfmap_jax.matching.candidates import candidates as match_candidates
 from pfmap_jax.matching.index import MATCH_MODES
 from pfmap_jax.params import MapConfig, MapParams, default_params
-from pfmap_jax.path.cost import DEFAULT_FLOOR, DEFAULT_TEMPERATURE
+from pfmap_jax.path.batch_shortcut import batch_shortcut_paths
+from pfmap_jax.path.batch_walk import batch_paths
+from pfmap_jax.path.cost import DEFAULT_FLOOR, DEFAULT_TEMPERATURE, cell_cost
+from pfmap_jax.path.relax import distance_to_target
 from pfmap_jax.path.smoothing import shortcut_walk
 from pfmap_jax.path.solve import shortest_path_predict, solve_path
 from pfmap_jax.threads import map_chunks
@@ -106,7 +110,8 @@ class LocalMaps(NamedTuple):
 
 def predict_one(params: MapParams, cfg: ModelConfig, q: Query, cand, cand_mask) -> tuple[Prediction, FeatureMap]:
     """One query. q: one query's ``Query`` (fields without B); cand [k, p, 2], cand_mask [k].
-    Returns (Prediction fields for one query, FeatureMap)."""
+    Returns (Prediction fields for one query, FeatureMap). The definition: the predictor runs
+    ``predict_batch``, tested to give ``jax.vmap(predict_one)`` bit for bit."""
     mcfg = cfg.map
     qm = query_map(params, mcfg, q, cand, cand_mask)
     fm, dest = qm.fmap, qm.dest
@@ -133,17 +138,40 @@ def _shortcut_path(params: MapParams, cfg: ModelConfig, fm: FeatureMap, start, d
     return traj, reached, iters
 
 
+def predict_batch(params: MapParams, cfg: ModelConfig, q: Query, cand, cand_mask) -> tuple[Prediction, FeatureMap]:
+    """``predict_one`` over a batch, the same bits as ``jax.vmap(predict_one)`` (tested on
+    every test query of the five scenes): q fields [B, ...], cand [B, k, p, 2], cand_mask
+    [B, k] -> (Prediction [B, ...], FeatureMap [B, ...]).
+
+    The map and path stages run their batch layouts (``maps.batch``, ``path.batch_walk``,
+    ``path.batch_shortcut``); the cost map and the relaxation are ``predict_one``'s own,
+    vmapped (the relaxation's batch rule).
+    """
+    mcfg = cfg.map
+    g, p = mcfg.grid, mcfg.horizon
+    fm, dest, _ = batch_query_map(params, mcfg, q, cand, cand_mask)
+    start = q.obs[:, -1]  # [B, 2]
+    cost = jax.vmap(lambda w, ok: cell_cost(w, ok, params.cost_scale, temperature=cfg.cost_temperature,
+                                            floor=cfg.cost_floor))(fm.weights, fm.passable)  # [B, H, W]
+    ti, tj, _ = g.cell_of(dest)
+    dist, iters = jax.vmap(lambda c, t: distance_to_target(c, t, cell=g.cell))(cost, jnp.stack([ti, tj], -1))
+    paths = batch_shortcut_paths if cfg.path_smoothing == "shortcut" else batch_paths
+    traj, reached = paths(dist, cost, start, dest, g, p)
+    return Prediction(traj, dest, reached, fm.target_inside, iters), fm
+
+
 @functools.partial(jax.jit, static_argnames=("cfg",))
 def predict_chunk(params: MapParams, cfg: ModelConfig, q: Query, cand, cand_mask) -> Prediction:
-    """Batched ``predict_one``: q fields [B, ...], cand [B, k, p, 2], cand_mask [B, k]."""
-    pred, _ = jax.vmap(functools.partial(predict_one, params, cfg))(q, cand, cand_mask)
+    """Batched ``predict_one`` (``predict_batch``): q fields [B, ...], cand [B, k, p, 2],
+    cand_mask [B, k] -> Prediction [B, ...]."""
+    pred, _ = predict_batch(params, cfg, q, cand, cand_mask)
     return pred
 
 
 @functools.partial(jax.jit, static_argnames=("cfg",))
 def maps_chunk(params: MapParams, cfg: ModelConfig, q: Query, cand, cand_mask) -> tuple[Prediction, FeatureMap]:
     """Like ``predict_chunk`` but also returns every query's FeatureMap (for plots)."""
-    return jax.vmap(functools.partial(predict_one, params, cfg))(q, cand, cand_mask)
+    return predict_batch(params, cfg, q, cand, cand_mask)
 
 
 def speed_matched(cand, obs, m: int = 2, lo: float = 0.25, hi: float = 4.0):

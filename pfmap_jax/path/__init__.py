@@ -8,12 +8,17 @@ One module per concept, imported in this order (each only imports those above it
   ``walk``       greedy descent (``extract_path``) and the arc-length walk
   ``solve``      one agent end to end (``shortest_path_predict``), ``distances(method=)``
   ``smoothing``  any-angle shortcutting of a cell path (``pfmap_plus``)
+  ``batch_walk``      descent + walk for a batch (the predictor's; same bits as walk vmapped)
+  ``batch_shortcut``  the shortcut for a batch (the predictor's; same bits as smoothing vmapped)
   ``soft``       the differentiable relaxation used by ``tune``
   ``host``       ``relax_batch``: a batch of grids from concurrent threads (host-side)
   ``reference``  NumPy heapq and SciPy Dijkstra references (host-side, not imported here)
 
-Every kernel is written for ONE grid and vmapped at the stage boundary.
+Every kernel is written for ONE grid and vmapped at the stage boundary, except the two
+``batch_*`` modules: the predictor's layout of the same work for a whole batch.
 """
+from pfmap_jax.path.batch_shortcut import batch_shortcut_paths
+from pfmap_jax.path.batch_walk import T_CELLS, batch_paths
 from pfmap_jax.path.cost import (
     DEFAULT_FLOOR,
     DEFAULT_TEMPERATURE,
@@ -41,6 +46,9 @@ __all__ = [
     "STEP_UNITS",
     "SUB_BLOCK",
     "SoftPathResult",
+    "T_CELLS",
+    "batch_paths",
+    "batch_shortcut_paths",
     "batched_shortest_path",
     "batched_soft_path",
     "cell_cost",
