@@ -8,9 +8,10 @@ work is laid out (the grid kernels are in ``maps.batch_terms``); here:
 
 * personality: the old kernel argsorted the 64-step history mask (a sort per query) to pack
   the valid points at the end; the stable order of a boolean mask is a closed form (prefix
-  counts), applied by one flat scatter (``pack_history``). Each packed segment's valid
-  points are then a contiguous tail, so its first and last valid points are closed forms
-  too (``segment_linearity_tail``); the arithmetic after them is the old one.
+  counts), applied by one flat scatter (``pack_history``). The segments' linearity is the
+  old ``segment_linearity`` on the packed points. (Closed forms of its first/last valid
+  point, which a packed segment allows, changed XLA's fusion of the chord arithmetic and
+  moved l by an ulp on partial segments: measured on random gapped histories.)
 * every term of eq. 13 is computed once for the batch, not vmapped per agent.
 
 Dtypes: float32 values (``params.w0.dtype``), int32 indices and counts, bool masks, as in
@@ -27,7 +28,7 @@ from pfmap_jax.maps.batch_terms import (blocked_cells, near_neighbour_cells, nei
                                         scatter_cells, speed_cells)
 from pfmap_jax.maps.destination import predict_destination
 from pfmap_jax.maps.feature_map import FeatureMap, MapTerms, _last_seen, linearity_cells
-from pfmap_jax.maps.personality import Personality
+from pfmap_jax.maps.personality import Personality, segment_linearity
 from pfmap_jax.params import MapConfig, MapParams
 from pfmap_jax.types import Query
 
@@ -54,28 +55,6 @@ def pack_history(hist, hist_mask):
     return pts.reshape(B, L, 2), jnp.arange(L)[None, :] >= (L - n_valid)
 
 
-def segment_linearity_tail(pts, mask, *, still_eps: float = 1e-4):
-    """``personality.segment_linearity`` for a mask whose valid points are a contiguous tail
-    (every segment of a packed history): pts [n, 2], mask [n] -> [].
-
-    Then ``first = n - count`` (0 when empty), ``last = n - 1`` and ``in_seg = mask``, closed
-    forms of the old argmax/range tests; the arithmetic after them is the old one.
-    """
-    n = pts.shape[0]
-    count = jnp.sum(mask.astype(jnp.int32))
-    first = jnp.where(count > 0, n - count, 0)
-    a, b = pts[first], pts[n - 1]
-    chord = b - a
-    dx = _safe_norm(chord)
-    long_enough = dx > still_eps
-    u = chord / jnp.where(long_enough, dx, 1.0)
-    rel = pts - a  # [n, 2]
-    lateral = jnp.abs(u[0] * rel[:, 1] - u[1] * rel[:, 0])  # [n]
-    lin = jnp.max(jnp.where(mask, lateral, 0.0)) / jnp.where(long_enough, dx, 1.0) * 100.0
-    moved = jnp.max(jnp.where(mask, _safe_norm(rel), 0.0)) > still_eps
-    return jnp.where(long_enough, lin, jnp.where(moved, 0.0, -1.0))
-
-
 def personality_l(pts, msk, *, f: int = 8, min_points: int = 3, still_eps: float = 1e-4):
     """``personality(...).l`` of one agent from its packed history (``pack_history``):
     pts [L, 2], msk [L] -> []."""
@@ -84,7 +63,7 @@ def personality_l(pts, msk, *, f: int = 8, min_points: int = 3, still_eps: float
     pad = n_seg * f - L
     pts = jnp.concatenate([jnp.zeros((pad, 2), pts.dtype), pts], axis=0).reshape(n_seg, f, 2)
     msk = jnp.concatenate([jnp.zeros((pad,), bool), msk], axis=0).reshape(n_seg, f)
-    lin = jax.vmap(lambda p, m: segment_linearity_tail(p, m, still_eps=still_eps))(pts, msk)  # [n_seg]
+    lin = jax.vmap(lambda p, m: segment_linearity(p, m, still_eps=still_eps))(pts, msk)  # [n_seg]
     counted = jnp.sum(msk, axis=1) >= min(min_points, f)
     n_counted = jnp.sum(counted)
     l = jnp.where(n_counted > 0, jnp.sum(jnp.where(counted, lin, 0.0)) / jnp.maximum(n_counted, 1), 0.0)

@@ -1,0 +1,163 @@
+"""The batch layout of the path stage (``path.batch_walk``, ``path.batch_shortcut``) and the
+whole per-query predictor (``model.predict_batch``, behind ``predict_chunk``) against the
+per-agent definitions (``extract_path`` + ``walk_path`` / ``shortcut_walk`` and
+``model.predict_one``, vmapped), bit for bit (``np.array_equal``).
+
+Default: hotel's test queries with synthetic candidates for both path settings, walled
+grids that force the fallback (paths over ``T_CELLS`` cells), unreachable targets and
+blocked starts, and the walk's own helpers. ``-m slow``: every test query of the five
+scenes with the shipped ``pfmap`` / ``pfmap_plus`` models' matched candidates.
+"""
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import stage_queries as SQ
+from pfmap_jax.grid import GridConfig
+from pfmap_jax.model import maps_chunk, predict_one
+from pfmap_jax.path.batch_shortcut import batch_shortcut_paths, per_agent_shortcut_paths
+from pfmap_jax.path.batch_walk import T_CELLS, batch_paths, descend, lower_bound, per_agent_paths, resample
+from pfmap_jax.path.relax import distance_to_target
+from pfmap_jax.path.walk import resample_polyline
+from pfmap_jax.threads import map_chunks
+
+G = GridConfig()
+
+
+@functools.partial(jax.jit, static_argnames=("cfg",))
+def _per_agent_chunk(params, cfg, q, cand, cand_mask):
+    return jax.vmap(functools.partial(predict_one, params, cfg))(q, cand, cand_mask)
+
+
+def _assert_rows_equal(a, b, what):
+    a, b = np.asarray(a), np.asarray(b)
+    assert a.shape == b.shape and a.dtype == b.dtype, what
+    if not np.array_equal(a, b):
+        rows = int((a != b).reshape(a.shape[0], -1).any(axis=1).sum())
+        raise AssertionError(f"{what}: {rows} of {a.shape[0]} rows differ")
+
+
+def _assert_tree_equal(old, new):
+    lo, ln = jax.tree_util.tree_leaves_with_path(old), jax.tree.leaves(new)
+    assert len(lo) == len(ln)
+    for (path, a), b in zip(lo, ln):
+        _assert_rows_equal(a, b, jax.tree_util.keystr(path))
+
+
+@pytest.mark.parametrize("method", [pytest.param("pfmap", marks=pytest.mark.slow), "pfmap_plus"])
+def test_predictor_bit_identical_hotel(method):
+    """Prediction (traj, dest, reached, target_inside, iterations) and every FeatureMap field
+    of ``maps_chunk`` (``predict_batch`` jitted, as ``predict_chunk``). By default only
+    ``pfmap_plus`` (its map, descent and shortcut; the plain walk is checked on the walled
+    grids below): the compilations of the per-agent references dominate the suite's time."""
+    params, cfg, q, cand, mask = SQ.synthetic("hotel", method, n=256)
+    args = (jax.tree.map(jnp.asarray, params), cfg, q, cand, mask)
+    old = _per_agent_chunk(*args)
+    new = maps_chunk(*args)
+    _assert_tree_equal(old, new)
+    assert not np.asarray(new[1].passable).all() and not np.asarray(new[0].target_inside).all()
+
+
+# ----------------------------------------------------------------------------- edge cases
+
+
+def _walled(n=24, seed=0, long=True):
+    """Cost maps with walls (paths longer than T_CELLS unless ``long`` is False, unreachable
+    targets, blocked starts, open fields) and their converged distances; the start is the
+    agent (cell (0, 9))."""
+    rng = np.random.default_rng(seed)
+    h, w = G.shape
+    cost = rng.uniform(0.05, 2.0, (n, h, w)).astype(np.float32)
+    for b in range(n):
+        kind = b % 4 if long else 1 + b % 3
+        if kind == 0:  # serpentine: walls across the grid with alternating gaps (> 64 cells)
+            for r in range(3, h - 1, 4):
+                cost[b, r, :] = np.inf
+                cost[b, r, (w - 1) if (r // 4) % 2 == 0 else 0] = 1.0
+        elif kind == 1:  # target walled off
+            cost[b, 20, :] = np.inf
+        elif kind == 2:  # start cell blocked
+            cost[b, 0, 9] = np.inf
+    target = np.stack([np.full(n, h - 1), rng.integers(0, w, n)], 1).astype(np.int32)
+    target[slice(1, None, 4) if long else slice(0, None, 3), 0] = h - 2
+    cj = jnp.asarray(cost)
+    dist, _ = jax.jit(jax.vmap(lambda c, t: distance_to_target(c, t, cell=G.cell)))(cj, jnp.asarray(target))
+    start = np.zeros((n, 2), np.float32)
+    dest = np.stack([G.x_min + (target[:, 0] + 0.5) * G.cell, G.y_min + (target[:, 1] + 0.5) * G.cell], 1)
+    return dist, cj, jnp.asarray(start), jnp.asarray(dest.astype(np.float32))
+
+
+@functools.partial(jax.jit, static_argnames=("shortcut",))
+def _old_path(dist, cost, start, dest, shortcut):
+    return (per_agent_shortcut_paths if shortcut else per_agent_paths)(dist, cost, start, dest, G, 12)
+
+
+@functools.partial(jax.jit, static_argnames=("shortcut",))
+def _new_path(dist, cost, start, dest, shortcut):
+    return (batch_shortcut_paths if shortcut else batch_paths)(dist, cost, start, dest, G, 12)
+
+
+@pytest.mark.parametrize("shortcut", [False, True])
+def test_fallback_long_unreachable_blocked(shortcut):
+    """Paths longer than T_CELLS send the batch to the per-agent kernels; unreachable targets
+    and blocked starts give the straight-line fallback; both bit-identical."""
+    dist, cost, start, dest = _walled()
+    fallback = jax.jit(lambda *a: descend(*a, G)[3])
+    assert bool(fallback(dist, cost, start, dest))  # the serpentine rows are longer than 64 cells
+    for got, want in zip(_new_path(dist, cost, start, dest, shortcut), _old_path(dist, cost, start, dest, shortcut)):
+        _assert_rows_equal(want, got, "fallback batch")
+    sub = _walled(long=False)  # without the long rows the batch layout runs (same shapes: no compile)
+    assert not bool(fallback(*sub))
+    new = _new_path(*sub, shortcut)
+    for got, want in zip(new, _old_path(*sub, shortcut)):
+        _assert_rows_equal(want, got, "batch layout")
+    assert not np.all(np.asarray(new[1])) and np.any(np.asarray(new[1]))  # reached and unreached rows
+    # a non-finite start anywhere takes the fallback too (and gives the per-agent NaNs)
+    bad = sub[2].at[0, 0].set(jnp.nan)
+    assert bool(fallback(sub[0], sub[1], bad, sub[3]))
+
+
+def test_lower_bound_is_searchsorted():
+    rng = np.random.default_rng(4)
+    for m in (3, 65):
+        s = np.sort(rng.integers(0, 6, (200, m)).astype(np.float32), axis=1)  # ties
+        t = rng.uniform(-1, 7, (200, 12)).astype(np.float32)
+        t[:, :min(3, m)] = s[:, :3]  # exactly on entries
+        got = jax.jit(jax.vmap(lower_bound))(s, t)
+        ref = jax.vmap(lambda a, b: jnp.searchsorted(a, b, side="left"))(s, t)
+        assert np.array_equal(np.asarray(got), np.asarray(ref)), m
+
+
+def test_resample_on_fewer_rows_is_exact():
+    """What the walk relies on: resampling the first T+1 rows of a polyline that only repeats
+    its last vertex afterwards gives the per-agent result on all H*W + 1 rows."""
+    rng = np.random.default_rng(5)
+    B, M = 256, G.rows * G.cols + 1
+    n = rng.integers(2, T_CELLS + 2, B)
+    verts = np.cumsum(rng.uniform(-0.3, 0.3, (B, M, 2)).astype(np.float32), axis=1)
+    idx = np.minimum(np.arange(M)[None, :], (n - 1)[:, None])
+    verts = np.take_along_axis(verts, idx[..., None], axis=1)
+    ref = jax.jit(jax.vmap(lambda v: resample_polyline(v, 12)))(verts)
+    got = jax.jit(lambda v: resample(v, 12))(verts[:, :T_CELLS + 1])
+    assert np.array_equal(np.asarray(ref), np.asarray(got))
+
+
+# ----------------------------------------------------------------------------- slow: the sweep
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method", SQ.METHODS)
+@pytest.mark.parametrize("scene", SQ.SCENES)
+def test_predictor_bit_identical_on_every_test_query(scene, method):
+    """Every test query of the scene, in the shipped chunks (the last one padded)."""
+    params, cfg, q, cand, mask = SQ.matched(scene, method)
+    params = jax.tree.map(jnp.asarray, params)
+    tree = (q, cand, mask)
+    old = map_chunks(lambda a: _per_agent_chunk(params, cfg, *a), tree, cfg.chunk, 1)
+    new = map_chunks(lambda a: _batch_chunk(params, cfg, *a), tree, cfg.chunk, 1)
+    _assert_tree_equal(old, new)
