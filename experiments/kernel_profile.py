@@ -1,6 +1,10 @@
 """Per-kernel (XLA:CPU thunk) times of one jitted call, from a jax.profiler trace.
 
-Usage (host-side helper): ``kernel_times(compiled, args, reps)`` -> list of
+A host-side helper used by hand while writing the batch kernels (``maps/batch*.py``,
+``path/batch_*.py``), to see which XLA kernel of a stage costs what, e.g.
+``kernel_times(jax.jit(f).lower(*args).compile(), args)``. Not run by any script.
+
+``kernel_times(compiled, args, reps)`` -> list of
 (us per call, count per call, name), heaviest first. On a shared machine a kernel may be
 descheduled in any one call, so each kernel's figure is its total in the call where that
 total was smallest (best of ``reps``), not the mean.

@@ -8,13 +8,14 @@ when the split is smaller than B):
 
 ``matching``       ``PFMap.candidates`` (descriptors + representative-tree top-k, host loop
                    over fixed query chunks).
-``map``            personality, eq. 14 destination and eq. 13 map (``maps.query_maps``) for
-                   the whole batch in one jitted call.
+``map``            personality, eq. 14 destination and eq. 13 map for the whole batch in
+                   one jitted call, as the predictor runs it (``maps.batch``).
 ``relaxation``     Bellman-Ford to convergence (``distance_to_target`` vmapped) on the cost
                    maps of that batch, one jitted call.
 ``relaxation_threads``  the same through the host API ``relax_batch`` (one chunk per worker,
                    chunks run from concurrent threads); asserted bit-equal to the single call.
-``path``           greedy descent + arc-length walk (``extract_path``, ``walk_path``).
+``path``           greedy descent + arc-length walk, as the predictor runs it (``path.batch_walk``;
+                   the per-agent kernels against these: ``experiments/bench_stages.py``).
 ``predictor``      the whole ``PFMap.predict_local`` (matching included, chunked as shipped).
 
 Compile time is reported apart from run time: a jitted stage is lowered and compiled
@@ -58,14 +59,14 @@ import numpy as np
 from pfmap_jax.data.windows import WindowConfig, scene_batch
 from pfmap_jax.grid import GridConfig
 from pfmap_jax.harness.evaluate import evaluate
-from pfmap_jax.maps.query import query_maps
+from pfmap_jax.maps.batch import batch_query_maps
 from pfmap_jax.methods import Context
 from pfmap_jax.methods.pfmap import model_from_context
 from pfmap_jax.path import reference
 from pfmap_jax.path.cost import cell_cost
 from pfmap_jax.path.host import relax_batch
 from pfmap_jax.path.relax import distance_one, distance_to_target
-from pfmap_jax.path.walk import extract_path, walk_path
+from pfmap_jax.path.batch_walk import batch_paths
 from pfmap_jax.threads import default_workers
 from pfmap_jax.types import Batch, query_arrays
 
@@ -154,13 +155,7 @@ def _relax(cost, target_ij, *, cell: float):
 
 
 def _paths(dist, cost, obs_last, dest, *, grid: GridConfig, p: int):
-    def one(d, c, s_xy, t_xy):
-        si, sj, _ = grid.cell_of(s_xy)
-        ti, tj, _ = grid.cell_of(t_xy)
-        cells, length, reached = extract_path(d, c, jnp.stack([si, sj]), jnp.stack([ti, tj]), cell=grid.cell)
-        return walk_path(cells, length, s_xy, t_xy, grid, p), reached
-
-    return jax.vmap(one)(dist, cost, obs_last, dest)
+    return batch_paths(dist, cost, obs_last, dest, grid, p)
 
 
 @dataclasses.dataclass
@@ -195,7 +190,7 @@ def bench_batch(model, batch: Batch, cfg: BenchConfig) -> dict:
 
     # map construction (personality, destination, eq. 13)
     args = (params, query_arrays(batch), jnp.asarray(cand, jnp.float32), jnp.asarray(cand_mask))
-    tm = time_jitted(lambda prm, q, c, m: query_maps(prm, mcfg, q, c, m), args, cfg.repeats)
+    tm = time_jitted(lambda prm, q, c, m: batch_query_maps(prm, mcfg, q, c, m), args, cfg.repeats)
     fm, dest, _person = tm["out"]
     row["map"] = _stage(tm, B)
 
