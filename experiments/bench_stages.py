@@ -3,6 +3,7 @@ per-agent kernels (vmapped: what the predictor ran before issue 14) against the 
 layouts it runs now, side by side in one process. Writes results/stages.md and stages.csv.
 
     python experiments/bench_stages.py [--batch 4096] [--chunk 1024] [--reps 9] [--out results]
+    python experiments/bench_stages.py --render   # stages.md again from stages.json (no timing)
 
 Queries: the univ test split with the shipped models' matched candidates (pfmap and
 pfmap_plus), tiled to the batch as ``pfmap bench`` does; hotel's queries for the obstacle
@@ -17,6 +18,7 @@ from __future__ import annotations
 import argparse
 import csv
 import datetime
+import json
 import os
 import platform
 import statistics
@@ -231,6 +233,7 @@ def commit() -> str:
 
 def write(rows, extra, out: Path, head: str):
     out.mkdir(parents=True, exist_ok=True)
+    (out / "stages.json").write_text(json.dumps({"head": head, "rows": rows, "extra": extra}, indent=1))
     keys = ["group", "stage", "queries", "old_us", "new_us", "ratio", "old_cpu_us", "new_cpu_us", "same_bits", "note"]
     with open(out / "stages.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=keys)
@@ -241,7 +244,10 @@ def write(rows, extra, out: Path, head: str):
              "Written by `experiments/bench_stages.py`; do not edit. " + head, "",
              "µs per query, median of interleaved rounds (wall; process CPU time over all threads in the last two "
              "columns). *old*: the per-agent kernel vmapped (what `predict_chunk` ran before issue 14); *new*: the "
-             "batch layout `predict_chunk` runs now. *bits*: old and new outputs compared with `np.array_equal`.", ""]
+             "batch layout `predict_chunk` runs now. *bits*: old and new outputs compared with `np.array_equal`. "
+             "Where the wall time is several times the CPU time, the process was waiting for the cores (a shared "
+             "machine): the CPU columns are then the steadier comparison, and the wall figures are not this "
+             "machine's speed. `predict_chunk` is the per-query part of the predictor (matching excluded).", ""]
     group = None
     for r in rows:
         if r["group"] != group:
@@ -262,7 +268,12 @@ def main(argv=None):
     ap.add_argument("--reps", type=int, default=9)
     ap.add_argument("--workers", type=int, default=os.cpu_count())
     ap.add_argument("--out", default=str(ROOT / "results"))
+    ap.add_argument("--render", action="store_true", help="rewrite stages.md/csv from stages.json, timing nothing")
     a = ap.parse_args(argv)
+    if a.render:
+        saved = json.loads((Path(a.out) / "stages.json").read_text())
+        write(saved["rows"], saved["extra"], Path(a.out), saved["head"])
+        return
     B = a.batch
     stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     head = (f"{stamp}, commit {commit()}, {platform.platform()}, {os.cpu_count()} CPUs, JAX {jax.__version__} "
@@ -284,7 +295,8 @@ def main(argv=None):
     extra = [f"relaxation alone, batch {B} in one call (`distance_to_target` vmapped): {one_us:.2f} µs/query",
              f"`relax_batch` ({a.workers} threads): {rb_us:.2f} µs/query",
              f"threaded pfmap predict_chunk / relax_batch: old {r['old_us'] / rb_us:.1f}x, new {r['new_us'] / rb_us:.1f}x "
-             "(the issue's target for the whole predictor, matching included: <= 3x)"]
+             "(wall, measured one after the other, not interleaved; the issue's target, <= 3x, is for the whole "
+             "predictor with matching)"]
     for x in extra:
         print(x)
     write(t.rows, extra, Path(a.out), head)
