@@ -1,6 +1,6 @@
-"""Sample metrics of issue 12 (pfmap_jax.harness.distribution): best-of-k, KDE NLL, TrajNet++
-collisions and types, checked against SciPy and against small independent re-implementations
-of the published rules."""
+"""Sample metrics of issue 12 (pfmap_jax.harness: distribution, collisions, categories):
+best-of-k, KDE NLL, TrajNet++ collisions and types, checked against SciPy and against small
+independent re-implementations of the published rules."""
 import math
 
 import jax
@@ -9,6 +9,8 @@ import pytest
 from scipy.stats import gaussian_kde, multivariate_normal
 
 from pfmap_jax.errors import DataError
+from pfmap_jax.harness import categories as cat
+from pfmap_jax.harness import collisions as col
 from pfmap_jax.harness import distribution as dist
 
 RNG_SEED = 12
@@ -266,14 +268,14 @@ def test_collision_hand_cases():
     others[0, 5] = np.nan
     mask[0, 5] = False
     for n, want in enumerate([True, False, False, True, False, False]):
-        got = dist.collisions(pred, others[:, n:n + 1], mask[:, n:n + 1])
+        got = col.collisions(pred, others[:, n:n + 1], mask[:, n:n + 1])
         assert got.shape == (1, 1) and bool(got[0, 0]) is want, n
         assert ref_collisions(pred, others[:, n:n + 1], mask[:, n:n + 1])[0, 0] == want, n
-    assert bool(dist.collisions(pred, others, mask)[0, 0])  # any of the six
+    assert bool(col.collisions(pred, others, mask)[0, 0])  # any of the six
     # 0.2 m exactly counts (TrajNet++ compares with <=)
     touch = (pred[:, 0] + [0.0, 0.2])[:, None]
     with jax.enable_x64(True):
-        assert bool(dist.collisions(pred, touch, np.ones((1, 1, p), bool))[0, 0])
+        assert bool(col.collisions(pred, touch, np.ones((1, 1, p), bool))[0, 0])
 
 
 def test_collisions_match_the_trajnet_reimplementation_with_gaps():
@@ -282,15 +284,15 @@ def test_collisions_match_the_trajnet_reimplementation_with_gaps():
     want = ref_collisions(pred, others, mask)
     assert 0.2 < want.mean() < 0.9  # both outcomes are exercised
     with jax.enable_x64(True):
-        got = np.asarray(dist.collisions(pred, others, mask))
+        got = np.asarray(col.collisions(pred, others, mask))
     np.testing.assert_array_equal(got, want)
-    got32 = np.asarray(dist.collisions(pred.astype(np.float32), others.astype(np.float32), mask))
+    got32 = np.asarray(col.collisions(pred.astype(np.float32), others.astype(np.float32), mask))
     np.testing.assert_array_equal(got32, want)
     assert not got[0].any() and not got[1].any()
     # per-sample others [B, k, K, p, 2] with the same content give the same answer
     k = pred.shape[1]
     per = np.repeat(others[:, None], k, axis=1)
-    np.testing.assert_array_equal(np.asarray(dist.collisions(pred, per, np.repeat(mask[:, None], k, 1))), got32)
+    np.testing.assert_array_equal(np.asarray(col.collisions(pred, per, np.repeat(mask[:, None], k, 1))), got32)
 
 
 def test_col_pred_pairs_match_the_reimplementation_and_pair_sample_j_with_j():
@@ -301,25 +303,25 @@ def test_col_pred_pairs_match_the_reimplementation_and_pair_sample_j_with_j():
     pred = rng.uniform(-0.6, 0.6, (b, 1, 1, 2)) + np.cumsum(rng.normal(0, 0.1, (b, k, p, 2)), axis=2)
     want = ref_col_pred(window_id, pred)
     assert 0.1 < want.mean() < 0.95
-    np.testing.assert_array_equal(np.asarray(dist.col_pred_pairs(window_id, pred)), want)
-    assert not np.asarray(dist.col_pred_pairs(window_id, pred))[-1].any()
+    np.testing.assert_array_equal(np.asarray(col.col_pred_pairs(window_id, pred)), want)
+    assert not np.asarray(col.col_pred_pairs(window_id, pred))[-1].any()
     # pairing: A's sample 1 overlaps B's sample 0 only, which is not its partner
     line = np.stack([np.linspace(0, 3, p), np.zeros(p)], -1)
     two = np.zeros((2, 2, p, 2))
     two[0, 0], two[0, 1] = line, line + [0, 5.0]
     two[1, 0], two[1, 1] = line + [0, 5.0], line + [0, 9.0]
-    got = np.asarray(dist.col_pred_pairs(np.array([7, 7]), two))
+    got = np.asarray(col.col_pred_pairs(np.array([7, 7]), two))
     np.testing.assert_array_equal(got, [[False, False], [False, False]])
     two[1, 1] = line + [0, 5.1]  # now sample 1 of both agents overlap
-    np.testing.assert_array_equal(np.asarray(dist.col_pred_pairs(np.array([7, 7]), two)), [[False, True], [False, True]])
+    np.testing.assert_array_equal(np.asarray(col.col_pred_pairs(np.array([7, 7]), two)), [[False, True], [False, True]])
 
 
 def test_window_neighbours_lists_the_other_rows_of_each_window():
-    idx, valid = dist.window_neighbours(np.array([5, 2, 5, 5, 9]))
+    idx, valid = col.window_neighbours(np.array([5, 2, 5, 5, 9]))
     got = [sorted(idx[i][valid[i]].tolist()) for i in range(5)]
     assert got == [[2, 3], [], [0, 3], [0, 2], []]
     assert idx.shape == (5, 2)
-    idx, valid = dist.window_neighbours(np.array([1, 2, 3]))
+    idx, valid = col.window_neighbours(np.array([1, 2, 3]))
     assert idx.shape == (3, 0)
 
 
@@ -395,18 +397,18 @@ def _stack(cases):
 
 def test_trajectory_type_hand_cases():
     *args, want = _stack(_types_batch())
-    got = np.asarray(dist.trajectory_type(*args))
+    got = np.asarray(cat.trajectory_type(*args))
     np.testing.assert_array_equal(got, want)
     assert got.dtype == np.int32
     # without the group rule the concentric walker is non-linear
-    no_grp = np.asarray(dist.trajectory_type(*args, groups=False))
+    no_grp = np.asarray(cat.trajectory_type(*args, groups=False))
     assert no_grp[10] == 4 and np.array_equal(np.delete(no_grp, 10), np.delete(want, 10))
-    assert dist.TYPE_NAMES == {1: "static", 2: "linear", 3: "interacting", 4: "non-linear"}
+    assert cat.TYPE_NAMES == {1: "static", 2: "linear", 3: "interacting", 4: "non-linear"}
     # no neighbours at all
     obs, fut = args[0], args[1]
     empty = np.zeros((len(obs), 0, F, 2)), np.zeros((len(obs), 0, F), bool)
     emptyf = np.zeros((len(obs), 0, P, 2)), np.zeros((len(obs), 0, P), bool)
-    got0 = np.asarray(dist.trajectory_type(obs, fut, *empty, *emptyf))
+    got0 = np.asarray(cat.trajectory_type(obs, fut, *empty, *emptyf))
     np.testing.assert_array_equal(got0, np.where(want == 3, 4, want))
 
 
@@ -424,10 +426,10 @@ def test_type_flags_match_the_trajnet_reimplementation_on_random_scenes():
     obs, fut = path[:, :f], path[:, f:]
     args = (obs, fut, nbr[:, :, :f], m[:, :, :f], nbr[:, :, f:], m[:, :, f:])
     with jax.enable_x64(True):
-        flags = [np.asarray(x) for x in dist._type_flags(
+        flags = [np.asarray(x) for x in cat._type_flags(
             *(np.nan_to_num(a) if a.dtype != bool else a for a in args),
             1.0, 1.0, 5.0, 15.0, 0.8, 0.2, stride=3)]
-        types = np.asarray(dist.trajectory_type(*args))
+        types = np.asarray(cat.trajectory_type(*args))
     want = np.array([ref_type_flags(*(a[i] for a in args)) for i in range(b)])  # [B, 4]
     np.testing.assert_array_equal(np.stack(flags, -1), want)
     assert want[:, 2].any() and not want[:, 2].all() and want[:, 1].any()
@@ -447,13 +449,13 @@ def test_zero_samples_or_steps_raise_a_one_line_data_error():
         lambda: dist.min_of_k(z((2, 4, 3, 2)), z((2, 4, 2))),
         lambda: dist.kde_nll(z((2, 0, 3, 2)), z((2, 3, 2))),
         lambda: dist.kde_nll(z((2, 4, 0, 2)), z((2, 0, 2))),
-        lambda: dist.collisions(z((2, 0, 3, 2)), z((2, 1, 3, 2)), z((2, 1, 3), bool)),
-        lambda: dist.collisions(z((2, 1, 0, 2)), z((2, 1, 0, 2)), z((2, 1, 0), bool)),
-        lambda: dist.collisions(z((2, 1, 3, 2)), z((2, 1, 4, 2)), z((2, 1, 4), bool)),
-        lambda: dist.col_pred_pairs(np.arange(3), z((2, 1, 3, 2))),
-        lambda: dist.trajectory_type(z((2, 8, 2)), z((2, 0, 2)), z((2, 1, 8, 2)), z((2, 1, 8), bool),
+        lambda: col.collisions(z((2, 0, 3, 2)), z((2, 1, 3, 2)), z((2, 1, 3), bool)),
+        lambda: col.collisions(z((2, 1, 0, 2)), z((2, 1, 0, 2)), z((2, 1, 0), bool)),
+        lambda: col.collisions(z((2, 1, 3, 2)), z((2, 1, 4, 2)), z((2, 1, 4), bool)),
+        lambda: col.col_pred_pairs(np.arange(3), z((2, 1, 3, 2))),
+        lambda: cat.trajectory_type(z((2, 8, 2)), z((2, 0, 2)), z((2, 1, 8, 2)), z((2, 1, 8), bool),
                                      z((2, 1, 0, 2)), z((2, 1, 0), bool)),
-        lambda: dist.trajectory_type(z((2, 1, 2)), z((2, 3, 2)), z((2, 1, 1, 2)), z((2, 1, 1), bool),
+        lambda: cat.trajectory_type(z((2, 1, 2)), z((2, 3, 2)), z((2, 1, 1, 2)), z((2, 1, 1), bool),
                                      z((2, 1, 3, 2)), z((2, 1, 3), bool)),
     ]
     for f in bad:
@@ -472,7 +474,7 @@ def test_jit_equals_no_jit():
 
     def run():
         return (dist.min_of_k(pred, others[:, 0]), dist.kde_nll(samples, truth),
-                dist.collisions(pred, others, mask))
+                col.collisions(pred, others, mask))
 
     jitted = jax.tree.map(np.asarray, run())
     with jax.disable_jit():
@@ -486,17 +488,17 @@ def test_rows_are_independent():
     """Each row's answer is the same alone as in a batch whose other rows have other masks."""
     rng = np.random.default_rng(RNG_SEED + 4)
     pred, others, mask = random_scene(rng, b=5)
-    whole = np.asarray(dist.collisions(pred, others, mask))
+    whole = np.asarray(col.collisions(pred, others, mask))
     samples, truth = _kde_case(rng, b=3)
     nll = np.asarray(dist.kde_nll(samples, truth))
     *targs, _ = _stack(_types_batch())
-    types = np.asarray(dist.trajectory_type(*targs))
+    types = np.asarray(cat.trajectory_type(*targs))
     for i in range(5):
-        np.testing.assert_array_equal(np.asarray(dist.collisions(pred[i:i + 1], others[i:i + 1], mask[i:i + 1]))[0], whole[i])
+        np.testing.assert_array_equal(np.asarray(col.collisions(pred[i:i + 1], others[i:i + 1], mask[i:i + 1]))[0], whole[i])
     for i in range(3):
         np.testing.assert_allclose(np.asarray(dist.kde_nll(samples[i:i + 1], truth[i:i + 1]))[0], nll[i], rtol=1e-6)
     for i in range(len(types)):
-        assert int(dist.trajectory_type(*(a[i:i + 1] for a in targs))[0]) == types[i]
+        assert int(cat.trajectory_type(*(a[i:i + 1] for a in targs))[0]) == types[i]
 
 
 def test_edge_cases_raise_no_nan_under_debug_nans():
@@ -510,17 +512,17 @@ def test_edge_cases_raise_no_nan_under_debug_nans():
     obs = np.zeros((b, 4, 2))
     fut = np.zeros((b, p, 2))  # standing agents
     with jax.debug_nans(True):
-        assert not np.asarray(dist.collisions(pred, others, none)).any()
-        assert not np.asarray(dist.collisions(pred, np.zeros((b, 0, p, 2)), np.zeros((b, 0, p), bool))).any()
-        assert not np.asarray(dist.collisions(pred[:, :, :1], pred[:, :, :1], np.ones((b, 1, 1), bool))).any()
-        assert not np.asarray(dist.col_pred_pairs(np.arange(b), pred)).any()
+        assert not np.asarray(col.collisions(pred, others, none)).any()
+        assert not np.asarray(col.collisions(pred, np.zeros((b, 0, p, 2)), np.zeros((b, 0, p), bool))).any()
+        assert not np.asarray(col.collisions(pred[:, :, :1], pred[:, :, :1], np.ones((b, 1, 1), bool))).any()
+        assert not np.asarray(col.col_pred_pairs(np.arange(b), pred)).any()
         ade, fde = dist.min_of_k(pred, pred[:, 0])
         assert np.all(np.asarray(ade) == 0) and np.all(np.asarray(fde) == 0)
         for s in (np.zeros((b, 1, p, 2)), np.zeros((b, 7, p, 2)), pred[:, :1], pred[:, :, :1] * [1, 0]):
             assert np.all(np.isfinite(np.asarray(dist.kde_nll(s, fut[:, :s.shape[2]]))))
-        t = dist.trajectory_type(obs, fut, np.full((b, kk, 4, 2), 1e30), np.zeros((b, kk, 4), bool),
+        t = cat.trajectory_type(obs, fut, np.full((b, kk, 4, 2), 1e30), np.zeros((b, kk, 4), bool),
                                  others, none)
         np.testing.assert_array_equal(np.asarray(t), [1, 1, 1])
-        t = dist.trajectory_type(obs, fut, np.zeros((b, 0, 4, 2)), np.zeros((b, 0, 4), bool),
+        t = cat.trajectory_type(obs, fut, np.zeros((b, 0, 4, 2)), np.zeros((b, 0, 4), bool),
                                  np.zeros((b, 0, p, 2)), np.zeros((b, 0, p), bool))
         np.testing.assert_array_equal(np.asarray(t), [1, 1, 1])

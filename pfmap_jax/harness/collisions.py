@@ -1,0 +1,155 @@
+"""TrajNet++ collision rates of sampled predictions (issue 12): Col-II against the
+ground-truth neighbours (``collisions``), Col-I among the predictions of one window
+(``col_pred_pairs``, rows paired by ``window_neighbours``).
+
+Follows TrajNet++ ``collision()`` (trajnetplusplustools metrics.py): radius 0.1 m, 3
+points per segment, over the frames two paths have in common. Shapes as in
+``distribution`` (B agents, k samples, K others, p future steps); jitted, batched over
+agents; bad shapes raise a one-line ``DataError``.
+"""
+from __future__ import annotations
+
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+
+from pfmap_jax.harness.checks import as_float, check_xy, need
+
+PERSON_RADIUS = 0.1  # metres: TrajNet++ collision(person_radius=0.1)
+INTER_PARTS = 2  # TrajNet++ collision(inter_parts=2): 3 points per segment
+
+
+@partial(jax.jit, static_argnames=("parts",))
+def _collide(path, other, mask, radius, parts):
+    """path, other [..., p, 2], mask [..., p] (same leading shape) -> [...] bool.
+
+    TrajNet++: keep the frames where both paths exist (``path`` exists everywhere, ``other``
+    where ``mask``), take consecutive entries of that list as segments, and compare
+    ``parts + 1`` evenly spaced points of the two segments pairwise in order.
+    """
+    p = path.shape[-2]
+    other = jnp.where(mask[..., None], other, 0.0)  # masked frames may hold NaN
+    t = jnp.arange(p)
+    idx = jnp.where(mask, t, p)
+    after = lax.cummin(idx, axis=idx.ndim - 1, reverse=True)  # first common frame >= t
+    nxt = jnp.concatenate([after[..., 1:], jnp.full(after.shape[:-1] + (1,), p, after.dtype)], axis=-1)
+    seg = mask & (nxt < p)  # a segment from common frame t to the next common frame
+    nxt = jnp.minimum(nxt, p - 1)[..., None]
+    # The i-th points of the two segments differ by d0 + (d1 - d0) * i / parts, d0 and d1 the
+    # offsets at the segment's two frames (np.linspace's points, to rounding): one gather.
+    d0 = path - other
+    d1 = jnp.take_along_axis(d0, nxt, axis=-2)
+    lim = (2.0 * radius) ** 2
+    hit = jnp.zeros(seg.shape, bool)
+    for i in range(parts + 1):
+        d = d1 if i == parts else d0 + (d1 - d0) * (i / parts)
+        hit = hit | (jnp.sum(d * d, axis=-1) <= lim)
+    return jnp.any(seg & hit, axis=-1)
+
+
+def collisions(pred, others, others_mask, *, person_radius: float = PERSON_RADIUS,
+               inter_parts: int = INTER_PARTS) -> jax.Array:
+    """Which samples collide with some other agent, TrajNet++ style.
+
+    pred [B, k, p, 2]: sample j of agent b, present at every future frame.
+    others [B, K, p, 2] (the same others for every sample) or [B, k, K, p, 2] (per sample).
+    others_mask [B, K, p] or [B, k, K, p] bool: other n exists at future frame t.
+    Returns [B, k] bool: sample j of agent b collides with at least one of its K others.
+
+    For each (sample, other) pair the frames both have in common are kept in order, each
+    two consecutive kept frames form a segment (even across a gap in the other's track,
+    as TrajNet++ does), ``inter_parts + 1`` evenly spaced points are placed on the sample's
+    and on the other's segment, and the pair collides when some i-th point of one is within
+    2 * person_radius (<=) of the i-th point of the other. A pair with fewer than two common
+    frames never collides; K = 0 or an all-false mask gives False.
+
+    ``col_gt`` (TrajNet++ Col-II): others = ground-truth futures of the neighbours seen in
+    the observed frames, mask = present at that future frame. ``col_pred`` (Col-I): see
+    ``col_pred_pairs``. Rates are means of the returned booleans.
+    """
+    pred, others = as_float(pred), as_float(others)
+    mask = jnp.asarray(others_mask, bool)
+    check_xy(pred, 4, "collisions pred", "[B, k, p, 2]")
+    b, k, p, _ = pred.shape
+    need(k > 0, "collisions: k = 0 samples per agent; need k >= 1")
+    need(p > 0, "collisions: p = 0 future steps; need p >= 1")
+    need(others.ndim in (4, 5) and others.shape[-1] == 2,
+          f"collisions others: expected [B, K, p, 2] or [B, k, K, p, 2], got {tuple(others.shape)}")
+    if others.ndim == 4:
+        others = others[:, None]
+    if mask.ndim == 3:
+        mask = mask[:, None]
+    kk = others.shape[2]
+    need(others.shape[0] == b and others.shape[1] in (1, k) and others.shape[3] == p,
+          f"collisions: others {tuple(others.shape)} does not match pred {tuple(pred.shape)}")
+    need(mask.ndim == 4 and mask.shape[0] == b and mask.shape[1] in (1, k) and mask.shape[2:] == (kk, p),
+          f"collisions: others_mask {tuple(np.shape(others_mask))} does not match others {tuple(others.shape)}")
+    need(int(inter_parts) >= 1, f"collisions: inter_parts must be >= 1, got {inter_parts}")
+    dtype = jnp.result_type(pred, others)
+    return _collisions(pred.astype(dtype), others.astype(dtype), mask, jnp.asarray(person_radius, dtype),
+                       int(inter_parts))
+
+
+@partial(jax.jit, static_argnames=("parts",))
+def _collisions(pred, others, mask, radius, parts):
+    """pred [B, k, p, 2], others [B, 1 or k, K, p, 2], mask [B, 1 or k, K, p] -> [B, k] bool.
+    Broadcast inside the jit, so XLA fuses it rather than materialising [B, k, K, p, 2] copies."""
+    b, k, p, _ = pred.shape
+    full = (b, k, others.shape[2], p)
+    path = jnp.broadcast_to(pred[:, :, None], full + (2,))
+    other = jnp.broadcast_to(others, full + (2,))
+    hit = _collide(path, other, jnp.broadcast_to(mask, full), radius, parts)  # [B, k, K]
+    return jnp.any(hit, axis=-1)
+
+
+def window_neighbours(window_id) -> tuple[np.ndarray, np.ndarray]:
+    """The other rows of each row's window. window_id [B] int -> (idx [B, M] int, valid [B, M]
+    bool), M = largest window size - 1 (0 when every window has one agent); idx is a row
+    index where valid and 0 elsewhere. Host-side NumPy, no Python loop over agents."""
+    wid = np.asarray(window_id)
+    need(wid.ndim == 1, f"window_id: expected shape [B], got {wid.shape}")
+    need(wid.size == 0 or np.issubdtype(wid.dtype, np.integer), f"window_id: expected integers, got {wid.dtype}")
+    b = wid.shape[0]
+    if b == 0:
+        return np.zeros((0, 0), np.int64), np.zeros((0, 0), bool)
+    order = np.argsort(wid, kind="stable")
+    _, start, inverse, count = np.unique(wid[order], return_index=True, return_inverse=True, return_counts=True)
+    m = int(count.max()) - 1
+    pos = np.empty(b, np.int64)
+    pos[order] = np.arange(b)  # row -> position in sorted order
+    g0 = np.empty(b, np.int64)
+    g0[order] = start[inverse]
+    n = np.empty(b, np.int64)
+    n[order] = count[inverse]
+    rank = pos - g0  # position of the row inside its window
+    slot = np.arange(m)[None, :]
+    valid = slot < (n - 1)[:, None]
+    sorted_pos = g0[:, None] + slot + (slot >= rank[:, None])
+    idx = np.where(valid, order[np.minimum(sorted_pos, b - 1)], 0)
+    return idx, valid
+
+
+def col_pred_pairs(window_id, pred, *, person_radius: float = PERSON_RADIUS,
+                   inter_parts: int = INTER_PARTS) -> jax.Array:
+    """TrajNet++ Col-I: collisions of each agent's samples with the other agents' predictions.
+
+    window_id [B] int (agents of one window share scene and start frame), pred [B, k, p, 2]
+    -> [B, k] bool. The others of agent b are the other rows with the same window id; sample
+    j of b is paired with sample j of each of them (TrajNet++: prediction_number j of all
+    agents forms one predicted scene). Predictions exist at every future frame, so every
+    frame is common. Memory: B * M * k * p * 2 floats, M = largest window size - 1; chunk the
+    rows by window when that is too large.
+    """
+    pred = as_float(pred)
+    check_xy(pred, 4, "col_pred_pairs pred", "[B, k, p, 2]")
+    idx, valid = window_neighbours(window_id)
+    need(idx.shape[0] == pred.shape[0], f"col_pred_pairs: window_id has {idx.shape[0]} rows, pred {pred.shape[0]}")
+    b, k, p, _ = pred.shape
+    others = jnp.take(pred, jnp.asarray(idx.reshape(-1), jnp.int32), axis=0).reshape((b, idx.shape[1], k, p, 2))
+    others = jnp.swapaxes(others, 1, 2)  # [B, k, M, p, 2]
+    mask = jnp.broadcast_to(jnp.asarray(valid)[:, :, None], (b, idx.shape[1], p))  # [B, M, p]
+    return collisions(pred, others, mask, person_radius=person_radius, inter_parts=inter_parts)
+
