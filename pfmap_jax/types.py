@@ -57,6 +57,9 @@ class Batch(NamedTuple):
     start_frame: np.ndarray  # [B] int  first observed frame number
     agent_id: np.ndarray  # [B] int/float  agent id in the source file
     obs_steps: np.ndarray  # [B] int  real observed steps (< f only for front-padded short tracks)
+    # Scoring only (collisions, TrajNet++ types): never part of a ``Query``, never read by a method.
+    nbr_fut: np.ndarray  # [B, K, p, 2]  the same K neighbours' true futures (zeros when unknown)
+    nbr_fut_mask: np.ndarray  # [B, K, p] bool  neighbour k seen at future step t (False in prediction mode)
 
     @property
     def size(self) -> int:
@@ -68,7 +71,8 @@ class Batch(NamedTuple):
 
 
 class Query(NamedTuple):
-    """What the jitted per-query stages read of a ``Batch`` (never the future). A pytree of
+    """What the jitted per-query stages read of a ``Batch`` (never a future: not ``fut``,
+    not ``nbr_fut``; ``tests/test_leakage.py`` checks both). A pytree of
     JAX arrays; shapes below are for a batch, and lose their leading [B] inside a vmap."""
 
     obs: jax.Array  # [B, f, 2] float32

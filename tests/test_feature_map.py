@@ -413,6 +413,7 @@ def test_maps_for_batch_composes_the_stage():
         circ=np.stack([a["circ"]] * B), circ_mask=np.stack([a["circ_mask"]] * B),
         origin=np.zeros((B, 2)), rotation=np.tile(np.eye(2), (B, 1, 1)), scene=np.array(["x", "x"]),
         start_frame=np.zeros(B, int), agent_id=np.arange(B), obs_steps=np.array([F, 4]),
+        nbr_fut=np.zeros((B, K, P, 2)), nbr_fut_mask=np.zeros((B, K, P), bool),
     )
     cand = np.stack([a["cand"]] * B)
     cm = np.array([[True, True, True], [True, False, False]])

@@ -128,8 +128,11 @@ def windows_from_frame(
 
     # neighbours: other agents seen in the observed frames, K nearest at the last step
     K = cfg.max_neighbours
+    P = cfg.pred_len
     nbr_w = np.zeros((B, K, f, 2))
     nbr_mask = np.zeros((B, K, f), dtype=bool)
+    nfut_w = np.zeros((B, K, P, 2))  # the chosen neighbours at the future frames (scoring only)
+    nfut_mask = np.zeros((B, K, P), dtype=bool)
     for b in range(B):
         raw_rows = np.arange(last_idx[b] - f + 1, last_idx[b] + 1)  # short tracks may start < 0
         obs_rows = raw_rows.clip(0)
@@ -145,6 +148,13 @@ def windows_from_frame(
         keep = cand[np.argsort(dist, kind="stable")[:K]]
         nbr_w[b, : len(keep)] = np.transpose(pos[obs_rows][:, keep], (1, 0, 2))
         nbr_mask[b, : len(keep)] = seen[:, keep].T
+        if future:
+            for n, a in enumerate(keep):
+                for s in range(P):
+                    fr = last_idx[b] + 1 + s
+                    if fr < F and present[fr, a]:
+                        nfut_w[b, n, s] = pos[fr, a]
+                        nfut_mask[b, n, s] = True
 
     # transform to agent frames
     origin, rot = _frames_and_heading(obs_w, hist_w, hist_mask, cfg.min_move)
@@ -166,6 +176,7 @@ def windows_from_frame(
         circ_mask[:, : len(circs)] = True
     nbr_local = np.where(nbr_mask[..., None], _local(nbr_w, origin, rot), 0.0)
     hist_local = np.where(hist_mask[..., None], _local(hist_w, origin, rot), 0.0)
+    nfut_local = np.where(nfut_mask[..., None], _local(nfut_w, origin, rot), 0.0)
     return Batch(
         obs=_local(obs_w, origin, rot),
         fut=_local(fut_w, origin, rot),
@@ -185,4 +196,6 @@ def windows_from_frame(
         start_frame=frames[w_idx].astype(np.int64),
         agent_id=agents[a_idx],
         obs_steps=obs_steps.astype(np.int64),
+        nbr_fut=nfut_local,
+        nbr_fut_mask=nfut_mask,
     )

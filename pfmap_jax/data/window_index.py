@@ -44,6 +44,7 @@ class WindowIndex(NamedTuple):
     frames: np.ndarray  # [F] unique frame numbers
     agents: np.ndarray  # [A] unique agent ids (dtype of the input column)
     T: np.ndarray  # [R] frame index of each row (agent-major order)
+    key: np.ndarray  # [R] agent index * F + frame index of each row (ascending: the row order)
     Ag: np.ndarray  # [R] agent index of each row
     X: np.ndarray  # [R + 1] float64 positions (row R = -1: 0, the "absent" sentinel)
     Y: np.ndarray  # [R + 1]
@@ -186,7 +187,7 @@ def build_index(df: pd.DataFrame, cfg, *, future: bool = True, min_agents: int =
     nn[fo] = nn_f
     X = np.append(XY[:, 0], 0.0)
     Y = np.append(XY[:, 1], 0.0)
-    return WindowIndex(frames, agents, T, Ag, X, Y, nn, astart, cptr, c_agent, rows.astype(np.int64), c_step,
+    return WindowIndex(frames, agents, T, Ag * F + T, Ag, X, Y, nn, astart, cptr, c_agent, rows.astype(np.int64), c_step,
                        c_x, c_y, pair_rows, self_pair,
                        s_agent.astype(np.int64), s_last.astype(np.int64), s_n.astype(np.int64), s_start.astype(np.int64))
 
@@ -195,7 +196,8 @@ def build_index(df: pd.DataFrame, cfg, *, future: bool = True, min_agents: int =
 
 
 def _neighbours(ix: WindowIndex, ox, oy, sa, sl, K: int, f: int):
-    """The K nearest candidates of each sample, as rows [B, K, f] (-1: absent).
+    """The K nearest candidates of each sample, as candidate pairs [B, K] (``len(ix.c_row)``:
+    none); ``ix.pair_rows`` of them are its rows [B, K, f] (-1: absent).
 
     ox, oy [B, f]: the samples' observed tracks (world). Candidates of a sample: the agents
     seen in its window's observed frames but itself, by the distance at their latest
@@ -246,7 +248,22 @@ def _neighbours(ix: WindowIndex, ox, oy, sa, sl, K: int, f: int):
         kv = np.isfinite(np.take_along_axis(dk, so, axis=1))  # [Bc, k']
         pc = np.take_along_axis(col, cols, axis=1)
         pidx[blk, : cols.shape[1]] = np.where(kv, pc, P)
-    return np.take(ix.pair_rows, pidx, axis=0)
+    return pidx
+
+
+def _future_rows(ix: WindowIndex, pidx, e, P: int):
+    """Rows of the chosen neighbours at the frames e + 1 .. e + P after the last observed
+    frame e: pidx [B, K] candidate pairs (``len(ix.c_row)``: none), e [B] -> [B, K, P]
+    (-1 where the neighbour is absent from that frame or the frame is past the file's end).
+    One binary search of (agent, frame) in the row keys."""
+    agent = np.append(ix.c_agent, -1)[pidx]  # [B, K]
+    F = len(ix.frames)
+    fi = e[:, None, None] + 1 + np.arange(P)[None, None, :]  # [B, 1, P]
+    want = agent[:, :, None] * F + fi  # [B, K, P]
+    r = np.searchsorted(ix.key, want)
+    rc = np.minimum(r, len(ix.key) - 1)
+    ok = (agent[:, :, None] >= 0) & (fi < F) & (r < len(ix.key)) & (ix.key[rc] == want)
+    return np.where(ok, rc, -1)
 
 
 def _to_local(px, py, ox0, oy0, rot, out, mask=None):
@@ -319,10 +336,17 @@ def _fill(ix: WindowIndex, lo: int, hi: int, cfg, obstacles, future: bool, out: 
     out["hist_mask"][b] = hmask
     out["hist_nn"][b] = np.take(ix.nn, hj)
     _to_local(hx, hy, ox0, oy0, rot, out["hist"][b], hmask)
-    rows = _neighbours(ix, ox, oy, sa, sl, K, f).reshape(hi - lo, K * f)
+    pidx = _neighbours(ix, ox, oy, sa, sl, K, f)
+    rows = np.take(ix.pair_rows, pidx, axis=0).reshape(hi - lo, K * f)
     nmask = rows >= 0
     out["nbr_mask"][b] = nmask.reshape(-1, K, f)
     _to_local(np.take(ix.X, rows), np.take(ix.Y, rows), ox0, oy0, rot, out["nbr"][b].reshape(-1, K * f, 2), nmask)
+    if future:  # the same neighbours' true futures, for scoring only (never in a Query)
+        frows = _future_rows(ix, pidx, ix.T[sl], P).reshape(hi - lo, K * P)
+        fmask = frows >= 0
+        out["nbr_fut_mask"][b] = fmask.reshape(-1, K, P)
+        _to_local(np.take(ix.X, frows), np.take(ix.Y, frows), ox0, oy0, rot,
+                  out["nbr_fut"][b].reshape(-1, K * P, 2), fmask)
     segs, circs = obstacles
     if len(segs):
         ends = segs.reshape(-1, 2, 2)
@@ -356,7 +380,7 @@ def window_batch(ix: WindowIndex, lo: int, hi: int, cfg, name, obstacles, future
         nbr_mask=np.empty((B, K, f), bool), hist=np.empty((B, L, 2)), hist_mask=np.empty((B, L), bool),
         hist_nn=np.empty((B, L)), seg=np.zeros((B, S, 4)), seg_mask=np.zeros((B, S), bool),
         circ=np.zeros((B, C, 3)), circ_mask=np.zeros((B, C), bool), origin=np.empty((B, 2)),
-        rotation=np.empty((B, 2, 2)),
+        rotation=np.empty((B, 2, 2)), nbr_fut=np.zeros((B, K, P, 2)), nbr_fut_mask=np.zeros((B, K, P), bool),
     )
     for s in range(lo, hi, sub):
         _fill(ix, s, min(hi, s + sub), cfg, (segs, circs), future, out, s - lo)

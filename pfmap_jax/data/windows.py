@@ -9,7 +9,9 @@ Protocols (named, printed and recorded with every evaluation):
 ``single`` the same, but a window with a single fully present agent counts too.
 
 Neighbours are the other agents seen in the window's observed frames (the K nearest at
-the last observed step, each with a per-step mask). The long-term history of a sample
+the last observed step, each with a per-step mask). For scoring only, ``Batch.nbr_fut``
+holds the same K neighbours' true positions at the p future frames (masked where absent;
+zeros and False in prediction mode); no method reads it (``types.Query`` leaves it out). The long-term history of a sample
 is every position of its agent in the file up to its last observed frame (the most
 recent ``history_len``), with the distance to its nearest other agent at each of them.
 """
@@ -102,6 +104,7 @@ def empty_batch(cfg: WindowConfig) -> Batch:
         z((0, L, 2)), z((0, L), bool), z((0, L)), z((0, cfg.max_segments, 4)),
         z((0, cfg.max_segments), bool), z((0, cfg.max_circles, 3)), z((0, cfg.max_circles), bool),
         z((0, 2)), z((0, 2, 2)), np.zeros(0, dtype=object), z(0, np.int64), z(0), z(0, np.int64),
+        z((0, K, p, 2)), z((0, K, p), bool),
     )
 
 
