@@ -1,5 +1,7 @@
-"""Leakage guards: every method ignores the futures of the batch it predicts, and the
-database of a leave-one-out scene never holds any part of that scene's test sequences."""
+"""Leakage guards: every method ignores the futures of the batch it predicts (its own
+and its neighbours', which the windows carry for scoring), predicts the same from a
+table cut after the last observed frame, and the database of a leave-one-out scene never
+holds any part of that scene's test sequences."""
 from pathlib import Path
 
 import numpy as np
@@ -7,21 +9,96 @@ import pytest
 
 from pfmap_jax import methods
 from pfmap_jax.data import database
-from pfmap_jax.data.readers import SCENES, file_stem, split_files
-from pfmap_jax.data.windows import WindowConfig, empty_batch, scene_batch
+from pfmap_jax.data.readers import SCENES, bundled_obstacles, file_stem, read_trajectories, split_files
+from pfmap_jax.data.windows import WindowConfig, concat, empty_batch, scene_batch, windows_from_frame
+from pfmap_jax.types import Query, query_arrays
+
+K_SAMPLES = 5
+
+
+def _hotel(window):
+    batch = scene_batch("hotel", "test", window)
+    return batch.take(np.arange(0, batch.size, max(1, batch.size // 24))[:24])
+
+
+def _outputs(predictor, batch):
+    """The prediction and, for a method that samples, K_SAMPLES samples (seed 3)."""
+    if predictor.can_sample:
+        fc = predictor.predict(batch, samples=K_SAMPLES, seed=3)
+        return fc.world, fc.samples
+    return predictor(batch), None
+
+
+def _same(a, b):
+    np.testing.assert_array_equal(a[0], b[0])
+    if a[1] is not None:
+        np.testing.assert_array_equal(a[1], b[1])
+
+
+def test_query_never_holds_a_future():
+    assert not {"fut", "fut_known", "nbr_fut", "nbr_fut_mask"} & set(Query._fields)
+    window = WindowConfig(pred_len=8)
+    batch = _hotel(window)
+    assert batch.nbr_fut_mask.any()  # the windows do carry the neighbours' futures
+    rng = np.random.default_rng(1)
+    noisy = batch._replace(fut=rng.normal(size=batch.fut.shape), nbr_fut=rng.normal(size=batch.nbr_fut.shape),
+                           nbr_fut_mask=~batch.nbr_fut_mask)
+    for a, b in zip(query_arrays(batch), query_arrays(noisy)):
+        np.testing.assert_array_equal(a, b)
 
 
 @pytest.mark.parametrize("name", sorted(methods.available()))
 def test_futures_are_never_read(name):
     window = WindowConfig(pred_len=8)
-    batch = scene_batch("hotel", "test", window)
-    batch = batch.take(np.arange(0, batch.size, max(1, batch.size // 24))[:24])
+    batch = _hotel(window)
     predictor = methods.make(name, methods.Context(window=window, scene="hotel"))
-    clean = predictor(batch)
+    clean = _outputs(predictor, batch)
     rng = np.random.default_rng(0)
-    noisy = batch._replace(fut=rng.normal(scale=5.0, size=batch.fut.shape))
-    np.testing.assert_array_equal(predictor(noisy), clean)
-    assert np.isfinite(clean).all()
+    noisy = batch._replace(fut=rng.normal(scale=5.0, size=batch.fut.shape),
+                           nbr_fut=rng.normal(scale=5.0, size=batch.nbr_fut.shape),
+                           nbr_fut_mask=~batch.nbr_fut_mask)
+    _same(_outputs(predictor, noisy), clean)
+    assert np.isfinite(clean[0]).all()
+    assert clean[1] is None or np.isfinite(clean[1]).all()
+
+
+def _truncated_rows(batch, window):
+    """The same samples re-windowed (prediction mode) from the source table cut after each
+    one's last observed frame: a Batch whose row i is batch's row i."""
+    (path,) = split_files("hotel", "test")
+    df = read_trajectories(path)
+    frames = np.unique(df["frame"].to_numpy())
+    obst = bundled_obstacles(file_stem(path))
+    parts = []
+    for start, agent in zip(batch.start_frame, batch.agent_id):
+        last = frames[np.searchsorted(frames, start) + window.obs_len - 1]
+        cut = windows_from_frame(df[df["frame"] <= last], window, name=file_stem(path), obstacles=obst, future=False)
+        (i,) = np.flatnonzero((cut.start_frame == start) & (cut.agent_id == agent))
+        parts.append(cut.take([i]))
+    return concat(parts)
+
+
+@pytest.fixture(scope="module")
+def truncated():
+    window = WindowConfig(pred_len=8)
+    batch = _hotel(window)
+    return window, batch, _truncated_rows(batch, window)
+
+
+def test_truncated_table_gives_the_same_predictor_inputs(truncated):
+    window, batch, cut = truncated
+    assert not cut.fut_known.any() and not cut.nbr_fut_mask.any()
+    for name, a, b in zip(Query._fields, query_arrays(batch), query_arrays(cut)):
+        np.testing.assert_array_equal(a, b, err_msg=name)
+    np.testing.assert_array_equal(batch.origin, cut.origin)
+    np.testing.assert_array_equal(batch.rotation, cut.rotation)
+
+
+@pytest.mark.parametrize("name", sorted(methods.available()))
+def test_truncated_table_gives_the_same_predictions(truncated, name):
+    window, batch, cut = truncated
+    predictor = methods.make(name, methods.Context(window=window, scene="hotel"))
+    _same(_outputs(predictor, cut), _outputs(predictor, batch))
 
 
 @pytest.mark.parametrize("scene", SCENES)

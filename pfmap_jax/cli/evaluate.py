@@ -7,8 +7,10 @@ import click
 
 from pfmap_jax.cli.common import parse_settings, split_list
 from pfmap_jax.data.readers import SCENES
+from pfmap_jax.errors import DataError
 from pfmap_jax.harness.evaluate import evaluate, format_table, write
 from pfmap_jax.methods import available
+from pfmap_jax.methods.base import check_count
 
 
 @click.command("evaluate")
@@ -22,14 +24,28 @@ from pfmap_jax.methods import available
 @click.option("--set", "settings", multiple=True, metavar="KEY=VALUE",
               help="method option, repeatable (e.g. terms_off=linearity, n_candidates=5; see pfmap_jax/methods/pfmap.py)")
 @click.option("--quiet", is_flag=True, help="no progress bar")
-def command(scenes, horizon, methods_, protocol, params, out, settings, quiet):
+@click.option("--samples", "samples", default=None, metavar="K",
+              help="draw K futures per agent (20 is the field's standard): adds k, min_ade_k, min_fde_k, nll_kde; "
+                   "deterministic methods are scored with k = 1")
+@click.option("--nll-samples", "nll_samples", default=None, metavar="S", help="samples of the KDE NLL (default K)")
+@click.option("--seed", default="0", show_default=True, help="seed of the samples (reproducible)")
+@click.option("--per-sample", "per_sample", is_flag=True, help="also write OUT/samples.csv, one row per scored agent")
+@click.option("--by-type", "by_type", is_flag=True, help="also a table per TrajNet++ type I-IV (OUT/metrics_by_type.csv)")
+def command(scenes, horizon, methods_, protocol, params, out, settings, quiet, samples, nll_samples, seed,
+            per_sample, by_type):
     """Score methods on the leave-one-out test sets; writes OUT/metrics.csv and metrics.md."""
     scene_list = split_list(scenes, SCENES, "scene")
     method_list = split_list(methods_, list(available()), "method")
     horizons = [int(h) for h in horizon.split(",")]
+    # counts are checked here, before anything slow: one line and exit status 2 when bad
+    k = check_count(samples, "--samples") if samples is not None else 0
+    s = check_count(nll_samples, "--nll-samples", least=2) if nll_samples is not None else None
+    if s is not None and not k:
+        raise DataError("--nll-samples needs --samples K")
     ev = evaluate(method_list, scene_list, horizons, protocol=protocol, params=params,
-                  options=parse_settings(settings), progress=not quiet)
+                  options=parse_settings(settings), progress=not quiet, samples=k, nll_samples=s,
+                  seed=check_count(seed, "--seed", least=0), per_sample=per_sample, by_type=by_type)
     click.echo(ev.header())
     click.echo(format_table(ev.table))
-    write(ev, Path(out))
-    click.echo(f"wrote {Path(out) / 'metrics.csv'} and {Path(out) / 'metrics.md'}")
+    paths = write(ev, Path(out))
+    click.echo("wrote " + ", ".join(str(p) for p in paths))

@@ -5,15 +5,34 @@ method may use (the training split of the scene under test, or all the bundled t
 data for ``pfmap predict``) and never holds a test future. A ``Predictor`` is a function
 of a ``Batch``: ``predictor(batch)`` is the world-frame prediction ``[B, p, 2]`` (NumPy),
 ``predictor.predict(batch)`` the same with the method's ``Diagnostics`` (``Forecast``).
+
+Sampling (issue 12). ``predictor.predict(batch, samples=k, seed=s)`` also draws ``k``
+futures per agent, ``Forecast.samples [B, k, p, 2]`` (world), in the same pass as the
+single prediction; ``predictor.sample(batch, k, seed)`` returns the samples alone. A
+method samples when it is built with a ``SampleFn``::
+
+    sampler(batch, k, keys) -> (agent-frame prediction [B, p, 2], Diagnostics | None,
+                                agent-frame samples [B, k, p, 2])
+
+``keys`` [B] are typed JAX PRNG keys, one per row, from ``row_keys(batch, seed)``: a
+row's key depends only on the seed and on the row's (scene, start frame, agent id), so a
+row draws the same samples whatever batch, chunk or order it is predicted in. A sampler
+must not read ``batch.fut`` or ``batch.nbr_fut`` (tests/test_leakage.py perturbs both).
+``predictor.sampler_note`` says in one line what the samples are. Methods without a
+sampler (``predictor.can_sample`` False) are deterministic: asking them for samples is a
+one-line ``DataError``; ``harness.evaluate`` scores them with k = 1.
 """
 from __future__ import annotations
 
 import dataclasses
+import zlib
 from typing import Callable, NamedTuple
 
+import jax
 import numpy as np
 
 from pfmap_jax.data.windows import WindowConfig
+from pfmap_jax.errors import DataError
 from pfmap_jax.model import Diagnostics
 from pfmap_jax.types import Batch, to_world
 
@@ -37,34 +56,95 @@ class Forecast(NamedTuple):
 
     world: np.ndarray  # [B, p, 2] world coordinates (float64)
     diagnostics: Diagnostics | None  # None for methods that report none
+    samples: np.ndarray | None = None  # [B, k, p, 2] world coordinates, when samples were asked for
 
 
 # agent-frame predictions [B, p, 2] and their diagnostics (or None) of a Batch
 LocalFn = Callable[[Batch], tuple]
+# (batch, k, keys [B]) -> (agent-frame predictions [B, p, 2], diagnostics, agent-frame samples [B, k, p, 2])
+SampleFn = Callable[[Batch, int, jax.Array], tuple]
+
+
+def check_count(value, what: str, *, least: int = 1) -> int:
+    """A count given on the command line or in code: an int, or a string of one, >= ``least``
+    (anything else, ``2.5``, ``2.0``, ``abc``, ``True``, is a one-line DataError)."""
+    n = None
+    if isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_)):
+        n = int(value)
+    elif isinstance(value, str):
+        try:
+            n = int(value.strip())
+        except ValueError:
+            pass
+    if n is None or n < least:
+        raise DataError(f"{what} must be an integer >= {least}, got {value!r}")
+    return n
+
+
+def row_ids(batch: Batch) -> np.ndarray:
+    """A 32-bit id of every row from (scene, start frame, agent id): [B] uint32 (CRC-32)."""
+    return np.fromiter(
+        (zlib.crc32(f"{s}|{int(fr)}|{float(a)!r}".encode()) for s, fr, a in
+         zip(batch.scene, batch.start_frame, batch.agent_id)),
+        dtype=np.uint32, count=batch.size)
+
+
+def row_keys(batch: Batch, seed: int) -> jax.Array:
+    """One typed PRNG key per row [B]: ``fold_in(key(seed), row_ids(batch))``."""
+    seed = check_count(seed, "seed", least=0)
+    base = jax.random.key(seed)
+    return jax.vmap(jax.random.fold_in, in_axes=(None, 0))(base, jax.numpy.asarray(row_ids(batch)))
 
 
 class Predictor:
     """A method bound to its context. Built from ``local(batch) -> (agent-frame predictions
-    [B, p, 2], Diagnostics | None)``; brings the predictions back to the world frame."""
+    [B, p, 2], Diagnostics | None)`` and optionally a ``SampleFn``; brings everything back
+    to the world frame."""
 
-    __slots__ = ("_local",)
+    __slots__ = ("_local", "_sampler", "sampler_note")
 
-    def __init__(self, local: LocalFn):
+    def __init__(self, local: LocalFn, sampler: SampleFn | None = None, sampler_note: str = ""):
         self._local = local
+        self._sampler = sampler
+        self.sampler_note = sampler_note or ("deterministic: one trajectory per agent" if sampler is None else "")
 
-    def predict(self, batch: Batch) -> Forecast:
-        """World-frame predictions [B, p, 2] of ``batch`` and their diagnostics."""
+    @property
+    def can_sample(self) -> bool:
+        """Whether ``predict(batch, samples=k)`` draws k futures (False: deterministic)."""
+        return self._sampler is not None
+
+    def predict(self, batch: Batch, samples: int = 0, seed: int = 0) -> Forecast:
+        """World-frame predictions [B, p, 2] of ``batch``, their diagnostics and, when
+        ``samples = k >= 1``, k sampled futures per agent [B, k, p, 2] drawn from ``seed``."""
+        if samples:
+            k = check_count(samples, "samples")
+            if self._sampler is None:
+                raise DataError(f"this method is deterministic ({self.sampler_note}); it draws no samples")
+        p = batch.fut.shape[1]
         if batch.size == 0:
-            return Forecast(np.zeros((0, batch.fut.shape[1], 2)), None)
-        local, diagnostics = self._local(batch)
-        local = np.asarray(local, dtype=np.float64)
-        return Forecast(to_world(local, batch.origin, batch.rotation), diagnostics)
+            return Forecast(np.zeros((0, p, 2)), None, np.zeros((0, k, p, 2)) if samples else None)
+        if not samples:
+            local, diagnostics = self._local(batch)
+            local = np.asarray(local, dtype=np.float64)
+            return Forecast(to_world(local, batch.origin, batch.rotation), diagnostics)
+        local, diagnostics, drawn = self._sampler(batch, k, row_keys(batch, seed))
+        world = to_world(np.asarray(local, dtype=np.float64), batch.origin, batch.rotation)
+        drawn = np.asarray(drawn, dtype=np.float64)  # [B, k, p, 2]
+        if drawn.shape != (batch.size, k, p, 2):
+            raise DataError(f"sampler returned {drawn.shape}, expected {(batch.size, k, p, 2)}")
+        drawn = to_world(drawn.reshape(batch.size, k * p, 2), batch.origin, batch.rotation).reshape(drawn.shape)
+        return Forecast(world, diagnostics, drawn)
+
+    def sample(self, batch: Batch, k: int, seed: int = 0) -> np.ndarray:
+        """k sampled futures per agent, world frame [B, k, p, 2] (``predict(...).samples``)."""
+        return self.predict(batch, samples=k, seed=seed).samples
 
     def __call__(self, batch: Batch) -> np.ndarray:
         """World-frame predictions [B, p, 2] (``predict(batch).world``)."""
         return self.predict(batch).world
 
 
-def local_predictor(fn: Callable[[Batch], np.ndarray]) -> Predictor:
+def local_predictor(fn: Callable[[Batch], np.ndarray], sampler: SampleFn | None = None,
+                    sampler_note: str = "") -> Predictor:
     """A ``Predictor`` from ``fn(batch) -> agent-frame predictions [B, p, 2]`` (no diagnostics)."""
-    return Predictor(lambda batch: (fn(batch), None))
+    return Predictor(lambda batch: (fn(batch), None), sampler, sampler_note)

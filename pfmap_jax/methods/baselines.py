@@ -1,5 +1,10 @@
 """Constant-velocity and Linear baselines: the jitted, batched agent-frame kernels and
-their method factories (``cvm``, ``linear``)."""
+their method factories (``cvm``, ``linear``).
+
+``cvm`` samples (``methods.noisy_cv``: heading and log-speed noise calibrated on the
+validation NLL). ``linear`` is deterministic and has no sampler: a least-squares line has
+no noise model of its own, and a second noisy straight-line baseline would only repeat
+``cvm``'s; ``evaluate --samples`` scores it with k = 1."""
 from __future__ import annotations
 
 import functools
@@ -8,6 +13,7 @@ import jax
 import jax.numpy as jnp
 
 from pfmap_jax.methods.base import Context, Predictor, local_predictor
+from pfmap_jax.methods.noisy_cv import cvm_noise, noisy_constant_velocity
 
 
 @functools.partial(jax.jit, static_argnames="p")
@@ -32,12 +38,27 @@ def linear(obs, *, p: int):
 
 
 def make_cvm(ctx: Context) -> Predictor:
-    """``cvm``: the last observed displacement repeated."""
+    """``cvm``: the last observed displacement repeated; samples from the noisy
+    constant-velocity sampler of ``ctx.scene`` (options ``noise``, ``sigma_heading``,
+    ``sigma_speed`` override the calibrated ``noisy_cv.CVM_NOISE``)."""
     p = ctx.window.pred_len
-    return local_predictor(lambda b: constant_velocity(jnp.asarray(b.obs, jnp.float32), p=p))
+    variant, sh, ss = cvm_noise(ctx.scene, dict(ctx.options))
+
+    def det(b):
+        return constant_velocity(jnp.asarray(b.obs, jnp.float32), p=p)
+
+    def sampler(b, k, keys):
+        obs = jnp.asarray(b.obs, jnp.float32)
+        drawn = noisy_constant_velocity(obs, keys, jnp.float32(sh), jnp.float32(ss), k=k, p=p,
+                                        walk=variant == "walk")
+        return det(b), None, drawn
+
+    note = f"noisy constant velocity ({variant}: sigma_heading {sh:g} rad, sigma_speed {ss:g} log-speed)"
+    return local_predictor(det, sampler, note)
 
 
 def make_linear(ctx: Context) -> Predictor:
-    """``linear``: the least-squares line through the observed points, extrapolated."""
+    """``linear``: the least-squares line through the observed points, extrapolated (no sampler)."""
     p = ctx.window.pred_len
-    return local_predictor(lambda b: linear(jnp.asarray(b.obs, jnp.float32), p=p))
+    return local_predictor(lambda b: linear(jnp.asarray(b.obs, jnp.float32), p=p),
+                           sampler_note="deterministic least-squares line, no sampler")

@@ -14,6 +14,12 @@ Options (``Context.options``), checked when the method is made:
   ``eps``      inverse weights' offset (default 1 Res = 0.1 m RMS: a perfect match gets
                a large but finite weight)
   ``temperature``  softmax temperature in Res units (default 2 = delta)
+
+Samples (issue 12): ``simk`` draws its modes, the top-k matched futures with k the number
+of samples asked for (best first; the seed is not used: the matches are deterministic).
+Where the database holds fewer than k matches within the search window, the valid
+matches are repeated in order (a query with none stands still, as its Sim-k mean does).
+``sim1`` is deterministic (its one match; the same modes would be ``simk``'s).
 """
 from __future__ import annotations
 
@@ -43,7 +49,18 @@ def make_sim1(ctx: Context) -> Predictor:
         fut, _, _, _ = candidates(batch, db, m, 1, **kw)
         return fut[:, 0]
 
-    return local_predictor(fn)
+    return local_predictor(fn, sampler_note="deterministic: the single best match")
+
+
+def top_modes(fut, mask):
+    """The matched futures as k modes, masked ones replaced by the valid ones in order.
+    fut [B, k, p, 2], mask [B, k] -> [B, k, p, 2] (zeros for a row without any match)."""
+    k = mask.shape[1]
+    n = mask.sum(axis=1)  # [B]
+    order = np.argsort(~mask, axis=1, kind="stable")  # valid matches first, best first
+    pick = np.take_along_axis(order, np.arange(k)[None, :] % np.maximum(n, 1)[:, None], axis=1)
+    modes = np.take_along_axis(fut, pick[:, :, None, None], axis=1)
+    return np.where((n > 0)[:, None, None, None], modes, 0.0)
 
 
 def make_simk(ctx: Context) -> Predictor:
@@ -59,4 +76,8 @@ def make_simk(ctx: Context) -> Predictor:
         w = sim_weights(res, mask, scheme, eps=eps, temperature=temp)
         return np.einsum("bk,bkpc->bpc", w, fut)
 
-    return local_predictor(fn)
+    def sampler(batch, n, keys):
+        fut, mask, _, _ = candidates(batch, db, m, n, **kw)
+        return fn(batch), None, top_modes(np.asarray(fut), np.asarray(mask))
+
+    return local_predictor(fn, sampler, "the top-k matched futures as modes (seed not used)")

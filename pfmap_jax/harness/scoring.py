@@ -1,0 +1,142 @@
+"""Per-agent scores of one batch's predictions and samples (issue 12), streamed in chunks.
+
+``score_rows`` turns a method's single prediction [B, p, 2] and its samples [B, k', p, 2]
+(world frame) into one row of numbers per agent: ADE/FDE of the prediction, best-of-k,
+the KDE NLL, TrajNet++ Col-II (``col_gt``) and Col-I (``col_pred``) as fractions of the
+agent's samples, and its TrajNet++ type. The samples of a deterministic method are its
+prediction (k = 1). Host-side driver of the jitted metrics in ``distribution``,
+``collisions`` and ``categories``.
+
+Conventions (printed with every sampled run, ``RULES``):
+
+* ``min_ade_k`` / ``min_fde_k`` over the first ``k`` samples (``distribution.MIN_OF_K_RULE``);
+* ``nll_kde`` over the first ``s`` samples (Trajectron++; undefined, NaN, for k = 1);
+* ``col_gt``: a sample collides when it comes within 2 x 0.1 m of a true neighbour at a
+  common future frame (3 points per segment). The neighbours are the window's K nearest
+  others at the last observed step (``WindowConfig.max_neighbours``, 12) among those seen
+  in the observed frames, with their true futures ``Batch.nbr_fut`` (scoring only);
+* ``col_pred``: sample j against sample j of every other scored agent of the same window
+  (same scene file and first observed frame) in the batch (TrajNet++ pairs prediction j of
+  all agents of a scene); an agent alone in its window (or whose window mates were left
+  out by a subsample) never collides;
+* ``type``: TrajNet++ Types I-IV from the truth and the same K neighbours.
+
+Memory: the collision tests hold [rows, k, neighbours, p] arrays; the rows are cut into
+chunks of whole windows so that this stays under ``_BUDGET`` elements.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from pfmap_jax.harness.categories import trajectory_type
+from pfmap_jax.harness.collisions import collisions, window_neighbours
+from pfmap_jax.harness.distribution import MIN_OF_K_RULE, SGAN_MIN_NOTE, kde_nll, min_of_k
+from pfmap_jax.types import Batch, to_world
+
+_BUDGET = 1 << 23  # elements of one [rows, k, neighbours, p] collision array per chunk
+
+RULES = (
+    MIN_OF_K_RULE,
+    SGAN_MIN_NOTE,
+    "nll_kde: per agent and future step a Gaussian KDE (Scott) of the S samples, log-density of "
+    "the truth clipped below at -20, mean over steps and agents, negated (Trajectron++); empty for k = 1.",
+    "col_gt / col_pred: TrajNet++ Col-II / Col-I as fractions of samples (radius 0.1 m, 3 points per "
+    "segment): against the true futures of the K nearest observed neighbours / against sample j of the "
+    "other scored agents of the same window.",
+)
+
+
+class RowScores(NamedTuple):
+    """One entry per agent of the batch (host NumPy)."""
+
+    ade: np.ndarray  # [B] of the single prediction
+    fde: np.ndarray  # [B]
+    min_ade_k: np.ndarray  # [B] over the first k samples
+    min_fde_k: np.ndarray  # [B]
+    nll_kde: np.ndarray  # [B] (NaN when k = 1)
+    col_gt: np.ndarray  # [B] fraction of the k samples colliding with a true neighbour
+    col_pred: np.ndarray  # [B] fraction colliding with the same-index sample of a window mate
+    type: np.ndarray  # [B] int TrajNet++ type 1..4 (0 when not asked for)
+
+
+def window_ids(batch: Batch) -> np.ndarray:
+    """[B] int: the window of each row, one id per (scene file, first observed frame)."""
+    if batch.size == 0:
+        return np.zeros(0, np.int64)
+    key = np.char.add(np.asarray(batch.scene, str), np.char.add("|", np.asarray(batch.start_frame).astype(str)))
+    return np.unique(key, return_inverse=True)[1].reshape(-1).astype(np.int64)
+
+
+def window_chunks(wid: np.ndarray, cap: int):
+    """Row index arrays covering ``0 .. B-1``, each a union of whole windows with at most
+    ``cap`` rows (or one whole window when that alone is larger)."""
+    order = np.argsort(wid, kind="stable")
+    ws = wid[order]
+    starts = np.flatnonzero(np.r_[True, ws[1:] != ws[:-1]]) if len(ws) else np.zeros(0, int)
+    lo, out = 0, []
+    for s, e in zip(starts, np.r_[starts[1:], len(ws)]):
+        if e - lo > cap and s > lo:
+            out.append(order[lo:s])
+            lo = s
+    if lo < len(ws):
+        out.append(order[lo:])
+    return out
+
+
+def _world(local, origin, rotation):
+    """[b, n, p, 2] agent frame -> world."""
+    b, n, p, _ = local.shape
+    return to_world(local.reshape(b, n * p, 2), origin, rotation).reshape(local.shape)
+
+
+def _pad(a, n: int, fill=0):
+    """a [b, ...] -> [n, ...]: extra rows ``fill`` (n >= b)."""
+    a = np.asarray(a)
+    return np.concatenate([a, np.full((n - a.shape[0],) + a.shape[1:], fill, a.dtype)]) if n > a.shape[0] else a
+
+
+def score_rows(batch: Batch, world, samples, *, k: int, s: int, types: bool = False) -> RowScores:
+    """Scores of every row. world [B, p, 2] the single prediction, samples [B, k', p, 2] with
+    k' >= max(k, s) (a deterministic method passes world[:, None] and k = s = 1).
+
+    Every chunk is padded to the same number of rows and of window mates, so the jitted
+    metrics compile once per (k, s, neighbours, p)."""
+    world, samples = np.asarray(world, np.float64), np.asarray(samples, np.float64)
+    B, p = world.shape[:2]
+    truth = to_world(batch.fut, batch.origin, batch.rotation)
+    d = np.linalg.norm(world - truth, axis=-1)  # [B, p]
+    out = {n: np.zeros(B) for n in ("min_ade_k", "min_fde_k", "nll_kde", "col_gt", "col_pred")}
+    typ = np.zeros(B, np.int32)
+    if B == 0:
+        return RowScores(d.mean(axis=1), d[:, -1], *out.values(), typ)
+    wid = window_ids(batch)
+    nk = batch.nbr_fut.shape[1]
+    mates = -(-max(int(np.bincount(wid).max()) - 1, 1) // 8) * 8  # window mates, padded to a multiple of 8
+    cap = max(1, min(B, _BUDGET // (k * max(nk, mates) * p)))
+    for rows in window_chunks(wid, cap):
+        n = len(rows)
+        m = max(n, cap)
+        smp = _pad(samples[rows], m)  # [m, k', p, 2]
+        tru = _pad(truth[rows], m)
+        mad, mfd = min_of_k(smp[:, :k], tru)
+        out["min_ade_k"][rows], out["min_fde_k"][rows] = np.asarray(mad)[:n], np.asarray(mfd)[:n]
+        out["nll_kde"][rows] = np.asarray(kde_nll(smp[:, :s], tru))[:n] if s > 1 else np.nan
+        origin, rot = batch.origin[rows], batch.rotation[rows]
+        others = _pad(_world(batch.nbr_fut[rows], origin, rot), m)  # [m, K, p, 2]
+        hit = collisions(smp[:, :k], others, _pad(batch.nbr_fut_mask[rows], m, False))
+        out["col_gt"][rows] = np.asarray(hit)[:n].mean(axis=1)
+        # Col-I: sample j against sample j of the window mates (idx, valid padded to ``mates``)
+        idx, valid = window_neighbours(wid[rows])
+        idx = _pad(np.pad(idx, ((0, 0), (0, mates - idx.shape[1]))), m)
+        valid = _pad(np.pad(valid, ((0, 0), (0, mates - valid.shape[1]))), m, False)
+        mate = np.swapaxes(smp[:, :k][idx], 1, 2)  # [m, k, mates, p, 2]
+        hit = collisions(smp[:, :k], mate, np.broadcast_to(valid[:, :, None], (m, mates, p)))
+        out["col_pred"][rows] = np.asarray(hit)[:n].mean(axis=1)
+        if types:
+            cb = batch.take(rows)
+            typ[rows] = np.asarray(trajectory_type(*(_pad(a, m) for a in (cb.obs, cb.fut, cb.nbr, cb.nbr_mask,
+                                                                        cb.nbr_fut, cb.nbr_fut_mask))))[:n]
+    return RowScores(d.mean(axis=1), d[:, -1], out["min_ade_k"], out["min_fde_k"], out["nll_kde"],
+                     out["col_gt"], out["col_pred"], typ)

@@ -1,0 +1,84 @@
+"""The noisy constant-velocity sampler (issue 12): the honest baseline of sampled metrics.
+
+Sample j of an agent starts at its last observed position with the last observed
+displacement ``v`` (speed ``|v|``, heading ``atan2 v``) and perturbs both:
+
+``constant``  one heading offset ``sigma_heading * e1`` (radians) and one log-speed
+              offset ``sigma_speed * e2`` per sample, held over the horizon: straight
+              lines fanning out, speeds log-normal around ``|v|`` (median ``|v|``);
+``walk``      the offsets are random walks: at step t they are ``sigma * (e_1 + .. + e_t)``
+              (standard deviation ``sigma * sqrt(t)``), so samples curve and change pace.
+
+``e`` are standard normals drawn from the row's key (``methods.base.row_keys``). With
+both sigmas 0 every sample is ``cvm``'s prediction. An agent that stands still in its
+last observed step (|v| = 0) gets k identical standing samples: the KDE then uses the
+jitter of ``harness.distribution.KDE_MIN_VAR``.
+
+The sigmas and the variant are chosen per leave-one-out scene on that scene's validation
+split, by the KDE NLL of 20 samples (never by min-ADE), and once on the union of every
+validation file for ``pfmap predict`` (``Context.scene`` None): ``CVM_NOISE`` below.
+"""
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+
+from pfmap_jax.errors import DataError, check_choice
+
+VARIANTS = ("constant", "walk")
+
+# Chosen by experiments/calibrate_samplers.py on the validation KDE NLL of 20 samples at
+# p = 12 (results/calibration.md, results/calibration.csv; tests/test_samplers.py checks
+# this table against the csv). scene -> (variant, sigma_heading [rad], sigma_speed [log]);
+# None: all validation files together, for ``pfmap predict``.
+CVM_NOISE = {
+    "eth": ("constant", 0.15, 0.2),
+    "hotel": ("constant", 0.15, 0.2),
+    "univ": ("constant", 0.15, 0.2),
+    "zara1": ("constant", 0.15, 0.2),
+    "zara2": ("constant", 0.15, 0.2),
+    None: ("constant", 0.15, 0.2),
+}
+
+
+@functools.partial(jax.jit, static_argnames=("k", "p", "walk"))
+def noisy_constant_velocity(obs, keys, sigma_heading, sigma_speed, *, k: int, p: int, walk: bool):
+    """k noisy constant-velocity futures per agent.
+
+    obs [B, f, 2] (f >= 2), keys [B] typed PRNG keys, sigma_heading [] radians,
+    sigma_speed [] (log-speed) -> [B, k, p, 2], in obs's frame.
+    """
+
+    def one(o, key):
+        v = o[-1] - o[-2]  # [2]
+        speed = jnp.sqrt(jnp.sum(v * v))
+        heading = jnp.arctan2(v[1], v[0])
+        e = jax.random.normal(key, (2, k, p), o.dtype)
+        if walk:
+            dh, ds = jnp.cumsum(e[0], axis=-1), jnp.cumsum(e[1], axis=-1)  # [k, p]
+        else:
+            dh, ds = jnp.broadcast_to(e[0, :, :1], (k, p)), jnp.broadcast_to(e[1, :, :1], (k, p))
+        th = heading + sigma_heading * dh
+        sp = speed * jnp.exp(sigma_speed * ds)
+        step = jnp.stack([sp * jnp.cos(th), sp * jnp.sin(th)], axis=-1)  # [k, p, 2]
+        return o[-1] + jnp.cumsum(step, axis=1)
+
+    return jax.vmap(one)(obs, keys)
+
+
+def cvm_noise(scene: str | None, options: dict) -> tuple[str, float, float]:
+    """(variant, sigma_heading, sigma_speed): ``CVM_NOISE[scene]`` (None for a scene the
+    table does not know), overridden by the options ``noise``, ``sigma_heading``, ``sigma_speed``."""
+    variant, sh, ss = CVM_NOISE.get(scene, CVM_NOISE[None])
+    variant = str(options.get("noise", variant))
+    check_choice("noise", variant, VARIANTS)
+    try:
+        sh = float(options.get("sigma_heading", sh))
+        ss = float(options.get("sigma_speed", ss))
+    except ValueError as err:
+        raise DataError(f"cvm sampler: {err}") from None
+    if not (sh >= 0 and ss >= 0) or sh == float("inf") or ss == float("inf"):
+        raise DataError(f"cvm sampler: sigma_heading and sigma_speed must be finite and >= 0, got {sh}, {ss}")
+    return variant, sh, ss
