@@ -6,6 +6,23 @@ agent-frame trajectories with the ``Diagnostics`` a user needs to trust them (un
 destinations, destinations outside the grid, non-finite fallbacks, structures scored).
 
 Ablations switch map terms off by name (``MapConfig.terms``); see ``maps.query``.
+
+Sampling (issue 12, the first map sampler): ``sample_local(batch, k, keys, sampler)``
+returns the deterministic trajectories, their diagnostics and k futures per agent
+(``sample_chunk``, jitted). Sample j applies the noisy constant-velocity rule of
+``methods.noisy_cv`` to the map's goal: the model's mean step ``v = (dest - start) / p``
+is turned by heading offsets ``sigma_heading * h_t`` and scaled by ``exp(sigma_speed *
+s_t)`` (``h, s`` standard normals held over the horizon, or random walks when ``walk``);
+the sum of the p steps is the sample's destination and their lengths its pace. The
+sample then walks from that destination back to the agent along the Boltzmann policy of
+the cost-to-go *to the agent* on the same map at temperature ``tau`` (``path.sample``):
+one extra relaxation per agent serves all k destinations. The reversed cell path (shortcut
+when ``path_smoothing`` says so) is walked at the sample's pace: at step t it has covered
+the fraction sum_{i<=t} |step_i| / sum_i |step_i| of its length. A sampled destination whose
+cell cannot be entered or reached gives the straight line to it. With a flat map, a
+straight path and ``dest`` the constant-velocity point, the ``constant`` samples are the
+noisy constant-velocity ones. ``SamplerConfig`` holds the numbers (array leaves: no
+recompilation).
 """
 from __future__ import annotations
 
@@ -25,8 +42,10 @@ from pfmap_jax.maps.query import query_map
 from pfmap_jax.matching.candidates import candidates as match_candidates
 from pfmap_jax.matching.index import MATCH_MODES
 from pfmap_jax.params import MapConfig, MapParams, default_params
-from pfmap_jax.path.cost import DEFAULT_FLOOR, DEFAULT_TEMPERATURE
-from pfmap_jax.path.smoothing import shortcut_walk
+from pfmap_jax.path.cost import DEFAULT_FLOOR, DEFAULT_TEMPERATURE, cell_cost
+from pfmap_jax.path.relax import distance_to_target
+from pfmap_jax.path.sample import boltzmann_walk, resample_at, reversed_cells
+from pfmap_jax.path.smoothing import path_vertices, shortcut, shortcut_walk
 from pfmap_jax.path.solve import shortest_path_predict, solve_path
 from pfmap_jax.threads import map_chunks
 from pfmap_jax.types import Batch, Database, Query, query_arrays
@@ -146,6 +165,73 @@ def maps_chunk(params: MapParams, cfg: ModelConfig, q: Query, cand, cand_mask) -
     return jax.vmap(functools.partial(predict_one, params, cfg))(q, cand, cand_mask)
 
 
+# Shortcutting of sampled paths (path_smoothing = "shortcut"): paths of at most n_max
+# vertices, one pass looking ``window`` vertices ahead, ``samples`` cost points per
+# segment. The prediction's setting (96, 2 passes, 24, 12) made pfmap_plus's 20 samples
+# take 22x its deterministic run on hotel (measured); a longer path keeps its cells.
+SAMPLE_SHORTCUT = {"n_max": 48, "window": 16, "samples": 8, "passes": 1}
+
+
+class SamplerConfig(NamedTuple):
+    """The map sampler's numbers (array leaves; see the module docstring)."""
+
+    tau: jax.Array  # [] Boltzmann temperature of the walk, cost units
+    sigma_heading: jax.Array  # [] radians: heading noise of the steps
+    sigma_speed: jax.Array  # [] log-speed noise of the steps
+    walk: jax.Array  # [] bool: the noise is a random walk over the steps (else held constant)
+
+
+def sample_one(params: MapParams, cfg: ModelConfig, k: int, q: Query, cand, cand_mask, key,
+               sampler: SamplerConfig):
+    """One query: (samples [k, p, 2], reached [k] bool). key: one typed PRNG key."""
+    pred, fm = predict_one(params, cfg, q, cand, cand_mask)
+    g, p = cfg.map.grid, cfg.map.horizon
+    cost = cell_cost(fm.weights, fm.passable, params.cost_scale, temperature=cfg.cost_temperature,
+                     floor=cfg.cost_floor)
+    start = q.obs[-1]
+    si, sj, _ = g.cell_of(start)
+    start_ij = jnp.stack([si, sj])
+    to_start, _ = distance_to_target(cost, start_ij, cell=g.cell)
+    n_steps = 2 * (g.rows + g.cols)
+
+    v = (pred.dest - start) / p  # the model's mean step
+
+    def one(key):
+        k_dest, k_walk = jax.random.split(key)
+        e = jax.random.normal(k_dest, (2, p), start.dtype)
+        e = jnp.where(sampler.walk, jnp.cumsum(e, axis=1), e[:, :1])  # [2, p]
+        th, scale = sampler.sigma_heading * e[0], jnp.exp(sampler.sigma_speed * e[1])  # [p]
+        c, s = jnp.cos(th), jnp.sin(th)
+        steps = scale[:, None] * jnp.stack([c * v[0] - s * v[1], s * v[0] + c * v[1]], axis=-1)  # [p, 2]
+        dest = start + jnp.sum(steps, axis=0)
+        pace = jnp.cumsum(scale) / jnp.sum(scale)  # [p], the last exactly 1
+        ti, tj, _ = g.cell_of(dest)
+        cells, length, reached = boltzmann_walk(to_start, cost, jnp.stack([ti, tj]), start_ij, k_walk,
+                                                sampler.tau, cell=g.cell, n_steps=n_steps)
+        length = jnp.where(reached, length, 1)  # not arrived: the straight line, as unreached paths
+        path = jnp.where(reached, reversed_cells(cells, length), jnp.broadcast_to(start_ij, cells.shape))
+        pace = pace.at[-1].set(1.0)
+        verts, n, _ = path_vertices(path, length, start, dest, g, n_steps + 1)
+        traj = resample_at(verts, pace)
+        if cfg.path_smoothing == "shortcut":  # a lighter shortcut than the prediction's: k per agent
+            short, n, fits = path_vertices(path, length, start, dest, g, SAMPLE_SHORTCUT["n_max"])
+            short = shortcut(short, n, cost, g, **{a: b for a, b in SAMPLE_SHORTCUT.items() if a != "n_max"})
+            traj = jnp.where(fits, resample_at(short, pace), traj)
+        return traj, reached
+
+    return jax.vmap(one)(jax.random.split(key, k))
+
+
+@functools.partial(jax.jit, static_argnames=("cfg", "k"))
+def sample_chunk(params: MapParams, cfg: ModelConfig, k: int, q: Query, cand, cand_mask, key_data,
+                 sampler: SamplerConfig):
+    """Batched ``sample_one``: key_data [B, 2] uint32 (``jax.random.key_data`` of the row keys).
+    -> (samples [B, k, p, 2], reached [B, k])."""
+    keys = jax.random.wrap_key_data(key_data)
+    return jax.vmap(functools.partial(sample_one, params, cfg, k), in_axes=(0, 0, 0, 0, None))(
+        q, cand, cand_mask, keys, sampler)
+
+
 def speed_matched(cand, obs, m: int = 2, lo: float = 0.25, hi: float = 4.0):
     """Candidates rescaled to the query's speed. cand [B, k, p, 2], obs [B, f, 2] -> [B, k, p, 2].
 
@@ -227,11 +313,13 @@ class PFMap:
             cand = speed_matched(cand, batch.obs, self.cfg.map.dcs_steps)
         return cand, np.asarray(mask), np.asarray(scored)
 
-    def _run(self, batch: Batch, chunk_fn):
-        """``chunk_fn`` (``predict_chunk`` or ``maps_chunk``) over the batch, from threads."""
+    def _run(self, batch: Batch, chunk_fn, *extra, chunk: int | None = None):
+        """``chunk_fn`` (``predict_chunk`` or ``maps_chunk``) over the batch, from threads;
+        ``extra`` per-row arrays [B, ...] are passed after the candidates; ``chunk`` rows per
+        call (default ``cfg.chunk``)."""
         cand, cand_mask, scored = self.candidates(batch)
-        args = (query_arrays(batch), np.asarray(cand, np.float32), np.asarray(cand_mask))
-        out = map_chunks(lambda a: chunk_fn(self.params, self.cfg, *a), args, self.cfg.chunk, self.workers)
+        args = (query_arrays(batch), np.asarray(cand, np.float32), np.asarray(cand_mask), *extra)
+        out = map_chunks(lambda a: chunk_fn(self.params, self.cfg, *a), args, chunk or self.cfg.chunk, self.workers)
         return out, cand, cand_mask, scored
 
     def forecast_local(self, batch: Batch) -> LocalForecast:
@@ -240,7 +328,32 @@ class PFMap:
         if B == 0:
             return LocalForecast(np.zeros((0, p, 2)), Diagnostics(0, 0, 0, 0, 0.0, 0))
         pred, _, _, scored = self._run(batch, predict_chunk)
-        pred = Prediction(*(np.asarray(x) for x in pred))
+        return LocalForecast(*self._finish(batch, Prediction(*(np.asarray(x) for x in pred)), scored))
+
+    def sample_local(self, batch: Batch, k: int, keys, sampler: SamplerConfig):
+        """(agent-frame trajectories [B, p, 2], Diagnostics, samples [B, k, p, 2], reached
+        [B, k] bool); keys [B] typed PRNG keys (``methods.base.row_keys``). The trajectories
+        are ``forecast_local``'s, bit for bit (the sampling calls run on smaller chunks, whose
+        float rounding may differ in the last digit); samples that are not finite become
+        the agent's constant velocity (never a NaN)."""
+        B, p = batch.size, self.cfg.map.horizon
+        if B == 0:
+            return np.zeros((0, p, 2)), Diagnostics(0, 0, 0, 0, 0.0, 0), np.zeros((0, k, p, 2)), np.zeros((0, k), bool)
+        key_data = np.asarray(jax.random.key_data(keys))
+
+        def chunk_fn(params, cfg, q, cand, cand_mask, kd):
+            return sample_chunk(params, cfg, int(k), q, cand, cand_mask, kd, sampler)
+
+        # k walks per row: cfg.chunk // k rows per call keep a call's memory near a deterministic one's
+        traj, diag = self.forecast_local(batch)
+        (samples, reached), _, _, _ = self._run(batch, chunk_fn, key_data, chunk=max(8, self.cfg.chunk // int(k)))
+        samples = np.asarray(samples)
+        flat, _ = cvm_fallback(np.repeat(batch.obs, k, axis=0), samples.reshape(B * k, p, 2))
+        return traj, diag, flat.reshape(B, k, p, 2), np.asarray(reached)
+
+    def _finish(self, batch: Batch, pred: Prediction, scored):
+        """Trajectories with the constant-velocity fallback, and the batch's Diagnostics."""
+        B = batch.size
         traj, bad = cvm_fallback(batch.obs, pred.traj)
         diag = Diagnostics(
             n=B,
@@ -250,7 +363,7 @@ class PFMap:
             mean_scored=float(np.mean(scored)),
             max_iterations=int(pred.iterations.max()),
         )
-        return LocalForecast(traj, diag)
+        return traj, diag
 
     def predict_local(self, batch: Batch) -> np.ndarray:
         """Agent-frame trajectories [B, p, 2] (``forecast_local`` without the diagnostics)."""

@@ -34,12 +34,12 @@ VARIANTS = ("constant", "walk")
 # this table against the csv). scene -> (variant, sigma_heading [rad], sigma_speed [log]);
 # None: all validation files together, for ``pfmap predict``.
 CVM_NOISE = {
-    "eth": ("constant", 0.15, 0.2),
-    "hotel": ("constant", 0.15, 0.2),
-    "univ": ("constant", 0.15, 0.2),
-    "zara1": ("constant", 0.15, 0.2),
-    "zara2": ("constant", 0.15, 0.2),
-    None: ("constant", 0.15, 0.2),
+    "eth": ("walk", 0.15, 0.3),
+    "hotel": ("walk", 0.15, 0.3),
+    "univ": ("walk", 0.15, 0.3),
+    "zara1": ("walk", 0.15, 0.3),
+    "zara2": ("walk", 0.15, 0.3),
+    None: ("walk", 0.15, 0.3),
 }
 
 

@@ -15,6 +15,14 @@ Options (``Context.options``, from ``pfmap evaluate --set KEY=VALUE``):
   ``cost_temperature``  temperature of the weight -> cost transform
   Host execution (results identical whatever it is):
   ``workers``       threads that run the jitted chunks concurrently (default: every CPU)
+  Map sampler (``predict(batch, samples=k)``; ``model`` docstring; calibrated ``MAP_SAMPLER``):
+  ``tau``           Boltzmann temperature of the sampled walks (cost units)
+  ``sigma_heading`` / ``sigma_speed``  destination noise (radians / log-distance)
+
+The sampling hook: a method is a ``Predictor(local, sampler)``; ``sampler(batch, k, keys)``
+returns (prediction, diagnostics, samples [B, k, p, 2]) in the agent frame
+(``methods.base``). ``pfmap`` and ``pfmap_plus`` plug ``PFMap.sample_local`` in; a new
+motion model replaces it by passing its own function with the same signature.
 """
 from __future__ import annotations
 
@@ -23,10 +31,11 @@ import dataclasses
 import jax.numpy as jnp
 
 from pfmap_jax.data.database import build_database
-from pfmap_jax.errors import DataError
+from pfmap_jax.errors import DataError, check_choice
 from pfmap_jax.matching.candidates import matcher_for
 from pfmap_jax.methods.base import Context, Predictor
-from pfmap_jax.model import ModelConfig, PFMap, params_from_json
+from pfmap_jax.methods.noisy_cv import VARIANTS
+from pfmap_jax.model import ModelConfig, PFMap, SamplerConfig, params_from_json
 from pfmap_jax.params import ALL_TERMS, K_MAX, MapConfig, default_params
 
 
@@ -98,11 +107,52 @@ PLUS_OPTIONS = (
 )
 
 
+# The map sampler's (tau, sigma_heading, sigma_speed) per method and leave-one-out scene,
+# chosen by experiments/calibrate_samplers.py on the validation KDE NLL of 20 samples at
+# p = 12 (results/calibration.md, results/calibration.csv; tests/test_samplers.py checks
+# this table against the csv). None: every validation file, for ``pfmap predict``.
+MAP_SAMPLER = {  # method -> scene -> (variant, tau, sigma_heading, sigma_speed)
+    "pfmap": {s: ("walk", 0.03, 0.15, 0.3) for s in ("eth", "hotel", "univ", "zara1", "zara2", None)},
+    "pfmap_plus": {s: ("walk", 0.03, 0.15, 0.3) for s in ("eth", "hotel", "univ", "zara1", "zara2", None)},
+}
+
+
+def sampler_from_context(method: str, ctx: Context) -> SamplerConfig:
+    """``MAP_SAMPLER[method][ctx.scene]`` (None for a scene it does not know), overridden by
+    the options ``noise`` (constant | walk), ``tau``, ``sigma_heading``, ``sigma_speed``."""
+    table = MAP_SAMPLER[method]
+    variant, tau, sh, ss = table.get(ctx.scene, table[None])
+    opts = dict(ctx.options)
+    variant = str(opts.get("noise", variant))
+    check_choice("noise", variant, VARIANTS)
+    try:
+        vals = [float(opts.get(n, v)) for n, v in (("tau", tau), ("sigma_heading", sh), ("sigma_speed", ss))]
+    except ValueError as err:
+        raise DataError(f"map sampler: {err}") from None
+    if not all(0 <= v < float("inf") for v in vals) or vals[0] == 0:
+        raise DataError(f"map sampler: tau must be finite and > 0, the sigmas finite and >= 0, got {vals}")
+    return SamplerConfig(*(jnp.float32(v) for v in vals), walk=jnp.asarray(variant == "walk"))
+
+
+def _predictor(method: str, ctx: Context) -> Predictor:
+    model = model_from_context(ctx)
+    sampler = sampler_from_context(method, ctx)
+
+    def sample(batch, k, keys):
+        traj, diag, samples, _ = model.sample_local(batch, k, keys, sampler)
+        return traj, diag, samples
+
+    note = (f"map sampler: noisy steps to the map's goal ({'walk' if bool(sampler.walk) else 'constant'}: "
+            f"sigma_heading {float(sampler.sigma_heading):g} rad, sigma_speed {float(sampler.sigma_speed):g}), "
+            f"Boltzmann paths at tau {float(sampler.tau):g}")
+    return Predictor(model.forecast_local, sample, note)
+
+
 def make_pfmap(ctx: Context) -> Predictor:
-    """``pfmap``: the paper's full model, with its ``Diagnostics``."""
-    return Predictor(model_from_context(ctx).forecast_local)
+    """``pfmap``: the paper's full model, with its ``Diagnostics`` and the map sampler."""
+    return _predictor("pfmap", ctx)
 
 
 def make_pfmap_plus(ctx: Context) -> Predictor:
     """``pfmap_plus``: ``pfmap`` with ``PLUS_OPTIONS`` (the context's own options win)."""
-    return make_pfmap(dataclasses.replace(ctx, options=PLUS_OPTIONS + tuple(ctx.options)))
+    return _predictor("pfmap_plus", dataclasses.replace(ctx, options=PLUS_OPTIONS + tuple(ctx.options)))

@@ -1,0 +1,156 @@
+"""Calibrate the samplers' noise and temperature on VALIDATION KDE NLL (issue 12).
+
+For each leave-one-out test scene S the parameters are chosen on S's validation split
+(``scene_batch(S, "val")``: the validation parts of the other sequences, so the choice
+never sees S), and once more on the union of every validation file ("all"), the setting
+``pfmap predict`` uses. The criterion is the Trajectron++ KDE NLL of 20 samples per agent
+at p = 12 (``harness.distribution.kde_nll``), mean over agents; never min-ADE. The test
+splits are not read.
+
+Samplers:
+  cvm     noisy constant velocity (methods/noisy_cv.py): variant constant | walk, a grid
+          over sigma_heading x sigma_speed; every validation sample.
+  pfmap / pfmap_plus  the map sampler (model.PFMap.sample_local), when the model has one:
+          a grid over the Boltzmann temperature and the destination noise, on every
+          STRIDE-th validation sample (the map and its cost-to-come are computed once per
+          scene; only the walks are redrawn per grid point).
+
+Writes results/calibration.csv (every grid point: method, scene, parameters, n, nll) and
+results/calibration.md (the choices, the best of each alternative, the per-scene grids).
+The chosen values are copied into the code tables (noisy_cv.CVM_NOISE, pfmap sampler
+table); tests/test_samplers.py checks the code against calibration.csv.
+Run: python experiments/calibrate_samplers.py [--methods cvm,pfmap,pfmap_plus]
+"""
+from __future__ import annotations
+
+import argparse
+import itertools
+import os
+import time
+from pathlib import Path
+
+import jax.numpy as jnp
+import numpy as np
+import pandas as pd
+
+from pfmap_jax.data.readers import SCENES, data_root
+from pfmap_jax.data.windows import WindowConfig, concat, load_file, scene_batch
+from pfmap_jax.harness.distribution import kde_nll
+from pfmap_jax.methods.base import row_keys
+from pfmap_jax.methods.noisy_cv import CVM_NOISE, VARIANTS, noisy_constant_velocity
+
+OUT = Path(__file__).resolve().parents[1] / "results"
+HORIZON = 12
+SAMPLES = 20
+SEED = 1  # calibration draws; evaluation uses its own --seed (default 0)
+SIGMAS = [0.01, 0.02, 0.04, 0.07, 0.1, 0.15, 0.2, 0.3, 0.45, 0.7]
+COLUMNS = ["method", "scene", "variant", "tau", "sigma_heading", "sigma_speed", "n", "nll"]
+
+
+def val_batches(window):
+    """{scene: its validation split} and "all": every validation file once."""
+    out = {s: scene_batch(s, "val", window) for s in SCENES}
+    out["all"] = concat([load_file(p, window) for p in sorted((data_root() / "val").glob("*.txt"))])
+    return out
+
+
+def nll(samples, batch) -> float:
+    return float(np.mean(np.asarray(kde_nll(samples, jnp.asarray(batch.fut, jnp.float32)))))
+
+
+def calibrate_cvm(batches) -> list[dict]:
+    rows = []
+    for scene, b in batches.items():
+        obs = jnp.asarray(b.obs, jnp.float32)
+        keys = row_keys(b, SEED)
+        for variant, sh, ss in itertools.product(VARIANTS, SIGMAS, SIGMAS):
+            smp = noisy_constant_velocity(obs, keys, jnp.float32(sh), jnp.float32(ss), k=SAMPLES, p=HORIZON,
+                                          walk=variant == "walk")
+            rows.append(dict(method="cvm", scene=scene, variant=variant, tau=np.nan, sigma_heading=sh,
+                             sigma_speed=ss, n=b.size, nll=nll(smp, b)))
+        best = min((r for r in rows if r["scene"] == scene), key=lambda r: r["nll"])
+        print(f"cvm {scene}: best {best['variant']} {best['sigma_heading']} {best['sigma_speed']} "
+              f"nll {best['nll']:.3f}", flush=True)
+    return rows
+
+
+def _grid_md(df, value="nll") -> list[str]:
+    """sigma_heading rows x sigma_speed columns of one (method, scene, variant, tau)."""
+    piv = df.pivot_table(index="sigma_heading", columns="sigma_speed", values=value)
+    head = "| sigma_heading \\\\ sigma_speed | " + " | ".join(f"{c:g}" for c in piv.columns) + " |"
+    lines = [head, "|---" * (len(piv.columns) + 1) + "|"]
+    best = piv.values.min()
+    for sh, r in piv.iterrows():
+        cells = [("**%.3f**" if v == best else "%.3f") % v for v in r.values]
+        lines.append(f"| {sh:g} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def chosen(df) -> pd.DataFrame:
+    """The grid point of smallest validation NLL per (method, scene)."""
+    return df.loc[df.groupby(["method", "scene"], sort=False)["nll"].idxmin()]
+
+
+def report(df, seconds, load) -> str:
+    md = ["# Sampler calibration on the validation splits", "",
+          f"Written by `python experiments/calibrate_samplers.py` in {seconds:.0f} s (load average at the start "
+          f"{load}). Criterion: KDE NLL (Trajectron++, Scott bandwidth, clipped at -20) of {SAMPLES} samples per "
+          f"agent at p = {HORIZON}, mean over the agents of the validation split, seed {SEED}; lower is better. "
+          "Per test scene S the validation split holds only the other sequences (leave-one-scene-out); `all` is "
+          "every validation file, the setting of `pfmap predict`. The test splits are not read. Every grid point "
+          "is in `results/calibration.csv`.", ""]
+    ch = chosen(df)
+    md += ["## Chosen", "", "| method | scene | variant | tau | sigma_heading | sigma_speed | n | val NLL |",
+           "|---|---|---|---|---|---|---|---|"]
+    for r in ch.itertuples():
+        md.append(f"| {r.method} | {r.scene} | {r.variant} | {'' if pd.isna(r.tau) else f'{r.tau:g}'} | "
+                  f"{r.sigma_heading:g} | {r.sigma_speed:g} | {r.n} | {r.nll:.3f} |")
+    md += ["", "## Alternatives (best validation NLL of each)", "", "| method | scene | alternative | val NLL |",
+           "|---|---|---|---|"]
+    for (m, s), g in df.groupby(["method", "scene"], sort=False):
+        for v, gv in g.groupby("variant", sort=False):
+            md.append(f"| {m} | {s} | {v} | {gv['nll'].min():.3f} |")
+        if m == "cvm":
+            z = g[(g.sigma_heading == min(SIGMAS)) & (g.sigma_speed == min(SIGMAS)) & (g.variant == "constant")]
+            md.append(f"| {m} | {s} | nearly deterministic ({min(SIGMAS)}, {min(SIGMAS)}) | {z['nll'].min():.3f} |")
+    md += ["", "## Grids", ""]
+    for (m, s, v, tau), g in df.groupby(["method", "scene", "variant", df["tau"].fillna(-1)], sort=False):
+        md += [f"### {m}, {s}, {v}" + ("" if tau < 0 else f", tau {tau:g}"), ""] + _grid_md(g) + [""]
+    return "\n".join(md) + "\n"
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--methods", default="cvm,pfmap,pfmap_plus")
+    args = ap.parse_args()
+    want = [m for m in args.methods.split(",") if m]
+    t0 = time.perf_counter()
+    load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
+    window = WindowConfig(pred_len=HORIZON)
+    batches = val_batches(window)
+    rows = []
+    if "cvm" in want:
+        rows += calibrate_cvm(batches)
+    for m in ("pfmap", "pfmap_plus"):
+        if m in want:
+            from pfmap_sampler_calibration import calibrate_map  # noqa: E402  (experiments/, next to this script)
+
+            rows += calibrate_map(m, batches, window, SAMPLES, SEED, HORIZON)
+    df = pd.DataFrame(rows, columns=COLUMNS)
+    old = OUT / "calibration.csv"
+    if old.exists():  # keep the rows of methods not rerun
+        prev = pd.read_csv(old)
+        df = pd.concat([prev[~prev["method"].isin(want)], df], ignore_index=True)
+    OUT.mkdir(exist_ok=True)
+    df.to_csv(OUT / "calibration.csv", index=False, float_format="%.5g")
+    (OUT / "calibration.md").write_text(report(df, time.perf_counter() - t0, load))
+    ch = chosen(df)
+    print(ch.to_string(index=False))
+    cv = ch[ch.method == "cvm"]
+    code = {None if r.scene == "all" else r.scene: (r.variant, r.sigma_heading, r.sigma_speed) for r in cv.itertuples()}
+    print("CVM_NOISE in the code", "matches" if code == CVM_NOISE or cv.empty else "DOES NOT match", "this choice:")
+    print(code)
+
+
+if __name__ == "__main__":
+    main()
