@@ -36,15 +36,21 @@ import pandas as pd
 from pfmap_jax.data.readers import SCENES, data_root
 from pfmap_jax.data.windows import WindowConfig, concat, load_file, scene_batch
 from pfmap_jax.harness.distribution import kde_nll
-from pfmap_jax.methods.base import row_keys
+from pfmap_jax.methods.base import Context, row_keys
 from pfmap_jax.methods.noisy_cv import CVM_NOISE, VARIANTS, noisy_constant_velocity
+from pfmap_jax.methods.pfmap import MAP_SAMPLER, PLUS_OPTIONS, model_from_context
+from pfmap_jax.model import SamplerConfig
 
 OUT = Path(__file__).resolve().parents[1] / "results"
 HORIZON = 12
 SAMPLES = 20
 SEED = 1  # calibration draws; evaluation uses its own --seed (default 0)
 SIGMAS = [0.01, 0.02, 0.04, 0.07, 0.1, 0.15, 0.2, 0.3, 0.45, 0.7]
-COLUMNS = ["method", "scene", "variant", "tau", "sigma_heading", "sigma_speed", "n", "nll"]
+COLUMNS = ["method", "scene", "variant", "tau", "sigma_heading", "sigma_speed", "n", "nll", "fallback"]
+MAP_STRIDE = 8
+MAP_TAU0 = 0.03
+MAP_SIGMAS = ([0.1, 0.15, 0.22], [0.2, 0.3, 0.45])  # sigma_heading, sigma_speed around cvm's choice
+MAP_TAUS = [0.01, 0.03, 0.1, 0.3]
 
 
 def val_batches(window):
@@ -67,10 +73,46 @@ def calibrate_cvm(batches) -> list[dict]:
             smp = noisy_constant_velocity(obs, keys, jnp.float32(sh), jnp.float32(ss), k=SAMPLES, p=HORIZON,
                                           walk=variant == "walk")
             rows.append(dict(method="cvm", scene=scene, variant=variant, tau=np.nan, sigma_heading=sh,
-                             sigma_speed=ss, n=b.size, nll=nll(smp, b)))
+                             sigma_speed=ss, n=b.size, nll=nll(smp, b), fallback=0.0))
         best = min((r for r in rows if r["scene"] == scene), key=lambda r: r["nll"])
         print(f"cvm {scene}: best {best['variant']} {best['sigma_heading']} {best['sigma_speed']} "
               f"nll {best['nll']:.3f}", flush=True)
+    return rows
+
+
+def _map_point(model, b, keys, variant, tau, sh, ss) -> tuple[float, float]:
+    cfg = SamplerConfig(jnp.float32(tau), jnp.float32(sh), jnp.float32(ss), jnp.asarray(variant == "walk"))
+    smp, reached = model.draw_local(b, SAMPLES, keys, cfg)
+    return nll(jnp.asarray(smp, jnp.float32), b), float(1.0 - reached.mean())
+
+
+def calibrate_map(method, batches, window) -> list[dict]:
+    """Coordinate search (the map's sampling costs about a deterministic run per point):
+    MAP_SIGMAS at MAP_TAU0 (walk noise), then MAP_TAUS at the best sigmas, then the
+    constant-noise variant at the best point. Every MAP_STRIDE-th validation sample."""
+    rows = []
+    for scene, full in batches.items():
+        b = full.take(np.arange(0, full.size, MAP_STRIDE))
+        ctx = Context(window=window, scene=None if scene == "all" else scene,
+                      options=PLUS_OPTIONS if method == "pfmap_plus" else ())
+        model = model_from_context(ctx)
+        keys = row_keys(b, SEED)
+        done = {}
+
+        def run(variant, tau, sh, ss):
+            key = (variant, tau, sh, ss)
+            if key not in done:
+                t0 = time.perf_counter()
+                done[key] = _map_point(model, b, keys, variant, tau, sh, ss)
+                rows.append(dict(method=method, scene=scene, variant=variant, tau=tau, sigma_heading=sh,
+                                 sigma_speed=ss, n=b.size, nll=done[key][0], fallback=done[key][1]))
+                print(f"{method} {scene} {key}: nll {done[key][0]:.3f} fallback {done[key][1]:.4f} "
+                      f"({time.perf_counter() - t0:.0f} s)", flush=True)
+            return done[key][0]
+
+        best = min(itertools.product(*MAP_SIGMAS), key=lambda s: run("walk", MAP_TAU0, *s))
+        tau = min(MAP_TAUS, key=lambda t: run("walk", t, *best))
+        run("constant", tau, *best)
     return rows
 
 
@@ -114,8 +156,18 @@ def report(df, seconds, load) -> str:
             z = g[(g.sigma_heading == min(SIGMAS)) & (g.sigma_speed == min(SIGMAS)) & (g.variant == "constant")]
             md.append(f"| {m} | {s} | nearly deterministic ({min(SIGMAS)}, {min(SIGMAS)}) | {z['nll'].min():.3f} |")
     md += ["", "## Grids", ""]
-    for (m, s, v, tau), g in df.groupby(["method", "scene", "variant", df["tau"].fillna(-1)], sort=False):
-        md += [f"### {m}, {s}, {v}" + ("" if tau < 0 else f", tau {tau:g}"), ""] + _grid_md(g) + [""]
+    for (m, s, v), g in df[df.method == "cvm"].groupby(["method", "scene", "variant"], sort=False):
+        md += [f"### {m}, {s}, {v}", ""] + _grid_md(g) + [""]
+    maps = df[df.method != "cvm"]
+    if len(maps):
+        md += ["### map samplers: every point of the coordinate search", "",
+               "fallback: fraction of sampled walks that did not arrive (straight line instead).", "",
+               "| method | scene | variant | tau | sigma_heading | sigma_speed | n | val NLL | fallback |",
+               "|---|---|---|---|---|---|---|---|---|"]
+        for r in maps.itertuples():
+            md.append(f"| {r.method} | {r.scene} | {r.variant} | {r.tau:g} | {r.sigma_heading:g} | "
+                      f"{r.sigma_speed:g} | {r.n} | {r.nll:.3f} | {r.fallback:.4f} |")
+        md.append("")
     return "\n".join(md) + "\n"
 
 
@@ -133,9 +185,7 @@ def main():
         rows += calibrate_cvm(batches)
     for m in ("pfmap", "pfmap_plus"):
         if m in want:
-            from pfmap_sampler_calibration import calibrate_map  # noqa: E402  (experiments/, next to this script)
-
-            rows += calibrate_map(m, batches, window, SAMPLES, SEED, HORIZON)
+            rows += calibrate_map(m, batches, window)
     df = pd.DataFrame(rows, columns=COLUMNS)
     old = OUT / "calibration.csv"
     if old.exists():  # keep the rows of methods not rerun
@@ -150,6 +200,12 @@ def main():
     code = {None if r.scene == "all" else r.scene: (r.variant, r.sigma_heading, r.sigma_speed) for r in cv.itertuples()}
     print("CVM_NOISE in the code", "matches" if code == CVM_NOISE or cv.empty else "DOES NOT match", "this choice:")
     print(code)
+    for m in ("pfmap", "pfmap_plus"):
+        mp = ch[ch.method == m]
+        code = {None if r.scene == "all" else r.scene: (r.variant, r.tau, r.sigma_heading, r.sigma_speed)
+                for r in mp.itertuples()}
+        if code:
+            print(f"MAP_SAMPLER[{m!r}] in the code", "matches" if code == MAP_SAMPLER[m] else "DOES NOT match", code)
 
 
 if __name__ == "__main__":

@@ -339,17 +339,22 @@ class PFMap:
         B, p = batch.size, self.cfg.map.horizon
         if B == 0:
             return np.zeros((0, p, 2)), Diagnostics(0, 0, 0, 0, 0.0, 0), np.zeros((0, k, p, 2)), np.zeros((0, k), bool)
+        traj, diag = self.forecast_local(batch)
+        samples, reached = self.draw_local(batch, k, keys, sampler)
+        return traj, diag, samples, reached
+
+    def draw_local(self, batch: Batch, k: int, keys, sampler: SamplerConfig):
+        """The samples alone: (samples [B, k, p, 2] agent frame, reached [B, k] bool), B >= 1."""
+        B, p = batch.size, self.cfg.map.horizon
         key_data = np.asarray(jax.random.key_data(keys))
 
         def chunk_fn(params, cfg, q, cand, cand_mask, kd):
             return sample_chunk(params, cfg, int(k), q, cand, cand_mask, kd, sampler)
 
         # k walks per row: cfg.chunk // k rows per call keep a call's memory near a deterministic one's
-        traj, diag = self.forecast_local(batch)
         (samples, reached), _, _, _ = self._run(batch, chunk_fn, key_data, chunk=max(8, self.cfg.chunk // int(k)))
-        samples = np.asarray(samples)
-        flat, _ = cvm_fallback(np.repeat(batch.obs, k, axis=0), samples.reshape(B * k, p, 2))
-        return traj, diag, flat.reshape(B, k, p, 2), np.asarray(reached)
+        flat, _ = cvm_fallback(np.repeat(batch.obs, k, axis=0), np.asarray(samples).reshape(B * k, p, 2))
+        return flat.reshape(B, k, p, 2), np.asarray(reached)
 
     def _finish(self, batch: Batch, pred: Prediction, scored):
         """Trajectories with the constant-velocity fallback, and the batch's Diagnostics."""
