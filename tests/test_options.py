@@ -30,7 +30,9 @@ def test_every_key_declared_once_with_help_and_methods():
     for o in O.OPTIONS:
         assert o.kind in O.KINDS and o.help and "\n" not in o.help
         assert o.methods and set(o.methods) <= set(methods.available()), o.key
-    assert O.keys_of("cvm") == O.keys_of("linear") == ()
+    assert O.keys_of("linear") == ()
+    assert set(O.keys_of("cvm")) == {"noise", "sigma_heading", "sigma_speed"}  # its sampler only
+    assert set(O.keys_of("cvm")) < set(O.keys_of("pfmap"))
     assert set(O.keys_of("pfmap")) == set(O.keys_of("pfmap_plus"))
     assert {"k", "weights", "eps", "temperature"} <= set(O.keys_of("simk")) - set(O.keys_of("sim1"))
 

@@ -16,7 +16,7 @@ Metrics, with the conventions they follow:
 * ``col_gt``: TrajNet++ Col-II, the fraction of samples that come within 2 x 0.1 m of the true
   future of another agent, the others being every agent seen in the window's observed frames
   (TrajNet++ compares with every other track of the scene), over the frames both exist
-  (``harness.distribution.collisions``).
+  (``harness.collisions.collisions``).
 
 Predictions must line up with the truth, else a one-line ``DataError``: every window has the
 same k samples of the same p steps 1..p (``--horizon`` p when given), and where the file has
@@ -40,7 +40,8 @@ from pfmap_jax.data.readers import file_stem
 from pfmap_jax.data.rates import to_model_rate
 from pfmap_jax.data.windows import WindowConfig, fingerprint, windows_from_frame
 from pfmap_jax.errors import DataError
-from pfmap_jax.harness.distribution import collisions, min_of_k
+from pfmap_jax.harness.collisions import collisions
+from pfmap_jax.harness.distribution import min_of_k
 from pfmap_jax.harness.evaluate import world_future
 from pfmap_jax.harness.metrics import summarize
 
