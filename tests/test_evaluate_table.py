@@ -10,7 +10,8 @@ def test_method_by_scene_table():
         for m, base in (("cvm", 0.5), ("pfmap_plus", 0.25)):
             for i, s in enumerate(("eth", "hotel", "avg")):
                 rows.append({"scene": s, "method": m, "horizon": h, "n": 10, "ade": base + i / 100 + h / 1000,
-                             "fde": 2 * base, "success_1_2s": 1.0, "success_final": 0.5})
+                             "fde": 2 * base, "success_1_2s": 1.0, "success_final": 0.5, "col_gt": 0.0,
+                             "col_pred": 0.0})
     text = compact_table(pd.DataFrame(rows)[COLUMNS])
     lines = text.splitlines()
     assert lines[0] == "ADE/FDE (m), p = 8" and lines[4] == "ADE/FDE (m), p = 12"

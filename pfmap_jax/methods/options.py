@@ -22,6 +22,7 @@ import math
 from pfmap_jax.errors import DataError
 from pfmap_jax.matching.candidates import DEFAULT_REPS, SIM_WEIGHTS
 from pfmap_jax.matching.index import MATCH_MODES
+from pfmap_jax.methods.noisy_cv import VARIANTS
 from pfmap_jax.model import PATH_SMOOTHINGS, ModelConfig
 from pfmap_jax.params import DCS_RULES, DMIN_REFERENCES, K_MAX, LINEARITY_RULES, OBSTACLE_RULES, TERM_NAMES, MapConfig
 
@@ -155,6 +156,15 @@ OPTIONS: tuple[Option, ...] = (
     Option("dest_scale", "float", 1.0, "multiplies eq. 14's candidate weights ws_i (not wcs)", PFMAP, lo=0),
     Option("workers", "int", None, "threads running the jitted chunks (unset: every CPU; same results)", PFMAP,
            lo=1, hi=1024),
+    # the samplers (``evaluate --samples K``; unset: the calibrated table of the scene,
+    # noisy_cv.CVM_NOISE for cvm, pfmap.MAP_SAMPLER for the map models)
+    Option("noise", "choice", None, "sampler noise: constant per sample or a random walk over the steps",
+           ("cvm",) + PFMAP, choices=VARIANTS),
+    Option("sigma_heading", "float", None, "sampler heading noise, radians", ("cvm",) + PFMAP, lo=0),
+    Option("sigma_speed", "float", None, "sampler speed noise, log-speed (log-distance for the map's goal)",
+           ("cvm",) + PFMAP, lo=0),
+    Option("tau", "float", None, "Boltzmann temperature of the map sampler's walks (cost units)", PFMAP,
+           lo=0, lo_open=True),
     # the matching baselines
     Option("delta", "float", 2.0, "range-search half-width in Res units (inf: brute force)", SIM, lo=0,
            lo_open=True, allow_inf=True),
