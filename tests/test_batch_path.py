@@ -159,5 +159,5 @@ def test_predictor_bit_identical_on_every_test_query(scene, method):
     params = jax.tree.map(jnp.asarray, params)
     tree = (q, cand, mask)
     old = map_chunks(lambda a: _per_agent_chunk(params, cfg, *a), tree, cfg.chunk, 1)
-    new = map_chunks(lambda a: _batch_chunk(params, cfg, *a), tree, cfg.chunk, 1)
+    new = map_chunks(lambda a: maps_chunk(params, cfg, *a), tree, cfg.chunk, 1)
     _assert_tree_equal(old, new)
