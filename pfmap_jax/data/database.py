@@ -13,11 +13,17 @@ contributes. The validation split does **not** join the database: it is kept for
 every bundled training file (``data_root()/"train"/*.txt``); that is the database of
 ``pfmap predict``.
 
+Protocol: the database is always built from the ``sgan`` windows (at least two fully present
+agents), whatever ``window.protocol`` says. The scoring protocol (``--protocol single``)
+chooses which windows are *scored*; it must not change what the methods know, so a
+``single`` evaluation matches against the same structures as an ``sgan`` one.
+
 Host-side module: file I/O and NumPy; the descriptor is computed by the jitted
 ``matching.similarity.descriptors``.
 """
 from __future__ import annotations
 
+import dataclasses
 import functools
 
 import numpy as np
@@ -65,7 +71,16 @@ def from_batch(batch, desc_cfg: similarity.DescriptorConfig = similarity.Descrip
     )
 
 
-@functools.lru_cache(maxsize=32)
+DATABASE_PROTOCOL = "sgan"
+
+
+def database_window(window: WindowConfig) -> WindowConfig:
+    """The windowing a database is built with: ``window`` under the ``sgan`` protocol."""
+    if window.protocol == DATABASE_PROTOCOL:
+        return window
+    return dataclasses.replace(window, protocol=DATABASE_PROTOCOL)
+
+
 def build_database(
     scene: str | None,
     window: WindowConfig,
@@ -75,8 +90,15 @@ def build_database(
     """One structure per window of the scene's training split (cached in-process).
 
     ``scene=None``: all bundled training files. The validation split never joins the
-    training database (``part="val"`` builds the validation one, for tuning only).
+    training database (``part="val"`` builds the validation one, for tuning only). The
+    windows are the ``sgan`` ones whatever ``window.protocol`` is (module docstring).
     """
+    return _build(scene, database_window(window), part, desc_cfg)
+
+
+@functools.lru_cache(maxsize=32)
+def _build(scene, window: WindowConfig, part: str, desc_cfg: similarity.DescriptorConfig) -> Database:
+    """``build_database`` for an sgan ``window``, cached on its positional arguments."""
     batches = [_windows(str(p), window) for p in database_files(scene, part)]
     batch = concat(batches) if batches else empty_batch(window)
     return from_batch(batch, desc_cfg)
