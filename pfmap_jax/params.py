@@ -27,6 +27,7 @@ OBSTACLE_RULES = ("touch", "centre")
 LINEARITY_RULES = ("band", "cone")
 DMIN_REFERENCES = ("neighbours", "agent")
 DCS_RULES = ("symmetric", "recent")
+NEIGHBOUR_REGIONS = ("all", "centred", "ahead")  # maps.region
 
 TERM_NAMES = (
     "neighbours",  # phi_in (with Imp of eqs. 1-2)
@@ -119,6 +120,11 @@ class MapConfig:
         observed displacements continued for p steps (``dcs_steps=1`` is the
         constant-velocity end point).
       dcs_steps: displacements averaged by ``dcs_rule="recent"``.
+      neighbour_region: which of the K nearest neighbours the map (phi_in, phi_dmin) and
+        the personal distance ``d`` use (``maps.region``): "all" (default, today's rule and
+        Table 2's), "centred" (METHOD.md s.2's 7 m x 3.5 m rectangle centred on the agent;
+        ``d`` from the same rectangle over the observed window) or "ahead" (the rectangle
+        ahead, the map's own area). The matching descriptor is not affected.
     """
 
     grid: GridConfig = GridConfig()
@@ -133,6 +139,7 @@ class MapConfig:
     dmin_reference: str = "neighbours"
     dcs_rule: str = "symmetric"
     dcs_steps: int = 2
+    neighbour_region: str = "all"
 
     def __post_init__(self):
         terms = frozenset(self.terms)
@@ -145,7 +152,8 @@ class MapConfig:
         if self.horizon < 1:
             raise DataError(f"horizon must be >= 1, got {self.horizon}")
         for name, allowed in (("obstacle_rule", OBSTACLE_RULES), ("linearity_rule", LINEARITY_RULES),
-                              ("dmin_reference", DMIN_REFERENCES), ("dcs_rule", DCS_RULES)):
+                              ("dmin_reference", DMIN_REFERENCES), ("dcs_rule", DCS_RULES),
+                              ("neighbour_region", NEIGHBOUR_REGIONS)):
             check_choice(name, getattr(self, name), allowed)
         if self.dcs_steps < 1:
             raise DataError(f"dcs_steps must be >= 1, got {self.dcs_steps}")

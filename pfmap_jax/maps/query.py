@@ -4,6 +4,9 @@
 the soft relaxation (``tune``) and the host-side ``maps_for_batch`` (plots, bench), which
 is ``query_map`` vmapped and jitted once (``query_maps``).
 
+``MapConfig.neighbour_region`` restricts the neighbours (and the personal distance) to
+METHOD.md s.2's rectangle (``maps.region``; default "all": the K nearest, today's rule).
+
 Ablations switch map terms off by name (``MapConfig.terms``). Without the destination
 term the path still needs an end: eq. 14 is then taken with the candidate weights set to
 zero, i.e. the constant-speed point ``D_cs`` alone (documented, and reported as such).
@@ -19,6 +22,7 @@ import jax.numpy as jnp
 from pfmap_jax.maps.destination import predict_destination
 from pfmap_jax.maps.feature_map import FeatureMap, build_map
 from pfmap_jax.maps.personality import Personality, personality
+from pfmap_jax.maps.region import region_distance, region_mask
 from pfmap_jax.params import MapConfig, MapParams
 from pfmap_jax.types import Batch, Query, query_arrays
 
@@ -38,6 +42,9 @@ def query_map(params: MapParams, cfg: MapConfig, q: Query, cand, cand_mask) -> Q
     futures in the query's frame, cand_mask [k]. Jittable with ``cfg`` static.
     """
     person = personality(q.hist, q.hist_mask, q.hist_nn, f=q.obs.shape[0])
+    if cfg.neighbour_region != "all":  # METHOD.md s.2's rectangle (maps.region)
+        person = person._replace(d=region_distance(q.obs, q.nbr, q.nbr_mask, cfg.neighbour_region))
+        q = q._replace(nbr_mask=region_mask(q.obs, q.nbr, q.nbr_mask, cfg.neighbour_region))
     dest_mask = cand_mask if cfg.on("destination") else jnp.zeros_like(cand_mask)
     dest = predict_destination(params, cfg, q.obs, cand, dest_mask, q.obs_steps)
     fmap = build_map(

@@ -6,6 +6,9 @@ Options (``Context.options``, from ``pfmap evaluate --set KEY=VALUE``):
   ``match``         ``fast`` (paper's representatives + range search, default) or ``exact``
   ``dest_w``        comma list ws_1..ws_k,wcs replacing eq. 14's weights (figure 11 sweep)
   ``normalise_destination``  ``1`` (default reading) or ``0`` (the literal weighted sum)
+  ``neighbour_region``  ``all`` (default: the K nearest anywhere, Table 2), ``centred`` or
+                    ``ahead``: the map's neighbours and the personal distance d from METHOD.md
+                    s.2's 7 m x 3.5 m rectangle (``maps.region``)
   Measured deviations (off in ``pfmap``; ``pfmap_plus`` sets them, see PLUS_OPTIONS):
   ``smoothing``     ``none`` (cell-centre path) or ``shortcut`` (any-angle, path/smoothing.py)
   ``dcs_rule``      ``symmetric`` (paper reading of D_cs) or ``recent``; ``dcs_steps`` m
@@ -43,7 +46,7 @@ def model_from_context(ctx: Context, **overrides) -> PFMap:
         terms=ALL_TERMS - off,
         normalise_destination=str(opts.get("normalise_destination", "1")) == "1",
     )
-    for key in ("linearity_rule", "dmin_reference", "obstacle_rule", "dcs_rule"):
+    for key in ("linearity_rule", "dmin_reference", "obstacle_rule", "dcs_rule", "neighbour_region"):
         if key in opts:
             mcfg = dataclasses.replace(mcfg, **{key: str(opts[key])})
     if "dcs_steps" in opts:
