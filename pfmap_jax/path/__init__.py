@@ -7,6 +7,8 @@ One module per concept, imported in this order (each only imports those above it
   ``sweeping``   Gauss-Seidel fast sweeping (same fixed point; reuses relax's batch rule)
   ``walk``       greedy descent (``extract_path``) and the arc-length walk
   ``solve``      one agent end to end (``shortest_path_predict``), ``distances(method=)``
+  ``terminal``   the cost-to-go from a terminal cost (``relax_from``, with its batch rule) and
+                 the descent that stops where moving no longer pays (``descend``; ``pfmap_plus``)
   ``smoothing``  any-angle shortcutting of a cell path (``pfmap_plus``)
   ``soft``       the differentiable relaxation used by ``tune``
   ``host``       ``relax_batch``: a batch of grids from concurrent threads (host-side)
@@ -31,10 +33,12 @@ from pfmap_jax.path.smoothing import shortcut_walk
 from pfmap_jax.path.soft import SoftPathResult, batched_soft_path, soft_path_predict
 from pfmap_jax.path.solve import PathResult, batched_shortest_path, distances, shortest_path_predict, solve_path
 from pfmap_jax.path.sweeping import sweeping_distance_to_target
+from pfmap_jax.path.terminal import Descent, descend, relax_from, relax_from_one
 from pfmap_jax.path.walk import extract_path, resample_polyline, walk_path
 
 __all__ = [
     "DEFAULT_FLOOR",
+    "Descent",
     "DEFAULT_TEMPERATURE",
     "OFFSETS",
     "PathResult",
@@ -44,6 +48,7 @@ __all__ = [
     "batched_shortest_path",
     "batched_soft_path",
     "cell_cost",
+    "descend",
     "distance_one",
     "distance_to_target",
     "distances",
@@ -51,6 +56,8 @@ __all__ = [
     "impassable_mask",
     "neighbour_step_values",
     "relax_batch",
+    "relax_from",
+    "relax_from_one",
     "relax_once",
     "resample_polyline",
     "shift_from",

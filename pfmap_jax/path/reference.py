@@ -59,6 +59,36 @@ def dijkstra_to_target(cost, target, cell=0.2):
     return dist
 
 
+def dijkstra_from_terminal(cost, terminal, cell=0.2):
+    """Cost-to-go with a terminal cost: ``V(a) = min_e [path cost(a -> e) + terminal(e)]``.
+
+    cost [H, W] (inf = cannot be entered), terminal [H, W] (inf = cannot stop there) -> [H, W].
+    Dijkstra from every cell at once: each starts at its terminal cost (the cost of stopping
+    there), and settling b offers each neighbour a the step into b plus b's value.
+    """
+    cost = np.asarray(cost, dtype=np.float64)
+    h, w = cost.shape
+    dist = np.array(terminal, dtype=np.float64)
+    done = np.zeros((h, w), bool)
+    heap = [(float(dist[i, j]), i, j) for i in range(h) for j in range(w) if np.isfinite(dist[i, j])]
+    heapq.heapify(heap)
+    while heap:
+        d, bi, bj = heapq.heappop(heap)
+        if done[bi, bj] or d > dist[bi, bj]:
+            continue
+        done[bi, bj] = True
+        if not np.isfinite(cost[bi, bj]):
+            continue  # b cannot be entered: nobody reaches b's terminal through it
+        for di, dj in NEIGHBOURS:
+            ai, aj = bi + di, bj + dj
+            if 0 <= ai < h and 0 <= aj < w and not done[ai, aj]:
+                nd = d + cell * math.hypot(di, dj) * cost[bi, bj]
+                if nd < dist[ai, aj]:
+                    dist[ai, aj] = nd
+                    heapq.heappush(heap, (nd, ai, aj))
+    return dist
+
+
 def path_cost(cells, cost, cell=0.2):
     """Total cost of walking ``cells`` [n, 2] (start included, its cost not paid)."""
     cells = np.asarray(cells)
