@@ -21,7 +21,9 @@ STAGES = {
     "pfmap_jax.maps": ("maps", 1),
     "pfmap_jax.path": ("path", 1),
     "pfmap_jax.matching": ("matching", 1),
+    "pfmap_jax.motion": ("motion", 1),
     "pfmap_jax.model": ("model", 2),
+    "pfmap_jax.motion_model": ("motion_model", 2),
     "pfmap_jax.data": ("data", 2),
     "pfmap_jax.sharding": ("sharding", 3),
     "pfmap_jax.methods": ("methods", 3),
@@ -31,7 +33,10 @@ STAGES = {
     "pfmap_jax": ("api", 6),  # the package __init__: the user API re-exports every stage
 }
 # imports between two different stages of the same rank that the design allows
-SAME_RANK = {("matching", "maps")}  # Res weighs neighbours by the map's Imp (eqs. 1-2)
+SAME_RANK = {
+    ("matching", "maps"),  # Res weighs neighbours by the map's Imp (eqs. 1-2)
+    ("motion_model", "model"),  # pfmap_plus reuses the paper model's cvm_fallback
+}
 # the only imports not at the top of a module, each with its measured reason beside it
 LAZY = {
     ("pfmap_jax.cli.show", "pfmap_jax.harness.plots"),

@@ -1,0 +1,332 @@
+"""``pfmap_plus``'s model (issue 11): the map decides where the agent goes, a speed model when.
+
+Per query (one agent, agent frame), every piece a named kernel of a lower stage:
+
+1. **Neighbours** from METHOD.md s.2's rectangle (``maps.region``; ``MapConfig.neighbour_region``,
+   "centred" here), and the personal distance ``d`` from the same rectangle.
+2. **Speed model** (``motion.kinematics``): velocity = the last displacement, blended with the
+   co-moving neighbours' (the group part of the neighbours term; ``group``); heading its
+   direction; ``u_j = |v| r^kappa max(1 - decel j, 0)``; ``s(t)`` the distance after t steps.
+   The goal centre is ``D = x_f + s(p) * heading``.
+3. **Map** (``maps.scaled``): eq. 13's terms on a 35 x 19 grid with the agent at the centre of
+   cell (0, 9), its metres per cell scaled per agent so that D and 1 m beyond fit
+   (``scale_grid``; ``motion.goal.grid_scale``).
+4. **Goal term** (``motion.goal``): the relaxation starts from the goal bowl
+   ``w_goal |c - D|^2 / (2 sigma^2)`` (``goal="region"``) or the old pinned end
+   (``goal="pinned"``); ``path.terminal.relax_from`` then ``descend``, which stops where moving
+   no longer beats the terminal cost, so every map term can move the end point.
+5. **Timing** (``motion.walk``): the path (exact start, cell centres, D exact when the path
+   ends in D's cell; any-angle shortcut, ``smoothing``) walked at ``s(t)``; past its end the
+   walk stops (``extend="stop"``) or continues (``"path"``, ``"kinematic"``).
+
+``motion_field`` returns the value function and everything the path stage reads (for
+samplers); ``predict_one`` finishes the path. Fallbacks, all counted in ``MotionDiagnostics``:
+a start cell that cannot be entered, or a start with no finite cost-to-go (a pinned D behind
+a wall), walks the speed model's straight line; a non-finite trajectory becomes constant
+velocity (``model.cvm_fallback``, never seen on validation). In region mode a D behind a wall
+is not a failure: the path ends at the best reachable cell (``goal_unreached`` counts them).
+The kinematic baseline (method ``kinematic``) is ``kinematic_chunk``: the same speed model
+without neighbours or map.
+"""
+from __future__ import annotations
+
+import dataclasses
+import functools
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from pfmap_jax.errors import DataError, check_choice
+from pfmap_jax.grid import GridConfig
+from pfmap_jax.maps.feature_map import FeatureMap
+from pfmap_jax.maps.personality import personality
+from pfmap_jax.maps.region import region_distance, region_mask
+from pfmap_jax.maps.scaled import scaled_map
+from pfmap_jax.model import cvm_fallback
+from pfmap_jax.motion.goal import GOAL_MODES, grid_scale, pinned_cost, terminal_cost
+from pfmap_jax.motion.kinematics import blended_velocity, kinematic_profile
+from pfmap_jax.motion.walk import EXTEND_RULES, walk_at_profile
+from pfmap_jax.params import ALL_TERMS, MapConfig, MapParams, default_params
+from pfmap_jax.path.cost import DEFAULT_FLOOR, DEFAULT_TEMPERATURE, cell_cost
+from pfmap_jax.path.smoothing import shortcut
+from pfmap_jax.path.terminal import descend, relax_from
+from pfmap_jax.threads import map_chunks
+from pfmap_jax.types import Batch, Query, query_arrays
+
+SMOOTHINGS = ("shortcut", "none")
+MOTION_GRID = GridConfig(x_min=-0.1, width=3.8)  # 35 x 19 cells; the agent at the centre of cell (0, 9)
+
+
+def motion_map_config(horizon: int = 12, terms=ALL_TERMS, region: str = "centred") -> MapConfig:
+    """The map configuration of ``pfmap_plus``: the centred grid, METHOD.md's neighbour region."""
+    return MapConfig(grid=MOTION_GRID, horizon=horizon, terms=frozenset(terms), dcs_rule="recent", dcs_steps=1,
+                     neighbour_region=region)
+
+
+@dataclasses.dataclass(frozen=True)
+class MotionConfig:
+    """Static configuration (hashable; a jit static argument), checked when made."""
+
+    map: MapConfig = motion_map_config()
+    goal: str = "region"  # "region" (goal bowl) or "pinned" (the old hard end)
+    extend: str = "stop"  # past the path's end: "stop", "path" or "kinematic"
+    scale_grid: bool = True  # metres per cell scaled per agent so that D fits
+    scale_margin: float = 1.0  # metres the scaled grid reaches beyond D
+    group: bool = True  # the neighbours term blends co-moving neighbours' velocities
+    smoothing: str = "shortcut"  # any-angle shortcut of the cell path, or "none"
+    straight_steps: int = 7  # observed steps the straightness r is measured over
+    cost_temperature: float = DEFAULT_TEMPERATURE
+    cost_floor: float = DEFAULT_FLOOR
+    n_path: int = 64  # longest descended path kept (cells; longer ones are cut and counted)
+    sc_window: int = 12  # shortcut: vertices looked ahead (12/8: same scores as 24/12, 2.7x faster)
+    sc_samples: int = 8  # shortcut: cost samples per segment
+    sc_passes: int = 2
+    chunk: int = 512  # queries per jitted call
+
+    def __post_init__(self):
+        check_choice("goal", self.goal, GOAL_MODES)
+        check_choice("extend", self.extend, EXTEND_RULES)
+        check_choice("smoothing", self.smoothing, SMOOTHINGS)
+        for name in ("straight_steps", "n_path", "sc_window", "sc_samples", "sc_passes", "chunk"):
+            if getattr(self, name) < 1:
+                raise DataError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if not self.scale_margin >= 0:
+            raise DataError(f"scale_margin must be >= 0, got {self.scale_margin}")
+        if not self.cost_temperature > 0:
+            raise DataError(f"cost_temperature must be > 0, got {self.cost_temperature}")
+
+
+class MotionParams(NamedTuple):
+    """Every continuous parameter of ``pfmap_plus`` (array leaves; shapes ``[]`` but ``map``)."""
+
+    decel: jax.Array  # []  linear deceleration per step
+    kappa: jax.Array  # []  exponent of the straightness speed factor r^kappa
+    social_w: jax.Array  # []  weight of the co-moving neighbours' velocities (group term)
+    social_sx: jax.Array  # []  metres, spatial spread of the group kernel
+    social_sv: jax.Array  # []  relative velocity spread of the group kernel
+    w_goal: jax.Array  # []  weight of the goal bowl
+    sigma_goal: jax.Array  # []  metres, spread of the goal bowl (only w_goal / sigma^2 matters)
+    map: MapParams  # eq. 13's weights
+
+
+def motion_map_params(dtype=jnp.float32) -> MapParams:
+    """The map weights of ``pfmap_plus``: the paper's phi_in (3, 0.1), phi_l 20, phi_v 10; the
+    candidates (phi_c) and phi_dmin at 0 (both hurt on validation, results/motion.md)."""
+    p = default_params(dtype)
+    return p._replace(cand_w=p.cand_w * 0.0, eta=jnp.asarray(0.0, dtype))
+
+
+def motion_params(decel=0.01, kappa=1.0, social_w=1.0, social_sx=1.5, social_sv=0.3, w_goal=16.0, sigma_goal=1.0,
+                  map_params: MapParams | None = None, dtype=jnp.float32) -> MotionParams:
+    """A ``MotionParams`` from numbers (defaults: the POOLED setting of ``methods.plus``)."""
+    f = lambda x: jnp.asarray(x, dtype)  # noqa: E731
+    return MotionParams(f(decel), f(kappa), f(social_w), f(social_sx), f(social_sv), f(w_goal), f(sigma_goal),
+                        motion_map_params(dtype) if map_params is None else map_params)
+
+
+# ----------------------------------------------------------------------------- one query
+
+
+def speed_model(params: MotionParams, cfg: MotionConfig, q: Query, group: bool | None = None):
+    """(s [p], heading [2]) of one query; the group blend when ``group`` (default: the
+    config's, with the neighbours term on) and q's neighbour mask as given."""
+    group = (cfg.group and cfg.map.on("neighbours")) if group is None else group
+    obs = q.obs
+    v = (blended_velocity(obs, q.nbr, q.nbr_mask, params.social_w, params.social_sx, params.social_sv)
+         if group else obs[-1] - obs[-2])
+    return kinematic_profile(obs, v, params.decel, params.kappa, p=cfg.map.horizon, m=cfg.straight_steps)
+
+
+class MotionField(NamedTuple):
+    """What the path stage of one query reads (leading [B] when batched); agent frame."""
+
+    fmap: FeatureMap  # on the scaled grid
+    cost: jax.Array  # [H, W] entering cost per metre (+inf impassable)
+    step_cost: jax.Array  # [H, W] cost x scale: per cell length of the scaled grid
+    terminal: jax.Array  # [H, W] goal bowl (or pinned end), path-cost units
+    value: jax.Array  # [H, W] cost-to-go V = min_e path + terminal
+    iterations: jax.Array  # [] relaxation sweeps
+    s: jax.Array  # [p] distance walked after each step
+    heading: jax.Array  # [2]
+    dest: jax.Array  # [2] D, metres
+    scale: jax.Array  # [] metres-per-cell factor (>= 1)
+    start_ij: jax.Array  # [2] int32 start cell on the scaled grid
+
+
+def motion_field(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask) -> MotionField:
+    """Speed model, scaled map, goal and value function of one query. q: one ``Query``
+    (fields without B), cand [k, p, 2] (residual candidates; masked off when unused), cand_mask [k]."""
+    mcfg, g = cfg.map, cfg.map.grid
+    person = personality(q.hist, q.hist_mask, q.hist_nn, f=q.obs.shape[0])
+    if mcfg.neighbour_region != "all":
+        person = person._replace(d=region_distance(q.obs, q.nbr, q.nbr_mask, mcfg.neighbour_region))
+        q = q._replace(nbr_mask=region_mask(q.obs, q.nbr, q.nbr_mask, mcfg.neighbour_region))
+    s, head = speed_model(params, cfg, q)
+    dest = q.obs[-1] + s[-1] * head
+    scale = grid_scale(g, dest, s[-1], cfg.scale_margin) if cfg.scale_grid else jnp.asarray(1.0, dest.dtype)
+    mconf = mcfg.replace(neighbour_region="all")  # the region is applied above, once
+    fm = scaled_map(params.map, mconf, q, person, cand, cand_mask, dest, scale)
+    per_m = cell_cost(fm.weights, fm.passable, params.map.cost_scale, temperature=cfg.cost_temperature,
+                      floor=cfg.cost_floor)
+    cost = per_m * scale
+    if cfg.goal == "region" and mcfg.on("destination"):
+        init = terminal_cost(g, fm.passable, dest, scale, params.w_goal, params.sigma_goal)
+    elif cfg.goal == "region":  # the goal term switched off: stopping is free everywhere
+        init = jnp.where(fm.passable, 0.0, jnp.inf).astype(cost.dtype)
+    else:
+        init = pinned_cost(g, fm.target_ij, cost.dtype)
+    value, iters = relax_from(cost, init, cell=g.cell)
+    si, sj, _ = g.cell_of(q.obs[-1] / scale)
+    return MotionField(fm, per_m, cost, init, value, iters, s, head, dest, scale, jnp.stack([si, sj]))
+
+
+class MotionPrediction(NamedTuple):
+    """Per-query output (leading [B] when batched), agent frame."""
+
+    traj: jax.Array  # [p, 2]
+    dest: jax.Array  # [2]
+    scale: jax.Array  # []
+    started: jax.Array  # [] bool: a finite path from an enterable start (else the straight walk)
+    goal_reached: jax.Array  # [] bool: the path ends in or next to D's cell, D inside the grid
+    dest_fits_unscaled: jax.Array  # [] bool: D inside the grid at scale 1 (item 5a: before)
+    dest_fits: jax.Array  # [] bool: D inside the (scaled) grid (after)
+    truncated: jax.Array  # [] bool: the descent was cut at n_path cells
+    iterations: jax.Array  # []
+
+
+def path_polyline(cfg: MotionConfig, field: MotionField, cells, length, start_xy):
+    """The descended path in metres: exact start, inner cell centres, D exact when the path
+    ends in D's cell (else that cell's centre); shortcut when ``smoothing``. -> [n_path, 2]."""
+    g, scale = cfg.map.grid, field.scale
+    k = jnp.arange(cells.shape[0])
+    centres = g.centre_of(cells[:, 0], cells[:, 1]).astype(start_xy.dtype) * scale
+    at_d = jnp.all(cells[length - 1] == field.fmap.target_ij)
+    end = jnp.where(at_d, field.dest, centres[length - 1])
+    n = jnp.maximum(length, 2)
+    verts = jnp.where((k == 0)[:, None], start_xy, centres)
+    verts = jnp.where((k >= n - 1)[:, None], end, verts)
+    verts = jnp.where((length == 1) & ~at_d, jnp.broadcast_to(start_xy, verts.shape), verts)
+    if cfg.smoothing == "shortcut":  # in scaled-grid units (a shortcut compares costs: scale-free)
+        verts = shortcut(verts / scale, n, field.cost, g, window=cfg.sc_window,
+                         samples=cfg.sc_samples, passes=cfg.sc_passes) * scale
+    return verts, at_d
+
+
+def predict_one(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask):
+    """One query -> (MotionPrediction, MotionField, verts [n_path, 2])."""
+    field = motion_field(params, cfg, q, cand, cand_mask)
+    g = cfg.map.grid
+    si, sj = field.start_ij[0], field.start_ij[1]
+    des = descend(field.value, field.step_cost, field.terminal, field.start_ij, cell=g.cell, n_max=cfg.n_path)
+    start = q.obs[-1]
+    verts, at_d = path_polyline(cfg, field, des.cells, des.length, start)
+    traj = walk_at_profile(verts, field.s, field.heading, cfg.extend)
+    kin = start + field.s[:, None] * field.heading
+    ok = jnp.isfinite(field.value[si, sj]) & jnp.isfinite(field.step_cost[si, sj])
+    traj = jnp.where(ok & jnp.all(jnp.isfinite(traj)), traj, kin)
+    _, _, fits1 = g.cell_of(field.dest)
+    _, _, fits = g.cell_of(field.dest / field.scale)
+    near = jnp.max(jnp.abs(des.cells[des.length - 1] - field.fmap.target_ij)) <= 1
+    pred = MotionPrediction(traj, field.dest, field.scale, ok, ok & near & fits, fits1, fits, des.truncated,
+                            field.iterations)
+    return pred, field, verts
+
+
+@functools.partial(jax.jit, static_argnames=("cfg",))
+def predict_chunk(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask) -> MotionPrediction:
+    """Batched ``predict_one``: q fields [B, ...], cand [B, k, p, 2], cand_mask [B, k]."""
+    return jax.vmap(lambda a, b, c: predict_one(params, cfg, a, b, c)[0])(q, cand, cand_mask)
+
+
+@functools.partial(jax.jit, static_argnames=("cfg",))
+def fields_chunk(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask):
+    """Batched ``predict_one`` with every field and path polyline (figures, samplers)."""
+    return jax.vmap(lambda a, b, c: predict_one(params, cfg, a, b, c))(q, cand, cand_mask)
+
+
+@functools.partial(jax.jit, static_argnames=("cfg",))
+def kinematic_chunk(params: MotionParams, cfg: MotionConfig, obs):
+    """The kinematic baseline: the speed model without neighbours or map, walked straight.
+    obs [B, f, 2] -> [B, p, 2] (only decel, kappa and ``straight_steps`` are read)."""
+
+    def one(o):
+        v = o[-1] - o[-2]
+        s, head = kinematic_profile(o, v, params.decel, params.kappa, p=cfg.map.horizon, m=cfg.straight_steps)
+        return o[-1] + s[:, None] * head
+
+    return jax.vmap(one)(obs)
+
+
+# ----------------------------------------------------------------------------- host side
+
+
+class MotionDiagnostics(NamedTuple):
+    """Counts over one batch of ``pfmap_plus`` predictions (host-side Python numbers)."""
+
+    n: int
+    blocked_start: int  # no finite path from the start cell: the speed model's straight walk
+    goal_unreached: int  # the path ends more than a cell from D's cell, or D is off the grid: in region
+    # mode the best reachable cell (e.g. D behind a wall), in pinned mode the straight walk
+    scaled: int  # grids with metres per cell scaled up (share: scaled / n)
+    dest_outside_unscaled: int  # D outside the grid at scale 1 (without scaling)
+    dest_outside_grid: int  # D outside the grid it was solved on
+    truncated: int  # descents cut at n_path cells
+    nonfinite_fallback: int  # non-finite trajectories replaced by constant velocity
+    max_iterations: int
+
+
+class MotionForecast(NamedTuple):
+    traj: np.ndarray  # [B, p, 2] agent frame
+    diagnostics: MotionDiagnostics
+
+
+def no_candidates(batch: Batch, p: int):
+    """Masked-off candidates (the map's phi_c off): (cand [B, 1, p, 2], mask [B, 1])."""
+    return np.zeros((batch.size, 1, p, 2), np.float32), np.zeros((batch.size, 1), bool)
+
+
+class MotionModel:
+    """``pfmap_plus`` bound to its parameters (host-side object, jitted inside).
+
+    ``candidates``: optional ``batch -> (cand [B, k, p, 2], mask [B, k])`` (residual candidates
+    for phi_c); None when the candidate weights are 0 (no database, no matching).
+    ``workers``: threads running the jitted chunks (None: every CPU; results identical)."""
+
+    def __init__(self, params: MotionParams, cfg: MotionConfig = MotionConfig(), candidates=None,
+                 workers: int | None = None):
+        self.params, self.cfg, self.candidates, self.workers = params, cfg, candidates, workers
+
+    def _inputs(self, batch: Batch):
+        p = self.cfg.map.horizon
+        cand, mask = self.candidates(batch) if self.candidates else no_candidates(batch, p)
+        return query_arrays(batch), np.asarray(cand, np.float32), np.asarray(mask, bool)
+
+    def forecast_local(self, batch: Batch) -> MotionForecast:
+        """Agent-frame trajectories [B, p, 2] and their ``MotionDiagnostics``."""
+        B, p = batch.size, self.cfg.map.horizon
+        if B == 0:
+            return MotionForecast(np.zeros((0, p, 2)), MotionDiagnostics(0, 0, 0, 0, 0, 0, 0, 0, 0))
+        chunk = min(self.cfg.chunk, B)
+        pred = map_chunks(lambda a: predict_chunk(self.params, self.cfg, *a), self._inputs(batch), chunk, self.workers)
+        traj, bad = cvm_fallback(batch.obs, np.asarray(pred.traj))
+        diag = MotionDiagnostics(
+            n=B, blocked_start=int((~pred.started).sum()), goal_unreached=int((~pred.goal_reached).sum()),
+            scaled=int((pred.scale > 1.0).sum()), dest_outside_unscaled=int((~pred.dest_fits_unscaled).sum()),
+            dest_outside_grid=int((~pred.dest_fits).sum()), truncated=int(pred.truncated.sum()),
+            nonfinite_fallback=int(bad.sum()), max_iterations=int(pred.iterations.max()))
+        return MotionForecast(traj, diag)
+
+    def fields_local(self, batch: Batch):
+        """(MotionPrediction, MotionField, verts) of a (small) batch, NumPy leaves, for figures."""
+        chunk = min(self.cfg.chunk, batch.size)
+        return map_chunks(lambda a: fields_chunk(self.params, self.cfg, *a), self._inputs(batch), chunk, 1)
+
+
+def kinematic_local(params: MotionParams, cfg: MotionConfig, batch: Batch) -> np.ndarray:
+    """The kinematic baseline of a batch: agent-frame [B, p, 2] (host side)."""
+    if batch.size == 0:
+        return np.zeros((0, cfg.map.horizon, 2))
+    return np.asarray(kinematic_chunk(params, cfg, jnp.asarray(batch.obs, jnp.float32)))
+
