@@ -32,6 +32,8 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import json
+from pathlib import Path
 from typing import NamedTuple
 
 import jax
@@ -120,10 +122,47 @@ def motion_map_params(dtype=jnp.float32) -> MapParams:
 
 def motion_params(decel=0.01, kappa=1.0, social_w=1.0, social_sx=1.5, social_sv=0.3, w_goal=16.0, sigma_goal=1.0,
                   map_params: MapParams | None = None, dtype=jnp.float32) -> MotionParams:
-    """A ``MotionParams`` from numbers (defaults: the POOLED setting of ``methods.plus``)."""
+    """A ``MotionParams`` from numbers (defaults: the research's pooled values; the shipped ones
+    are the tables of ``methods.plus``)."""
     f = lambda x: jnp.asarray(x, dtype)  # noqa: E731
     return MotionParams(f(decel), f(kappa), f(social_w), f(social_sx), f(social_sv), f(w_goal), f(sigma_goal),
                         motion_map_params(dtype) if map_params is None else map_params)
+
+
+POSITIVE = ("social_sx", "social_sv", "sigma_goal")  # spreads: > 0; every other scalar >= 0
+
+
+def params_to_json(params: MotionParams, path) -> None:
+    """Write ``params`` as JSON: the scalars by name, the map weights under ``map``."""
+    d = {k: float(v) for k, v in params._asdict().items() if k != "map"}
+    d["map"] = {k: np.asarray(v).tolist() for k, v in params.map._asdict().items()}
+    Path(path).write_text(json.dumps(d, indent=1))
+
+
+def params_from_json(path) -> MotionParams:
+    """Load what ``params_to_json`` (or ``experiments/tune_motion.py``) wrote; one-line
+    ``DataError`` when the file is missing, malformed, non-finite or out of range."""
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(f"{path}: no such parameter file")
+    ref = motion_params()
+    try:
+        raw = json.loads(path.read_text())
+        out = {}
+        for name in MotionParams._fields[:-1]:
+            x = float(raw[name])
+            if not np.isfinite(x) or x < 0 or (name in POSITIVE and x == 0):
+                raise ValueError(f"{name} = {x} out of range")
+            out[name] = jnp.asarray(x, jnp.float32)
+        leaves = {}
+        for name, default in ref.map._asdict().items():
+            val = jnp.asarray(raw["map"][name], default.dtype)
+            if val.shape != default.shape or not bool(jnp.all(jnp.isfinite(val))):
+                raise ValueError(f"map.{name} has shape {val.shape} or is not finite")
+            leaves[name] = val
+    except (ValueError, KeyError, TypeError, json.JSONDecodeError) as err:
+        raise DataError(f"{path}: bad motion parameter file ({err})") from None
+    return MotionParams(**out, map=MapParams(**leaves))
 
 
 # ----------------------------------------------------------------------------- one query

@@ -21,7 +21,7 @@ from pfmap_jax.data.windows import WindowConfig, scene_batch
 
 GOLDEN = Path(__file__).resolve().parent / "golden" / "predictions.json"
 SCENE, HORIZON, N_QUERIES = "hotel", 8, 20
-METHODS = ("cvm", "linear", "sim1", "simk", "pfmap", "pfmap_plus")
+METHODS = ("cvm", "linear", "sim1", "simk", "pfmap", "pfmap_plus", "kinematic")
 ATOL = 1e-4  # metres (see the module docstring)
 WRITE_SEED, REPLAY_SEED = 10, 11  # junk behind the masks: the file's, and the replay's
 

@@ -3,7 +3,9 @@
   ``base``       ``Context`` (what a method may read), ``Predictor`` and ``Forecast``
   ``baselines``  ``cvm`` and ``linear``
   ``sim``        ``sim1`` and ``simk`` (matching only)
-  ``pfmap``      ``pfmap`` (the paper's model) and ``pfmap_plus`` (measured deviations)
+  ``pfmap``      ``pfmap`` (the paper's model)
+  ``plus``       ``pfmap_plus`` (the map decides where and when, issue 11) and ``kinematic``
+                 (its speed model alone), with their leave-one-scene-out parameter tables
 
 ``make(name, ctx)`` builds one; ``available()`` lists them. Nothing registers itself on
 import: a new method is a row of ``METHODS``.
@@ -13,7 +15,7 @@ from __future__ import annotations
 from typing import Callable
 
 from pfmap_jax.errors import DataError
-from pfmap_jax.methods import baselines, pfmap, sim
+from pfmap_jax.methods import baselines, pfmap, plus, sim
 from pfmap_jax.methods.base import Context, Forecast, Predictor, local_predictor
 
 METHODS: dict[str, tuple[Callable[[Context], Predictor], str]] = {
@@ -23,8 +25,10 @@ METHODS: dict[str, tuple[Callable[[Context], Predictor], str]] = {
     "simk": (sim.make_simk, "Sim-k: weighted mean of the top-k matched futures (k=3, weights 1/(Res+eps))"),
     "pfmap": (pfmap.make_pfmap,
               "the paper's full model: matched candidates, destination, personality map, shortest path"),
-    "pfmap_plus": (pfmap.make_pfmap_plus, "pfmap with measured deviations chosen on validation: any-angle path, "
-                                          "CVM-point destination, light residual candidates"),
+    "pfmap_plus": (plus.make_pfmap_plus, "the map decides where and when: goal bowl, obstacles and "
+                                         "personality terms, group co-motion, speed profile from the track"),
+    "kinematic": (plus.make_kinematic, "pfmap_plus's speed model alone (decelerating, straightness-scaled "
+                                       "speed), walked straight; no map"),
 }
 
 

@@ -1,4 +1,4 @@
-"""The full model as methods (factories ``pfmap``, ``pfmap_plus``): options -> ``PFMap``.
+"""The paper's full model as a method (factory ``pfmap``): options -> ``PFMap``.
 
 Options (``Context.options``, from ``pfmap evaluate --set KEY=VALUE``):
   ``terms_off``     comma list of map terms to switch off (ablation; see ``params.TERM_NAMES``)
@@ -9,7 +9,7 @@ Options (``Context.options``, from ``pfmap evaluate --set KEY=VALUE``):
   ``neighbour_region``  ``all`` (default: the K nearest anywhere, Table 2), ``centred`` or
                     ``ahead``: the map's neighbours and the personal distance d from METHOD.md
                     s.2's 7 m x 3.5 m rectangle (``maps.region``)
-  Measured deviations (off in ``pfmap``; ``pfmap_plus`` sets them, see PLUS_OPTIONS):
+  Measured deviations (off by default; PLUS_OPTIONS sets the former ``pfmap_plus``'s):
   ``smoothing``     ``none`` (cell-centre path) or ``shortcut`` (any-angle, path/smoothing.py)
   ``dcs_rule``      ``symmetric`` (paper reading of D_cs) or ``recent``; ``dcs_steps`` m
   ``speed_match``   ``1``: candidates rescaled to the query's speed
@@ -88,8 +88,9 @@ def workers_option(opts) -> int | None:
     return n
 
 
-# pfmap_plus: the measured deviations, chosen on the validation splits by
-# experiments/select_plus.py (see results/plus_selection.md and results/analysis.md).
+# The former pfmap_plus (before issue 11's motion model, methods/plus.py): the measured
+# deviations chosen on the validation splits by experiments/select_plus.py (see
+# results/plus_selection.md); ``pfmap --set`` with these options reproduces it.
 PLUS_OPTIONS = (
     ("smoothing", "shortcut"),
     ("dcs_rule", "recent"),
@@ -105,7 +106,3 @@ def make_pfmap(ctx: Context) -> Predictor:
     """``pfmap``: the paper's full model, with its ``Diagnostics``."""
     return Predictor(model_from_context(ctx).forecast_local)
 
-
-def make_pfmap_plus(ctx: Context) -> Predictor:
-    """``pfmap_plus``: ``pfmap`` with ``PLUS_OPTIONS`` (the context's own options win)."""
-    return make_pfmap(dataclasses.replace(ctx, options=PLUS_OPTIONS + tuple(ctx.options)))

@@ -1,0 +1,178 @@
+"""``pfmap_plus`` (the map decides where and when; ``motion_model``) and ``kinematic`` (its speed
+model alone, no map, no neighbours), with their leave-one-scene-out parameter tables.
+
+Parameters. For a benchmark scene S (``Context.scene``) the continuous values are the row of
+S in ``PLUS_LOSO`` / ``KINEMATIC_LOSO``: chosen on S's validation split (other sequences
+only) with S's training database, by ``experiments/select_motion.py`` (written to
+``results/motion_selection.csv``; ``tests/test_methods_plus.py`` checks these tables equal
+it). With no scene (``pfmap predict`` on a user's own site, the Grand Central check) the
+``POOLED`` row: chosen on every validation file together, which is fine for a new site but
+has seen every benchmark sequence's validation part, so it never scores the benchmark.
+The values are selected at p = 12 and used at both horizons.
+
+The previous ``pfmap_plus`` (the paper's model with measured deviations: any-angle path,
+constant-velocity destination, light residual candidates) stays reachable as ``pfmap`` with
+``PLUS_OPTIONS``::
+
+    pfmap evaluate --methods pfmap --set smoothing=shortcut --set dcs_rule=recent \\
+        --set dcs_steps=1 --set match=exact --set cand_scale=0.25 --set dest_scale=0 --set residual=1
+
+and its numbers stay in ``results/table2_before_motion.md`` / ``results/analysis.md``.
+
+Options of ``pfmap_plus`` (``--set KEY=VALUE``; the discrete choices of the design, so each
+alternative stays measurable, and overrides of the table's values):
+  ``terms_off``     comma list of map terms switched off (ablation); ``destination`` off makes
+                    stopping free everywhere (nothing pulls the agent: it stands)
+  ``goal``          ``region`` (default: the goal bowl) or ``pinned`` (the old hard end at D)
+  ``extend``        past the path's end: ``stop`` (default), ``path`` or ``kinematic``
+  ``grid_scaling``  ``1`` (default: metres per cell scaled per agent so that D fits) or ``0``
+  ``group``         ``1`` (default: the co-moving neighbours' velocity blend) or ``0``
+  ``smoothing``     ``shortcut`` (default, any-angle) or ``none`` (cell centres)
+  ``neighbour_region``  ``centred`` (default: METHOD.md s.2's rectangle), ``all`` or ``ahead``
+  ``decel``, ``kappa``, ``social_w``, ``social_sx``, ``social_sv``, ``w_goal``  numbers
+                    replacing the table's (or the ``--params`` file's)
+  ``cand_scale``    weight of phi_c's residual candidates relative to the paper's 30/15/10
+                    (default 0: no database and no matching at all)
+  ``workers``       threads of the jitted chunks (results identical)
+Options of ``kinematic``: ``decel``, ``kappa``.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import jax.numpy as jnp
+import numpy as np
+
+from pfmap_jax.data.database import build_database
+from pfmap_jax.errors import DataError, check_choice
+from pfmap_jax.matching.candidates import candidates as match_candidates
+from pfmap_jax.matching.candidates import matcher_for
+from pfmap_jax.methods.base import Context, Predictor, local_predictor
+from pfmap_jax.methods.pfmap import workers_option
+from pfmap_jax.motion.goal import GOAL_MODES
+from pfmap_jax.motion.walk import EXTEND_RULES
+from pfmap_jax.motion_model import (SMOOTHINGS, MotionConfig, MotionModel, MotionParams, kinematic_local,
+                                    motion_map_config, motion_params, params_from_json)
+from pfmap_jax.params import ALL_TERMS, NEIGHBOUR_REGIONS, default_params
+
+CONTINUOUS = ("decel", "kappa", "social_w", "social_sx", "social_sv", "w_goal")
+
+# ---- written by experiments/select_motion.py (results/motion_selection.csv); do not edit by hand
+PLUS_LOSO = {
+    "eth": {"decel": 0.01, "kappa": 1.0, "social_w": 1.0, "social_sx": 1.5, "social_sv": 0.3, "w_goal": 16.0},
+    "hotel": {"decel": 0.01, "kappa": 0.5, "social_w": 0.5, "social_sx": 1.5, "social_sv": 0.5, "w_goal": 16.0},
+    "univ": {"decel": 0.005, "kappa": 2.0, "social_w": 1.0, "social_sx": 2.0, "social_sv": 0.3, "w_goal": 16.0},
+    "zara1": {"decel": 0.01, "kappa": 1.0, "social_w": 0.5, "social_sx": 1.5, "social_sv": 0.5, "w_goal": 16.0},
+    "zara2": {"decel": 0.01, "kappa": 1.0, "social_w": 0.5, "social_sx": 1.0, "social_sv": 0.5, "w_goal": 16.0},
+}
+PLUS_POOLED = {"decel": 0.01, "kappa": 1.0, "social_w": 1.0, "social_sx": 2.0, "social_sv": 0.3, "w_goal": 16.0}
+KINEMATIC_LOSO = {
+    "eth": {"decel": 0.01, "kappa": 1.5},
+    "hotel": {"decel": 0.01, "kappa": 1.0},
+    "univ": {"decel": 0.01, "kappa": 2.0},
+    "zara1": {"decel": 0.01, "kappa": 1.5},
+    "zara2": {"decel": 0.01, "kappa": 1.5},
+}
+KINEMATIC_POOLED = {"decel": 0.01, "kappa": 1.5}
+# ---- end of the selected tables
+
+
+def _flag(key, value) -> bool:
+    text = str(value).strip().lower()
+    if text in ("1", "true", "yes", "on"):
+        return True
+    if text in ("0", "false", "no", "off"):
+        return False
+    raise DataError(f"--set {key}={value}: expected 1 or 0")
+
+
+def _number(key, value, lo=0.0) -> float:
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        x = float("nan")
+    if not np.isfinite(x) or x < lo:
+        raise DataError(f"--set {key}={value}: expected a finite number >= {lo:g}")
+    return x
+
+
+def table_row(table: dict, pooled: dict, scene: str | None) -> dict:
+    """The values for ``scene``: its leave-one-scene-out row, or the pooled one (no scene)."""
+    if scene is None:
+        return dict(pooled)
+    if scene not in table:
+        raise DataError(f"no selected parameters for scene {scene!r}; known: {', '.join(sorted(table))}")
+    return dict(table[scene])
+
+
+def plus_config(ctx: Context, opts: dict) -> MotionConfig:
+    """The ``MotionConfig`` of ``pfmap_plus`` under ``opts`` (every string option checked)."""
+    off = {t for t in str(opts.get("terms_off", "")).split(",") if t}
+    if off - ALL_TERMS:
+        raise DataError(f"unknown map terms {sorted(off - ALL_TERMS)}; known: {sorted(ALL_TERMS)}")
+    region = str(opts.get("neighbour_region", "centred"))
+    check_choice("neighbour_region", region, NEIGHBOUR_REGIONS)
+    kw = {"goal": str(opts.get("goal", "region")), "extend": str(opts.get("extend", "stop")),
+          "smoothing": str(opts.get("smoothing", "shortcut"))}
+    for key, allowed in (("goal", GOAL_MODES), ("extend", EXTEND_RULES), ("smoothing", SMOOTHINGS)):
+        check_choice(key, kw[key], allowed)
+    return MotionConfig(map=motion_map_config(ctx.window.pred_len, ALL_TERMS - off, region),
+                        scale_grid=_flag("grid_scaling", opts.get("grid_scaling", "1")),
+                        group=_flag("group", opts.get("group", "1")), **kw)
+
+
+def plus_params(ctx: Context, opts: dict) -> MotionParams:
+    """The table's (or the ``--params`` file's) values, with the options' overrides."""
+    if ctx.params:
+        params = params_from_json(ctx.params)
+    else:
+        row = table_row(PLUS_LOSO, PLUS_POOLED, ctx.scene)
+        params = motion_params(**row)
+    over = {k: jnp.asarray(_number(k, opts[k]), jnp.float32) for k in CONTINUOUS if k in opts}
+    for k in ("social_sx", "social_sv"):
+        if k in over and not float(over[k]) > 0:
+            raise DataError(f"--set {k}={opts[k]}: expected a number > 0")
+    params = params._replace(**over)
+    if "cand_scale" in opts:
+        paper = default_params().cand_w  # 30, 15, 10, then 30/c
+        params = params._replace(map=params.map._replace(cand_w=paper * _number("cand_scale", opts["cand_scale"])))
+    return params
+
+
+def _candidate_source(ctx: Context, params: MotionParams, cfg: MotionConfig):
+    """Residual exact-match candidates when phi_c has weight (else None: no database)."""
+    if not cfg.map.on("candidates") or not bool(jnp.any(params.map.cand_w != 0)):
+        return None
+    db = build_database(ctx.scene, ctx.window)
+    m = matcher_for(db)
+    k = cfg.map.n_candidates
+
+    def fn(batch):
+        cand, mask, _, _ = match_candidates(batch, db, m, k, mode="exact", residual=True)
+        return np.asarray(cand, np.float32), np.asarray(mask, bool)
+
+    return fn
+
+
+def plus_model(ctx: Context) -> MotionModel:
+    """The ``MotionModel`` a context asks for (options checked first)."""
+    opts = dict(ctx.options)
+    cfg = plus_config(ctx, opts)
+    params = plus_params(ctx, opts)
+    return MotionModel(params, cfg, _candidate_source(ctx, params, cfg), workers=workers_option(opts))
+
+
+def make_pfmap_plus(ctx: Context) -> Predictor:
+    """``pfmap_plus``: the map decides where and when (``motion_model``), with its diagnostics."""
+    return Predictor(plus_model(ctx).forecast_local)
+
+
+def make_kinematic(ctx: Context) -> Predictor:
+    """``kinematic``: the speed model of ``pfmap_plus`` alone, walked straight (no map, no
+    neighbours); its own leave-one-scene-out (decel, kappa)."""
+    opts = dict(ctx.options)
+    row = table_row(KINEMATIC_LOSO, KINEMATIC_POOLED, ctx.scene)
+    row.update({k: _number(k, opts[k]) for k in ("decel", "kappa") if k in opts})
+    params = motion_params(decel=row["decel"], kappa=row["kappa"])
+    cfg = dataclasses.replace(MotionConfig(map=motion_map_config(ctx.window.pred_len)), group=False)
+    return local_predictor(lambda b: kinematic_local(params, cfg, b))
