@@ -1,0 +1,133 @@
+"""Gradient tuning of ``pfmap_plus`` (``motion_model``) through the soft path, with optax.
+
+``soft_predict_one`` keeps the model's speed model (and group blend), METHOD.md's neighbour
+region, the scaled map and the goal bowl, and replaces the hard path by
+``path.soft_goal``: a soft relaxation with the goal bowl as a stop action (temperature
+``tau``), the expected positions of the Boltzmann walk, walked at ``s(t)`` by the same
+``walk_at_profile``. The grid scale only sizes the grid (``stop_gradient``). Impassable
+cells cost ``path.soft.BLOCKED_COST`` per metre and cannot be stopped in (``UNREACHED``),
+so everything is finite. As ``tau -> 0`` it tends to the hard ``predict_one``
+(``tests/test_motion_tune.py``). No candidates (phi_c has weight 0 in ``pfmap_plus``).
+
+Tuned leaves (``TUNED``), every continuous parameter with a gradient: the speed model
+(``decel``, ``kappa``), the group term (``social_w``, ``social_sx``, ``social_sv``), the
+goal weight ``w_goal`` (its spread ``sigma_goal`` is a gauge freedom: only
+``w_goal / sigma^2`` enters, so it stays fixed) and the map weights ``w0`` (signed),
+``nbr_scale``, ``mu``, ``nu``, ``cost_scale``. Positive leaves are ``POS_FLOOR + softplus(raw)``.
+``eta`` stays at its value (0 in ``pfmap_plus``: phi_dmin off), ``cand_w`` too.
+
+Factories (STYLE habit 7): ``make_motion_step`` returns a pure jitted optax step.
+"""
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from pfmap_jax.maps.personality import personality
+from pfmap_jax.maps.region import region_distance, region_mask
+from pfmap_jax.maps.scaled import scaled_map
+from pfmap_jax.motion.goal import grid_scale
+from pfmap_jax.motion.walk import walk_at_profile
+from pfmap_jax.motion_model import MotionConfig, MotionParams, speed_model
+from pfmap_jax.path.cost import cell_cost
+from pfmap_jax.path.soft import BLOCKED_COST, UNREACHED
+from pfmap_jax.path.soft_goal import soft_relax_from, soft_rollout
+from pfmap_jax.types import Query
+
+TUNED = ("decel", "kappa", "social_w", "social_sx", "social_sv", "w_goal")
+MAP_TUNED = ("w0", "nbr_scale", "mu", "nu", "cost_scale")
+SIGNED = ("w0",)
+POS_FLOOR = 1e-4
+SOFT_TAU = 0.01
+N_SOFT = 64  # soft sweeps and walk steps (the 35-row grid's longest useful path)
+
+
+def _softplus_inv(x):
+    x = np.maximum(np.asarray(x, np.float64) - POS_FLOOR, 1e-6)
+    return jnp.asarray(x + np.log(-np.expm1(-x)), jnp.float32)
+
+
+def unconstrain(params: MotionParams) -> dict:
+    """The tuned leaves of ``params`` as unconstrained reals (``{name: []}``; map ones as
+    ``map.<name>``)."""
+    raw = {k: _softplus_inv(getattr(params, k)) for k in TUNED}
+    for k in MAP_TUNED:
+        v = getattr(params.map, k)
+        raw["map." + k] = jnp.asarray(v, jnp.float32) if k in SIGNED else _softplus_inv(v)
+    return raw
+
+
+def constrain(raw: dict, base: MotionParams) -> MotionParams:
+    """``base`` with the tuned leaves from ``raw`` (positives > ``POS_FLOOR``)."""
+    pos = lambda r: POS_FLOOR + jax.nn.softplus(r)  # noqa: E731
+    top = {k: pos(raw[k]) for k in TUNED}
+    mp = {k: (raw["map." + k] if k in SIGNED else pos(raw["map." + k])) for k in MAP_TUNED}
+    return base._replace(**top, map=base.map._replace(**mp))
+
+
+def soft_predict_one(params: MotionParams, cfg: MotionConfig, q: Query, tau=SOFT_TAU, n_soft: int = N_SOFT):
+    """Differentiable counterpart of ``motion_model.predict_one`` (region goal): [p, 2]."""
+    mcfg, g = cfg.map, cfg.map.grid
+    person = personality(q.hist, q.hist_mask, q.hist_nn, f=q.obs.shape[0])
+    if mcfg.neighbour_region != "all":
+        person = person._replace(d=region_distance(q.obs, q.nbr, q.nbr_mask, mcfg.neighbour_region))
+        q = q._replace(nbr_mask=region_mask(q.obs, q.nbr, q.nbr_mask, mcfg.neighbour_region))
+    s, head = speed_model(params, cfg, q)
+    dest = q.obs[-1] + s[-1] * head
+    scale = (jax.lax.stop_gradient(grid_scale(g, dest, s[-1], cfg.scale_margin)) if cfg.scale_grid
+             else jnp.asarray(1.0, dest.dtype))
+    p = mcfg.horizon
+    cand, cmask = jnp.zeros((1, p, 2), dest.dtype), jnp.zeros((1,), bool)
+    fm = scaled_map(params.map, mcfg.replace(neighbour_region="all"), q, person, cand, cmask, dest, scale)
+    cost = cell_cost(fm.weights, fm.passable, params.map.cost_scale, temperature=cfg.cost_temperature,
+                     floor=cfg.cost_floor, blocked=BLOCKED_COST) * scale
+    c = g.centres().astype(dest.dtype) * scale
+    if mcfg.on("destination"):
+        bowl = 0.5 * params.w_goal * jnp.sum((c - dest) ** 2, -1) / (params.sigma_goal ** 2)
+    else:
+        bowl = jnp.zeros(c.shape[:2], dest.dtype)
+    init = jnp.where(fm.passable, bowl, UNREACHED)
+    value = soft_relax_from(cost, init, tau, cell=g.cell, n_iter=n_soft)
+    si, sj, _ = g.cell_of(q.obs[-1] / scale)
+    points = c.at[si, sj].set(q.obs[-1])
+    m, _ = soft_rollout(value, cost, init, tau, jnp.stack([si, sj]), points, cell=g.cell, n_steps=n_soft)
+    verts = jnp.concatenate([q.obs[-1][None], m])
+    return walk_at_profile(verts, s, head, cfg.extend)
+
+
+@functools.partial(jax.jit, static_argnames=("cfg", "n_soft"))
+def soft_predict_chunk(params: MotionParams, cfg: MotionConfig, q: Query, tau=SOFT_TAU, n_soft: int = N_SOFT):
+    """Batched ``soft_predict_one``: q fields [B, ...] -> [B, p, 2]."""
+    return jax.vmap(lambda a: soft_predict_one(params, cfg, a, tau, n_soft))(q)
+
+
+def _dist(x):
+    return jnp.sqrt(jnp.sum(x * x, -1) + 1e-12)
+
+
+def soft_loss(raw: dict, base: MotionParams, cfg: MotionConfig, q: Query, fut, tau=SOFT_TAU, n_soft: int = N_SOFT):
+    """Mean ADE + FDE of the soft predictions of q against fut [B, p, 2] (agent frame)."""
+    params = constrain(raw, base)
+    e = _dist(jax.vmap(lambda a: soft_predict_one(params, cfg, a, tau, n_soft))(q) - fut)
+    return jnp.mean(e) + jnp.mean(e[:, -1])
+
+
+@functools.lru_cache(maxsize=None)
+def make_motion_step(cfg: MotionConfig, lr: float, n_soft: int = N_SOFT):
+    """(optimizer, step) with ``step(raw, state, base, q, fut, tau) -> (raw, state, loss,
+    grads finite)``, pure and jitted; adam at ``lr``, gradients clipped to norm 1."""
+    opt = optax.chain(optax.clip_by_global_norm(1.0), optax.adam(lr))
+
+    @jax.jit
+    def step(raw, state, base, q, fut, tau):
+        loss, grads = jax.value_and_grad(soft_loss)(raw, base, cfg, q, fut, tau, n_soft)
+        finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(grads)]))
+        grads = jax.tree_util.tree_map(lambda x: jnp.where(finite, x, 0.0), grads)
+        upd, state = opt.update(grads, state, raw)
+        return optax.apply_updates(raw, upd), state, loss, finite
+
+    return opt, step
