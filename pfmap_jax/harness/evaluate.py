@@ -12,7 +12,7 @@ from tqdm.auto import tqdm
 
 from pfmap_jax.data.readers import SCENES
 from pfmap_jax.data.windows import WindowConfig, fingerprint, scene_batch
-from pfmap_jax.harness.metrics import summarize
+from pfmap_jax.harness.metrics import errors, summarize
 from pfmap_jax.methods import Context, make as make_method
 from pfmap_jax.types import Batch, to_world
 
@@ -29,6 +29,9 @@ class Evaluation:
     fingerprints: dict  # (scene, horizon) -> hash of the windows
     seconds: dict  # (scene, method, horizon) -> wall seconds of prediction
     extra: dict = dataclasses.field(default_factory=dict)  # method -> {(scene, horizon): Diagnostics}
+    # (scene, method, horizon) -> {"ade", "fde": [B] per window, "file", "start_frame": [B]}
+    # when ``evaluate(per_sample=True)``: paired comparisons and bootstraps without a second read
+    per_sample: dict = dataclasses.field(default_factory=dict)
 
     def header(self) -> str:
         lines = [f"protocol: {self.protocol}"]
@@ -60,6 +63,7 @@ def evaluate(
     progress: bool = True,
     part: str = "test",
     max_samples: int | None = None,
+    per_sample: bool = False,
 ) -> Evaluation:
     """Score each method on each scene's test split at each horizon.
 
@@ -67,8 +71,9 @@ def evaluate(
     looking at the test set; the database is always the training split).
     ``max_samples``: a scene with more samples is scored on an even-stride subsample
     (the printed counts and fingerprints say which samples were scored).
+    ``per_sample``: keep every window's ADE and FDE (``Evaluation.per_sample``).
     """
-    rows, samples, prints, seconds, extra = [], {}, {}, {}, {}
+    rows, samples, prints, seconds, extra, kept = [], {}, {}, {}, {}, {}
     jobs = [(h, s, m) for h in horizons for s in scenes for m in methods]
     bar = tqdm(jobs, desc="evaluate", disable=not progress, file=sys.stderr, leave=False)
     for h, scene, method in bar:
@@ -88,9 +93,13 @@ def evaluate(
         rows.append({"scene": scene, "method": method, "horizon": h, **summarize(forecast.world, truth)})
         if forecast.diagnostics is not None:
             extra.setdefault(method, {})[(scene, h)] = forecast.diagnostics
+        if per_sample:
+            e = errors(forecast.world, truth)  # [B, p]
+            kept[(scene, method, h)] = {"ade": e.mean(axis=1), "fde": e[:, -1],
+                                        "file": np.asarray(batch.scene), "start_frame": np.asarray(batch.start_frame)}
     rows += average_rows(rows)
     table = pd.DataFrame(rows)[COLUMNS]
-    return Evaluation(table, protocol, samples, prints, seconds, extra)
+    return Evaluation(table, protocol, samples, prints, seconds, extra, kept)
 
 
 def world_future(batch: Batch) -> np.ndarray:

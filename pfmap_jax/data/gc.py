@@ -1,0 +1,74 @@
+"""Grand Central Station (the paper's figure-10 scene) as 2.5 Hz windows: the cross-site check.
+
+The shipped file (``gc/grand_central.txt.gz``, see its README) is annotated at 1.25 Hz
+(every 20th video frame). ``grand_central_tracks`` resamples each track inside itself to
+0.4 s (linear interpolation at the midpoints of its 0.8 s annotations, never extrapolated),
+drops tracks with a gap in their frames or a step faster than ``MAX_STEP_M`` per 0.4 s
+(4 m/s: the README's implausible jumps) and numbers frames in 2.5 Hz steps (video frame / 10).
+
+``grand_central_batch`` windows it under a ``WindowConfig`` (sgan protocol by default). To
+keep host-side windowing cheap the steps are cut into blocks of ``block`` steps and every
+``every``-th block is windowed on its own (a track crossing a block border is cut there);
+the samples are then thinned by a fixed stride to at most ``max_samples``. No obstacle map
+is given. Never part of a split, a database or any selection.
+"""
+from __future__ import annotations
+
+import gzip
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from pfmap_jax.data.windows import WindowConfig, concat, windows_from_frame
+from pfmap_jax.errors import DataError
+from pfmap_jax.types import Batch
+
+MAX_STEP_M = 1.6  # metres per 0.4 s step
+SOURCE_STEP = 20  # video frames between annotations (1.25 Hz at 25 fps)
+
+
+def gc_file() -> Path:
+    return Path(str(resources.files("pfmap_jax") / "data" / "gc" / "grand_central.txt.gz"))
+
+
+def resample_tracks(df: pd.DataFrame, step: int = SOURCE_STEP, max_step: float = MAX_STEP_M) -> pd.DataFrame:
+    """Each agent's track at twice its rate (midpoints interpolated), frames renumbered as
+    ``frame // (step // 2)``; tracks with a gap or a step over ``max_step`` dropped."""
+    out = []
+    half = step // 2
+    for aid, g in df.groupby("agent_id", sort=False):
+        g = g.sort_values("frame")
+        fr = g["frame"].to_numpy()
+        if len(fr) < 2 or np.any(np.diff(fr) != step):
+            continue
+        t = np.arange(fr[0], fr[-1] + 1, half)
+        x = np.interp(t, fr, g["x"].to_numpy())
+        y = np.interp(t, fr, g["y"].to_numpy())
+        if np.hypot(np.diff(x), np.diff(y)).max() > max_step:
+            continue
+        out.append(pd.DataFrame({"frame": t // half, "agent_id": float(aid), "x": x, "y": y}))
+    if not out:
+        raise DataError("no track of at least two annotations to resample")
+    return pd.concat(out, ignore_index=True).sort_values(["frame", "agent_id"]).reset_index(drop=True)
+
+
+def grand_central_tracks() -> pd.DataFrame:
+    """The shipped Grand Central annotations at 2.5 Hz (``frame agent_id x y``)."""
+    with gzip.open(gc_file(), "rt") as fh:
+        df = pd.read_csv(fh, sep=r"\s+", header=None, names=["frame", "agent_id", "x", "y"])
+    return resample_tracks(df)
+
+
+def grand_central_batch(window: WindowConfig, *, max_samples: int = 3000, block: int = 500,
+                        every: int = 4, tracks: pd.DataFrame | None = None) -> Batch:
+    """Windows of Grand Central under ``window`` (see the module docstring)."""
+    df = grand_central_tracks() if tracks is None else tracks
+    parts = []
+    for k in range(0, int(df["frame"].max()) // block + 1, every):
+        part = df[(df["frame"] >= k * block) & (df["frame"] < (k + 1) * block)]
+        if len(part):
+            parts.append(windows_from_frame(part, window, name="grand_central"))
+    b = concat(parts)
+    return b.take(np.arange(0, b.size, -(-b.size // max_samples)))
