@@ -57,6 +57,9 @@ class Batch(NamedTuple):
     start_frame: np.ndarray  # [B] int  first observed frame number
     agent_id: np.ndarray  # [B] int/float  agent id in the source file
     obs_steps: np.ndarray  # [B] int  real observed steps (< f only for front-padded short tracks)
+    # Scoring only (collisions, TrajNet++ types): never part of a ``Query``, never read by a method.
+    nbr_fut: np.ndarray  # [B, K, p, 2]  the same K neighbours' true futures (zeros when unknown)
+    nbr_fut_mask: np.ndarray  # [B, K, p] bool  neighbour k seen at future step t (False in prediction mode)
 
     @property
     def size(self) -> int:
@@ -68,7 +71,8 @@ class Batch(NamedTuple):
 
 
 class Query(NamedTuple):
-    """What the jitted per-query stages read of a ``Batch`` (never the future). A pytree of
+    """What the jitted per-query stages read of a ``Batch`` (never a future: not ``fut``,
+    not ``nbr_fut``; ``tests/test_leakage.py`` checks both). A pytree of
     JAX arrays; shapes below are for a batch, and lose their leading [B] inside a vmap."""
 
     obs: jax.Array  # [B, f, 2] float32
@@ -122,8 +126,19 @@ class Database(NamedTuple):
 
 
 def to_world(local, origin, rotation):
-    """Agent frame -> world. local [..., T, 2], origin [..., 2], rotation [..., 2, 2]."""
-    return np.einsum("...ij,...tj->...ti", rotation, local) + origin[..., None, :]
+    """Agent frame -> world. local [..., T, 2], origin [..., 2], rotation [..., 2, 2].
+
+    The einsum ``...ij,...tj->...ti`` plus origin written as its products and sums, in
+    einsum's order (``(0 + r_i0 l_0) + r_i1 l_1``: the same numbers, signed zeros included), at
+    less than half its time (it dominated ``pfmap predict --method cvm`` on Grand Central).
+    """
+    local = np.asarray(local, dtype=np.result_type(local, rotation, origin, np.float32))
+    rotation, origin = np.asarray(rotation), np.asarray(origin)
+    out = np.empty(np.broadcast_shapes(local.shape, rotation.shape[:-2] + (1, 2)), dtype=local.dtype)
+    for i in (0, 1):
+        out[..., i] = (0.0 + rotation[..., None, i, 0] * local[..., 0]) + rotation[..., None, i, 1] * local[..., 1]
+    out += origin[..., None, :]
+    return out
 
 
 def to_local(world, origin, rotation):

@@ -7,8 +7,11 @@ import click
 
 from pfmap_jax.cli.common import parse_settings, split_list
 from pfmap_jax.data.readers import SCENES
-from pfmap_jax.harness.evaluate import evaluate, format_table, write
+from pfmap_jax.errors import DataError
+from pfmap_jax.harness.evaluate import compact_table, evaluate, write
 from pfmap_jax.methods import available
+from pfmap_jax.methods.base import check_count
+from pfmap_jax.methods.options import split as split_options
 
 
 @click.command("evaluate")
@@ -20,16 +23,36 @@ from pfmap_jax.methods import available
 @click.option("--params", type=click.Path(dir_okay=False), default=None, help="tuned weights (JSON from `pfmap tune`)")
 @click.option("--out", type=click.Path(file_okay=False), default="out", show_default=True)
 @click.option("--set", "settings", multiple=True, metavar="KEY=VALUE",
-              help="method option, repeatable (e.g. terms_off=linearity, n_candidates=5; see pfmap_jax/methods/pfmap.py)")
+              help="method option, repeatable (e.g. terms_off=linearity, n_candidates=5; `pfmap methods --options` "
+                   "lists them); each method receives only the keys it reads, a key no chosen method reads is an error")
 @click.option("--quiet", is_flag=True, help="no progress bar")
-def command(scenes, horizon, methods_, protocol, params, out, settings, quiet):
-    """Score methods on the leave-one-out test sets; writes OUT/metrics.csv and metrics.md."""
+@click.option("--samples", "samples", default=None, metavar="K",
+              help="draw K futures per agent (20 is the field's standard): adds k, min_ade_k, min_fde_k, nll_kde; "
+                   "deterministic methods are scored with k = 1")
+@click.option("--nll-samples", "nll_samples", default=None, metavar="S", help="samples of the KDE NLL (default K)")
+@click.option("--seed", default="0", show_default=True, help="seed of the samples (reproducible)")
+@click.option("--per-sample", "per_sample", is_flag=True, help="also write OUT/samples.csv, one row per scored agent")
+@click.option("--by-type", "by_type", is_flag=True, help="also a table per TrajNet++ type I-IV (OUT/metrics_by_type.csv)")
+def command(scenes, horizon, methods_, protocol, params, out, settings, quiet, samples, nll_samples, seed,
+            per_sample, by_type):
+    """Score methods on the leave-one-out test sets; prints a method x scene table of ADE/FDE and
+    writes the full table (success rates, collisions, best-of-K) to OUT/metrics.csv and metrics.md."""
     scene_list = split_list(scenes, SCENES, "scene")
     method_list = split_list(methods_, list(available()), "method")
     horizons = [int(h) for h in horizon.split(",")]
+    options = parse_settings(settings)
+    split_options(method_list, options)  # a bad --set fails here, before any data is read
+    if params is not None and not Path(params).is_file():
+        raise DataError(f"{params}: no such parameter file")
+    # counts are checked here, before anything slow: one line and exit status 2 when bad
+    k = check_count(samples, "--samples") if samples is not None else 0
+    s = check_count(nll_samples, "--nll-samples", least=2) if nll_samples is not None else None
+    if s is not None and not k:
+        raise DataError("--nll-samples needs --samples K")
     ev = evaluate(method_list, scene_list, horizons, protocol=protocol, params=params,
-                  options=parse_settings(settings), progress=not quiet)
+                  options=options, progress=not quiet, samples=k, nll_samples=s,
+                  seed=check_count(seed, "--seed", least=0), per_sample=per_sample, by_type=by_type)
     click.echo(ev.header())
-    click.echo(format_table(ev.table))
-    write(ev, Path(out))
-    click.echo(f"wrote {Path(out) / 'metrics.csv'} and {Path(out) / 'metrics.md'}")
+    click.echo(compact_table(ev.table))
+    paths = write(ev, Path(out))
+    click.echo("wrote " + ", ".join(str(p) for p in paths))

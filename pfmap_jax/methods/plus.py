@@ -44,18 +44,19 @@ import jax.numpy as jnp
 import numpy as np
 
 from pfmap_jax.data.database import build_database
-from pfmap_jax.errors import DataError, check_choice
+from pfmap_jax.errors import DataError
 from pfmap_jax.matching.candidates import candidates as match_candidates
 from pfmap_jax.matching.candidates import matcher_for
 from pfmap_jax.methods.base import Context, Predictor, local_predictor
-from pfmap_jax.methods.pfmap import workers_option
-from pfmap_jax.motion.goal import GOAL_MODES
-from pfmap_jax.motion.walk import EXTEND_RULES
-from pfmap_jax.motion_model import (SMOOTHINGS, MotionConfig, MotionModel, MotionParams, kinematic_local,
+from pfmap_jax.methods.options import resolve
+from pfmap_jax.motion_model import (MotionConfig, MotionModel, MotionParams, kinematic_local,
                                     motion_map_config, motion_params, params_from_json)
-from pfmap_jax.params import ALL_TERMS, NEIGHBOUR_REGIONS, default_params
+from pfmap_jax.params import ALL_TERMS, default_params
 
 CONTINUOUS = ("decel", "kappa", "social_w", "social_sx", "social_sv", "w_goal")
+# pfmap_plus's own defaults of keys it shares with pfmap (methods.options holds pfmap's)
+PLUS_DEFAULTS = (("smoothing", "shortcut"), ("neighbour_region", "centred"), ("cand_scale", "0"))
+DETERMINISTIC = "deterministic: one trajectory per agent (no sampler yet)"
 
 # ---- written by experiments/select_motion.py (results/motion_selection.csv); do not edit by hand
 PLUS_LOSO = {
@@ -77,25 +78,6 @@ KINEMATIC_POOLED = {"decel": 0.01, "kappa": 1.5}
 # ---- end of the selected tables
 
 
-def _flag(key, value) -> bool:
-    text = str(value).strip().lower()
-    if text in ("1", "true", "yes", "on"):
-        return True
-    if text in ("0", "false", "no", "off"):
-        return False
-    raise DataError(f"--set {key}={value}: expected 1 or 0")
-
-
-def _number(key, value, lo=0.0) -> float:
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        x = float("nan")
-    if not np.isfinite(x) or x < lo:
-        raise DataError(f"--set {key}={value}: expected a finite number >= {lo:g}")
-    return x
-
-
 def table_row(table: dict, pooled: dict, scene: str | None) -> dict:
     """The values for ``scene``: its leave-one-scene-out row, or the pooled one (no scene)."""
     if scene is None:
@@ -105,20 +87,18 @@ def table_row(table: dict, pooled: dict, scene: str | None) -> dict:
     return dict(table[scene])
 
 
+def plus_options(ctx: Context) -> dict:
+    """Typed options of ``pfmap_plus``: ``PLUS_DEFAULTS`` then the context's (``options.resolve``
+    checks every key and value: one-line errors)."""
+    return resolve("pfmap_plus", PLUS_DEFAULTS + tuple(ctx.options))
+
+
 def plus_config(ctx: Context, opts: dict) -> MotionConfig:
-    """The ``MotionConfig`` of ``pfmap_plus`` under ``opts`` (every string option checked)."""
-    off = {t for t in str(opts.get("terms_off", "")).split(",") if t}
-    if off - ALL_TERMS:
-        raise DataError(f"unknown map terms {sorted(off - ALL_TERMS)}; known: {sorted(ALL_TERMS)}")
-    region = str(opts.get("neighbour_region", "centred"))
-    check_choice("neighbour_region", region, NEIGHBOUR_REGIONS)
-    kw = {"goal": str(opts.get("goal", "region")), "extend": str(opts.get("extend", "stop")),
-          "smoothing": str(opts.get("smoothing", "shortcut"))}
-    for key, allowed in (("goal", GOAL_MODES), ("extend", EXTEND_RULES), ("smoothing", SMOOTHINGS)):
-        check_choice(key, kw[key], allowed)
-    return MotionConfig(map=motion_map_config(ctx.window.pred_len, ALL_TERMS - off, region),
-                        scale_grid=_flag("grid_scaling", opts.get("grid_scaling", "1")),
-                        group=_flag("group", opts.get("group", "1")), **kw)
+    """The ``MotionConfig`` of ``pfmap_plus`` under the typed ``opts`` (``plus_options``)."""
+    return MotionConfig(map=motion_map_config(ctx.window.pred_len, ALL_TERMS - opts["terms_off"],
+                                              opts["neighbour_region"]),
+                        goal=opts["goal"], extend=opts["extend"], smoothing=opts["smoothing"],
+                        scale_grid=opts["grid_scaling"], group=opts["group"])
 
 
 def plus_params(ctx: Context, opts: dict) -> MotionParams:
@@ -126,24 +106,18 @@ def plus_params(ctx: Context, opts: dict) -> MotionParams:
     if ctx.params:
         params = params_from_json(ctx.params)
     else:
-        row = table_row(PLUS_LOSO, PLUS_POOLED, ctx.scene)
-        params = motion_params(**row)
-    over = {k: jnp.asarray(_number(k, opts[k]), jnp.float32) for k in CONTINUOUS if k in opts}
-    for k in ("social_sx", "social_sv"):
-        if k in over and not float(over[k]) > 0:
-            raise DataError(f"--set {k}={opts[k]}: expected a number > 0")
+        params = motion_params(**table_row(PLUS_LOSO, PLUS_POOLED, ctx.scene))
+    over = {k: jnp.asarray(opts[k], jnp.float32) for k in CONTINUOUS if opts.get(k) is not None}
     params = params._replace(**over)
-    if "cand_scale" in opts:
-        paper = default_params().cand_w  # 30, 15, 10, then 30/c
-        params = params._replace(map=params.map._replace(cand_w=paper * _number("cand_scale", opts["cand_scale"])))
-    return params
+    paper = default_params().cand_w  # 30, 15, 10, then 30/c
+    return params._replace(map=params.map._replace(cand_w=paper * opts["cand_scale"]))
 
 
 def _candidate_source(ctx: Context, params: MotionParams, cfg: MotionConfig):
     """Residual exact-match candidates when phi_c has weight (else None: no database)."""
     if not cfg.map.on("candidates") or not bool(jnp.any(params.map.cand_w != 0)):
         return None
-    db = build_database(ctx.scene, ctx.window)
+    db = build_database(ctx.scene, ctx.window, exclude=frozenset(ctx.exclude))
     m = matcher_for(db)
     k = cfg.map.n_candidates
 
@@ -156,23 +130,23 @@ def _candidate_source(ctx: Context, params: MotionParams, cfg: MotionConfig):
 
 def plus_model(ctx: Context) -> MotionModel:
     """The ``MotionModel`` a context asks for (options checked first)."""
-    opts = dict(ctx.options)
+    opts = plus_options(ctx)
     cfg = plus_config(ctx, opts)
     params = plus_params(ctx, opts)
-    return MotionModel(params, cfg, _candidate_source(ctx, params, cfg), workers=workers_option(opts))
+    return MotionModel(params, cfg, _candidate_source(ctx, params, cfg), workers=opts["workers"])
 
 
 def make_pfmap_plus(ctx: Context) -> Predictor:
     """``pfmap_plus``: the map decides where and when (``motion_model``), with its diagnostics."""
-    return Predictor(plus_model(ctx).forecast_local)
+    return Predictor(plus_model(ctx).forecast_local, sampler_note=DETERMINISTIC)
 
 
 def make_kinematic(ctx: Context) -> Predictor:
     """``kinematic``: the speed model of ``pfmap_plus`` alone, walked straight (no map, no
     neighbours); its own leave-one-scene-out (decel, kappa)."""
-    opts = dict(ctx.options)
+    opts = resolve("kinematic", ctx.options)
     row = table_row(KINEMATIC_LOSO, KINEMATIC_POOLED, ctx.scene)
-    row.update({k: _number(k, opts[k]) for k in ("decel", "kappa") if k in opts})
+    row.update({k: opts[k] for k in ("decel", "kappa") if opts[k] is not None})
     params = motion_params(decel=row["decel"], kappa=row["kappa"])
     cfg = dataclasses.replace(MotionConfig(map=motion_map_config(ctx.window.pred_len)), group=False)
-    return local_predictor(lambda b: kinematic_local(params, cfg, b))
+    return local_predictor(lambda b: kinematic_local(params, cfg, b), sampler_note=DETERMINISTIC, context=False)
