@@ -10,7 +10,7 @@ splits are not read.
 Samplers:
   cvm     noisy constant velocity (methods/noisy_cv.py): variant constant | walk, a grid
           over sigma_heading x sigma_speed; every validation sample.
-  pfmap / pfmap_plus  the map sampler (model.PFMap.sample_local), when the model has one:
+  pfmap               the map sampler (model.PFMap.sample_local), when the model has one:
           a grid over the Boltzmann temperature and the destination noise, on every
           STRIDE-th validation sample (the map and its cost-to-come are computed once per
           scene; only the walks are redrawn per grid point).
@@ -19,7 +19,9 @@ Writes results/calibration.csv (every grid point: method, scene, parameters, n, 
 results/calibration.md (the choices, the best of each alternative, the per-scene grids).
 The chosen values are copied into the code tables (noisy_cv.CVM_NOISE, pfmap sampler
 table); tests/test_samplers.py checks the code against calibration.csv.
-Run: python experiments/calibrate_samplers.py [--methods cvm,pfmap,pfmap_plus]
+Run: python experiments/calibrate_samplers.py [--methods cvm,pfmap]
+(the former pfmap_plus, pfmap + PLUS_OPTIONS, had its own row; the pfmap_plus of issue 11 is
+deterministic, methods/plus.py)
 """
 from __future__ import annotations
 
@@ -38,7 +40,7 @@ from pfmap_jax.data.windows import WindowConfig, concat, load_file, scene_batch
 from pfmap_jax.harness.distribution import kde_nll
 from pfmap_jax.methods.base import Context, row_keys
 from pfmap_jax.methods.noisy_cv import CVM_NOISE, VARIANTS, noisy_constant_velocity
-from pfmap_jax.methods.pfmap import MAP_SAMPLER, PLUS_OPTIONS, model_from_context
+from pfmap_jax.methods.pfmap import MAP_SAMPLER, model_from_context
 from pfmap_jax.model import SamplerConfig
 
 OUT = Path(__file__).resolve().parents[1] / "results"
@@ -94,7 +96,7 @@ def calibrate_map(method, batches, window) -> list[dict]:
     for scene, full in batches.items():
         b = full.take(np.arange(0, full.size, MAP_STRIDE))
         ctx = Context(window=window, scene=None if scene == "all" else scene,
-                      options=PLUS_OPTIONS if method == "pfmap_plus" else ())
+                      options=())
         model = model_from_context(ctx)
         keys = row_keys(b, SEED)
         done = {}
@@ -173,7 +175,7 @@ def report(df, seconds, load) -> str:
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--methods", default="cvm,pfmap,pfmap_plus")
+    ap.add_argument("--methods", default="cvm,pfmap")
     args = ap.parse_args()
     want = [m for m in args.methods.split(",") if m]
     t0 = time.perf_counter()
@@ -183,7 +185,7 @@ def main():
     rows = []
     if "cvm" in want:
         rows += calibrate_cvm(batches)
-    for m in ("pfmap", "pfmap_plus"):
+    for m in ("pfmap",):
         if m in want:
             rows += calibrate_map(m, batches, window)
     df = pd.DataFrame(rows, columns=COLUMNS)
@@ -200,7 +202,7 @@ def main():
     code = {None if r.scene == "all" else r.scene: (r.variant, r.sigma_heading, r.sigma_speed) for r in cv.itertuples()}
     print("CVM_NOISE in the code", "matches" if code == CVM_NOISE or cv.empty else "DOES NOT match", "this choice:")
     print(code)
-    for m in ("pfmap", "pfmap_plus"):
+    for m in ("pfmap",):
         mp = ch[ch.method == m]
         code = {None if r.scene == "all" else r.scene: (r.variant, r.tau, r.sigma_heading, r.sigma_speed)
                 for r in mp.itertuples()}
