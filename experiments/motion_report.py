@@ -58,6 +58,15 @@ def bootstrap(d: np.ndarray, groups: np.ndarray, rng, n: int = N_BOOT) -> np.nda
     return sums[idx].sum(1) / counts[idx].sum(1)
 
 
+def _rows(ev, scene: str, method: str, h: int) -> dict:
+    """Per-window ADE, FDE, file and start frame of one (scene, method, horizon), in the
+    batch's order (the same windows for every method: paired)."""
+    ps = ev.per_sample
+    r = ps[(ps.scene == scene) & (ps.method == method) & (ps.horizon == h)]
+    return {"ade": r["ade"].to_numpy(), "fde": r["fde"].to_numpy(), "file": r["sequence"].to_numpy(),
+            "start_frame": r["frame"].to_numpy()}
+
+
 def fmt(a, f) -> str:
     return f"{a:.3f}/{f:.3f}"
 
@@ -82,7 +91,7 @@ def test_section(ev) -> tuple[list[str], pd.DataFrame]:
     for h in HORIZONS:
         boots = {"ade": [], "fde": []}
         for s in SCENES:
-            a, c = ev.per_sample[(s, "pfmap_plus", h)], ev.per_sample[(s, "cvm", h)]
+            a, c = _rows(ev, s, "pfmap_plus", h), _rows(ev, s, "cvm", h)
             groups = np.char.add(np.char.add(a["file"].astype(str), ":"), a["start_frame"].astype(str))
             cells = []
             for k in ("ade", "fde"):
@@ -95,8 +104,7 @@ def test_section(ev) -> tuple[list[str], pd.DataFrame]:
         cells = []
         for k in ("ade", "fde"):
             mean_b = np.mean(boots[k], axis=0)
-            pt = np.mean([(ev.per_sample[(s, "pfmap_plus", h)][k] - ev.per_sample[(s, "cvm", h)][k]).mean()
-                          for s in SCENES])
+            pt = np.mean([(_rows(ev, s, "pfmap_plus", h)[k] - _rows(ev, s, "cvm", h)[k]).mean() for s in SCENES])
             lo, hi = np.percentile(mean_b, [2.5, 97.5])
             cells.append(f"**{pt:+.3f} [{lo:+.3f}, {hi:+.3f}]**")
         md.append(f"| {h} | five-scene mean | {cells[0]} | {cells[1]} |")

@@ -9,7 +9,9 @@ Protocols (named, printed and recorded with every evaluation):
 ``single`` the same, but a window with a single fully present agent counts too.
 
 Neighbours are the other agents seen in the window's observed frames (the K nearest at
-the last observed step, each with a per-step mask). The long-term history of a sample
+the last observed step, each with a per-step mask). For scoring only, ``Batch.nbr_fut``
+holds the same K neighbours' true positions at the p future frames (masked where absent;
+zeros and False in prediction mode); no method reads it (``types.Query`` leaves it out). The long-term history of a sample
 is every position of its agent in the file up to its last observed frame (the most
 recent ``history_len``), with the distance to its nearest other agent at each of them.
 """
@@ -53,7 +55,8 @@ class WindowConfig:
 
 
 def windows_from_frame(
-    df: pd.DataFrame, cfg: WindowConfig, *, name: str = "", obstacles=None, future: bool = True
+    df: pd.DataFrame, cfg: WindowConfig, *, name: str = "", obstacles=None, future: bool = True,
+    context: bool = True,
 ) -> Batch:
     """All samples of one trajectory table under ``cfg.protocol``. Host-side, vectorised
     (``window_index``).
@@ -66,31 +69,37 @@ def windows_from_frame(
     consecutive frames is never dropped: it gets one sample ending at its last frame,
     its track front-padded with its first position (so an agent seen once is predicted
     to stand still); ``Batch.obs_steps`` counts its real observed steps.
+
+    ``context=False`` fills only the samples' own tracks (obs, fut, origin, rotation: the
+    same numbers) and leaves neighbours, history and obstacles empty (masks False), for
+    methods that read none of them (``methods.Predictor.context``); several times faster.
     """
-    ix = build_index(df, cfg, future=future, min_agents=PROTOCOLS[cfg.protocol])
+    ix = build_index(df, cfg, future=future, min_agents=PROTOCOLS[cfg.protocol], context=context)
     if ix is None:
         return empty_batch(cfg)
-    return window_batch(ix, 0, len(ix.s_agent), cfg, name, obstacles, future)
+    return window_batch(ix, 0, len(ix.s_agent), cfg, name, obstacles, future, context=context)
 
 
 def iter_windows(
-    df: pd.DataFrame, cfg: WindowConfig, *, chunk: int = 65536, name: str = "", obstacles=None, future: bool = True
+    df: pd.DataFrame, cfg: WindowConfig, *, chunk: int = 65536, name: str = "", obstacles=None, future: bool = True,
+    context: bool = True,
 ) -> Iterator[Batch]:
     """``windows_from_frame``'s samples in order, as Batches of at most ``chunk`` samples.
 
     ``concat`` of what it yields equals ``windows_from_frame(df, cfg, ...)`` field by field.
     Memory: the per-file index (a few arrays of the rows, of the samples and of the
     (frame, candidate) pairs) plus one chunk. Yields one empty batch when there are none.
+    ``context`` as in ``windows_from_frame``.
     """
     if chunk < 1:
         raise DataError(f"chunk must be a positive number of samples, got {chunk}")
-    ix = build_index(df, cfg, future=future, min_agents=PROTOCOLS[cfg.protocol])
+    ix = build_index(df, cfg, future=future, min_agents=PROTOCOLS[cfg.protocol], context=context)
     if ix is None:
         yield empty_batch(cfg)
         return
     B = len(ix.s_agent)
     for lo in range(0, B, chunk):
-        yield window_batch(ix, lo, min(B, lo + chunk), cfg, name, obstacles, future)
+        yield window_batch(ix, lo, min(B, lo + chunk), cfg, name, obstacles, future, context=context)
 
 
 def empty_batch(cfg: WindowConfig) -> Batch:
@@ -102,6 +111,7 @@ def empty_batch(cfg: WindowConfig) -> Batch:
         z((0, L, 2)), z((0, L), bool), z((0, L)), z((0, cfg.max_segments, 4)),
         z((0, cfg.max_segments), bool), z((0, cfg.max_circles, 3)), z((0, cfg.max_circles), bool),
         z((0, 2)), z((0, 2, 2)), np.zeros(0, dtype=object), z(0, np.int64), z(0), z(0, np.int64),
+        z((0, K, p, 2)), z((0, K, p), bool),
     )
 
 

@@ -38,8 +38,8 @@ from pfmap_jax.path.walk import extract_path, resample_polyline, walk_path
 
 __all__ = [
     "DEFAULT_FLOOR",
-    "Descent",
     "DEFAULT_TEMPERATURE",
+    "Descent",
     "OFFSETS",
     "PathResult",
     "STEP_UNITS",
