@@ -7,8 +7,8 @@ typed values with the defaults filled in; ``split(methods, pairs)`` hands each o
 methods only its own keys (``pfmap evaluate --methods a,b --set ...``). Every problem is a
 one-line ``DataError``: an unknown key (with the nearest known one), a value of the wrong type
 or out of range, or a key that the method (or, for ``split``, every chosen method) does not
-read. Later pairs win over earlier ones (``pfmap_plus`` puts its own settings first, so the
-user's win).
+read. Later pairs win over earlier ones (``pfmap_plus`` puts its own defaults,
+``plus.PLUS_DEFAULTS``, first, so the user's win).
 
 Defaults are read from the configurations they feed (``MapConfig``, ``ModelConfig``, the
 matching constants), so the table cannot drift from them.
@@ -24,7 +24,10 @@ from pfmap_jax.matching.candidates import DEFAULT_REPS, SIM_WEIGHTS
 from pfmap_jax.matching.index import MATCH_MODES
 from pfmap_jax.methods.noisy_cv import VARIANTS
 from pfmap_jax.model import PATH_SMOOTHINGS, ModelConfig
-from pfmap_jax.params import DCS_RULES, DMIN_REFERENCES, K_MAX, LINEARITY_RULES, OBSTACLE_RULES, TERM_NAMES, MapConfig
+from pfmap_jax.motion.goal import GOAL_MODES
+from pfmap_jax.motion.walk import EXTEND_RULES
+from pfmap_jax.params import (DCS_RULES, DMIN_REFERENCES, K_MAX, LINEARITY_RULES, NEIGHBOUR_REGIONS, OBSTACLE_RULES,
+                              TERM_NAMES, MapConfig)
 
 KINDS = ("int", "float", "bool", "choice", "terms", "floats")
 _TRUE, _FALSE = ("1", "true", "yes", "on"), ("0", "false", "no", "off")
@@ -119,12 +122,17 @@ def _num(v) -> str:
 
 
 _MAP, _MODEL = MapConfig(), ModelConfig()
-PFMAP = ("pfmap", "pfmap_plus")
+PFMAP = ("pfmap",)  # the paper's model (the former pfmap_plus is pfmap + pfmap.PLUS_OPTIONS)
+PLUS, KIN = ("pfmap_plus",), ("kinematic",)  # methods/plus.py: the motion model and its speed model
+MAPS = PFMAP + PLUS
 SIM = ("sim1", "simk")
 
 OPTIONS: tuple[Option, ...] = (
     # the full model: what the map uses
-    Option("terms_off", "terms", frozenset(), "map terms switched off (ablation)", PFMAP, choices=TERM_NAMES),
+    Option("terms_off", "terms", frozenset(), "map terms switched off (ablation)", MAPS, choices=TERM_NAMES),
+    Option("neighbour_region", "choice", _MAP.neighbour_region,
+           "the map's neighbours and personal distance d: the K nearest anywhere (all) or METHOD.md s.2's "
+           "rectangle (centred, ahead)", MAPS, choices=NEIGHBOUR_REGIONS),
     Option("n_candidates", "int", _MAP.n_candidates, "candidates used by the map and eq. 14 (paper 3)", PFMAP,
            lo=1, hi=K_MAX),
     Option("match", "choice", _MODEL.match_mode,
@@ -148,14 +156,27 @@ OPTIONS: tuple[Option, ...] = (
            PFMAP),
     Option("residual", "bool", _MODEL.cand_residual,
            "candidates as the query's CVM plus each match's own deviation (deviation)", PFMAP),
-    Option("smoothing", "choice", _MODEL.path_smoothing, "path: cell centres (none) or any-angle (shortcut)", PFMAP,
+    Option("smoothing", "choice", _MODEL.path_smoothing, "path: cell centres (none) or any-angle (shortcut)", MAPS,
            choices=PATH_SMOOTHINGS),
     Option("cost_temperature", "float", _MODEL.cost_temperature, "temperature of the weight -> cost transform",
            PFMAP, lo=0, lo_open=True),
-    Option("cand_scale", "float", 1.0, "multiplies phi_c's candidate weights", PFMAP, lo=0),
+    Option("cand_scale", "float", 1.0, "multiplies phi_c's candidate weights (the paper's 30/15/10)", MAPS, lo=0),
     Option("dest_scale", "float", 1.0, "multiplies eq. 14's candidate weights ws_i (not wcs)", PFMAP, lo=0),
-    Option("workers", "int", None, "threads running the jitted chunks (unset: every CPU; same results)", PFMAP,
+    Option("workers", "int", None, "threads running the jitted chunks (unset: every CPU; same results)", MAPS,
            lo=1, hi=1024),
+    # pfmap_plus (methods/plus.py); numbers unset: the leave-one-scene-out table (POOLED without a scene)
+    Option("goal", "choice", "region", "the destination as the goal bowl (region) or the old hard end (pinned)",
+           PLUS, choices=GOAL_MODES),
+    Option("extend", "choice", "stop", "past the path's end: stop, go on along the path or the heading", PLUS,
+           choices=EXTEND_RULES),
+    Option("grid_scaling", "bool", True, "metres per cell scaled per agent so that D fits", PLUS),
+    Option("group", "bool", True, "the co-moving neighbours' velocity blend (group part of neighbours)", PLUS),
+    Option("decel", "float", None, "speed model: linear deceleration per step", PLUS + KIN, lo=0),
+    Option("kappa", "float", None, "speed model: exponent of the straightness factor r^kappa", PLUS + KIN, lo=0),
+    Option("social_w", "float", None, "group term weight", PLUS, lo=0),
+    Option("social_sx", "float", None, "group term spatial spread, metres", PLUS, lo=0, lo_open=True),
+    Option("social_sv", "float", None, "group term relative velocity spread", PLUS, lo=0, lo_open=True),
+    Option("w_goal", "float", None, "goal bowl weight (w_goal / sigma^2 per m^2)", PLUS, lo=0),
     # the samplers (``evaluate --samples K``; unset: the calibrated table of the scene,
     # noisy_cv.CVM_NOISE for cvm, pfmap.MAP_SAMPLER for the map models)
     Option("noise", "choice", None, "sampler noise: constant per sample or a random walk over the steps",
