@@ -5,8 +5,8 @@ layouts it runs now, side by side in one process. Writes results/stages.md and s
     python experiments/bench_stages.py [--batch 4096] [--chunk 1024] [--reps 9] [--out results]
     python experiments/bench_stages.py --render   # stages.md again from stages.json (no timing)
 
-Queries: the univ test split with the shipped models' matched candidates (pfmap and
-pfmap_plus), tiled to the batch as ``pfmap bench`` does; hotel's queries for the obstacle
+Queries: the univ test split with the shipped models' matched candidates (pfmap, and
+"pfmap_plus": the former pfmap_plus, pfmap with ``PLUS_OPTIONS``, whose path is shortcut), tiled to the batch as ``pfmap bench`` does; hotel's queries for the obstacle
 term (univ has none). Every function is compiled first; then the functions of a row are
 called in turn, ``reps`` rounds, and each figure is the median round (wall time over all
 threads; process CPU time beside it). The machine may be shared: compare within a row (the
@@ -58,7 +58,7 @@ def load(scene: str, method: str, n: int):
     window = WindowConfig(pred_len=12)
     batch = scene_batch(scene, "test", window)
     opts = PLUS_OPTIONS if method == "pfmap_plus" else ()
-    model = model_from_context(Context(window=window, scene=scene, options=opts), method)
+    model = model_from_context(Context(window=window, scene=scene, options=opts), "pfmap")
     cand, mask, _ = model.candidates(batch)
     idx = np.arange(n) % batch.size
     q = jax.tree.map(lambda a: jnp.asarray(np.asarray(a)[idx]), query_arrays(batch))

@@ -7,9 +7,10 @@ velocity turned and scaled per candidate, some candidates masked. No matcher is 
 default tests stay fast; the maps and paths these give are as varied as real ones (walls,
 obstacle slots, long and short paths, destinations outside the grid).
 
-``matched(scene, method)``: the same queries with the candidates the shipped ``pfmap`` /
-``pfmap_plus`` model matches, and that model's parameters and configuration (slow: builds
-the leave-one-out database).
+``matched(scene, method)``: the same queries with the candidates the shipped ``pfmap`` model
+matches, and that model's parameters and configuration; ``method="pfmap_plus"`` means the
+former pfmap_plus, ``pfmap`` with ``methods.pfmap.PLUS_OPTIONS`` (the shortcut path; today's
+``pfmap_plus`` is ``motion_model``). Slow: builds the leave-one-out database.
 
 Both return ``(params, cfg, q, cand, cand_mask)``: q a ``Query`` of NumPy arrays [B, ...],
 cand [B, k, p, 2] float32, cand_mask [B, k] bool.
@@ -78,6 +79,6 @@ def matched(scene: str, method: str):
     window = WindowConfig(pred_len=PRED_LEN)
     batch = _scene(scene)
     opts = PLUS_OPTIONS if method == "pfmap_plus" else ()
-    model = model_from_context(Context(window=window, scene=scene, options=opts), method)
+    model = model_from_context(Context(window=window, scene=scene, options=opts), "pfmap")
     cand, cand_mask, _ = model.candidates(batch)
     return model.params, model.cfg, _numpy_query(batch), np.asarray(cand, np.float32), np.asarray(cand_mask)

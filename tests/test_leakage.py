@@ -137,3 +137,22 @@ def test_built_database_holds_no_test_sequence():
     db = database.build_database("hotel", window)
     assert db.size > 1000
     assert not set(db.scene) & {file_stem(p) for p in split_files("hotel", "test")}
+
+
+def test_scoring_protocol_never_changes_the_database(monkeypatch):
+    """``--protocol single`` changes the scored windows only: the database is built from the
+    sgan windows (at least two fully present agents) whatever the protocol."""
+    single = WindowConfig(pred_len=12, protocol="single")
+    sgan = WindowConfig(pred_len=12)
+    seen = []
+    monkeypatch.setattr(database, "_build", lambda files, window, desc: seen.append(window.protocol))
+    database.build_database("zara1", single)
+    database.build_database("zara1", sgan)
+    assert seen == ["sgan", "sgan"]
+    monkeypatch.undo()
+    assert database.build_database("eth", single) is database.build_database("eth", sgan)
+    # the two protocols do window the files differently, so the check above can fail
+    f = database.database_files("eth")[0]
+    from pfmap_jax.data.windows import load_file
+
+    assert load_file(f, single).size > load_file(f, sgan).size

@@ -10,6 +10,7 @@ from pfmap_jax.data.windows import WindowConfig
 from pfmap_jax.errors import DataError
 from pfmap_jax.methods import options as O
 from pfmap_jax.methods.pfmap import PLUS_OPTIONS
+from pfmap_jax.methods.plus import PLUS_DEFAULTS
 from pfmap_jax.model import ModelConfig
 from pfmap_jax.params import MapConfig
 
@@ -33,7 +34,9 @@ def test_every_key_declared_once_with_help_and_methods():
     assert O.keys_of("linear") == ()
     assert set(O.keys_of("cvm")) == {"noise", "sigma_heading", "sigma_speed"}  # its sampler only
     assert set(O.keys_of("cvm")) < set(O.keys_of("pfmap"))
-    assert set(O.keys_of("pfmap")) == set(O.keys_of("pfmap_plus"))
+    assert {k for k, _ in PLUS_OPTIONS} <= set(O.keys_of("pfmap"))  # the former pfmap_plus is pfmap + these
+    assert set(O.keys_of("kinematic")) == {"decel", "kappa"} < set(O.keys_of("pfmap_plus"))
+    assert {k for k, _ in PLUS_DEFAULTS} <= set(O.keys_of("pfmap_plus"))
     assert {"k", "weights", "eps", "temperature"} <= set(O.keys_of("simk")) - set(O.keys_of("sim1"))
 
 
@@ -41,7 +44,7 @@ def test_defaults_are_the_configs():
     for key, value in CONFIG_DEFAULTS.items():
         assert O.BY_KEY[key].default == value, key
     assert O.resolve("pfmap")["terms_off"] == frozenset()
-    assert all(O.BY_KEY[k].key in O.keys_of("pfmap_plus") for k, _ in PLUS_OPTIONS)
+    assert all(O.BY_KEY[k].key in O.keys_of("pfmap") for k, _ in PLUS_OPTIONS)
 
 
 @pytest.mark.parametrize("key, text, value", [
@@ -107,7 +110,7 @@ def test_make_checks_before_building():
 
 
 def test_describe_lists_every_key():
-    text = O.describe({"pfmap_plus": dict(PLUS_OPTIONS)})
+    text = O.describe({"pfmap_plus": dict(PLUS_DEFAULTS)})
     for o in O.OPTIONS:
         assert f"\n{o.key} " in "\n" + text, o.key
-    assert "default fast (pfmap_plus: exact)" in text
+    assert "default none (pfmap_plus: shortcut)" in text

@@ -16,11 +16,17 @@ self-matching guard of ``pfmap predict`` (a file holding the tracks of a bundled
 predicted from the other sequences only). All bundled training files but ``biwi_hotel``'s are
 exactly the hotel scene's leave-one-out training split, and the two share one cached database.
 
+Protocol: the database is always built from the ``sgan`` windows (at least two fully present
+agents), whatever ``window.protocol`` says. The scoring protocol (``--protocol single``)
+chooses which windows are *scored*; it must not change what the methods know, so a
+``single`` evaluation matches against the same structures as an ``sgan`` one.
+
 Host-side module: file I/O and NumPy; the descriptor is computed by the jitted
 ``matching.similarity.descriptors``.
 """
 from __future__ import annotations
 
+import dataclasses
 import functools
 
 import numpy as np
@@ -73,6 +79,16 @@ def from_batch(batch, desc_cfg: similarity.DescriptorConfig = similarity.Descrip
     )
 
 
+DATABASE_PROTOCOL = "sgan"
+
+
+def database_window(window: WindowConfig) -> WindowConfig:
+    """The windowing a database is built with: ``window`` under the ``sgan`` protocol."""
+    if window.protocol == DATABASE_PROTOCOL:
+        return window
+    return dataclasses.replace(window, protocol=DATABASE_PROTOCOL)
+
+
 def build_database(
     scene: str | None,
     window: WindowConfig,
@@ -84,16 +100,18 @@ def build_database(
     """One structure per window of the scene's training split (cached in-process).
 
     ``scene=None``: all bundled training files. The validation split never joins the
-    training database (``part="val"`` builds the validation one, for tuning only).
+    training database (``part="val"`` builds the validation one, for tuning only). The
+    windows are the ``sgan`` ones whatever ``window.protocol`` is (module docstring).
     ``exclude``: sequence stems whose files leave it. Cached by the list of files, so two
     ways of naming the same files share one database.
     """
     files = tuple(str(p) for p in database_files(scene, part, frozenset(exclude)))
-    return _build(files, window, desc_cfg)
+    return _build(files, database_window(window), desc_cfg)
 
 
 @functools.lru_cache(maxsize=32)
 def _build(files: tuple, window: WindowConfig, desc_cfg: similarity.DescriptorConfig) -> Database:
+    """``build_database`` for an sgan ``window``, cached on its positional arguments."""
     batches = [_windows(p, window) for p in files]
     batch = concat(batches) if batches else empty_batch(window)
     return from_batch(batch, desc_cfg)

@@ -29,6 +29,7 @@ from pfmap_jax.maps.batch_terms import (blocked_cells, near_neighbour_cells, nei
 from pfmap_jax.maps.destination import predict_destination
 from pfmap_jax.maps.feature_map import FeatureMap, MapTerms, _last_seen, linearity_cells
 from pfmap_jax.maps.personality import Personality, segment_linearity
+from pfmap_jax.maps.region import region_distance, region_mask
 from pfmap_jax.params import MapConfig, MapParams
 from pfmap_jax.types import Query
 
@@ -196,6 +197,10 @@ def batch_query_map(params: MapParams, cfg: MapConfig, q: Query, cand, cand_mask
     ``maps.query.QueryMap``, the same bits as ``jax.vmap(query_map)``. Jittable with ``cfg``
     static."""
     person = batch_personality(q.hist, q.hist_mask, q.hist_nn, f=q.obs.shape[1])
+    if cfg.neighbour_region != "all":  # as query_map: METHOD.md s.2's rectangle (maps.region)
+        region = cfg.neighbour_region
+        person = person._replace(d=jax.vmap(lambda o, n, m: region_distance(o, n, m, region))(q.obs, q.nbr, q.nbr_mask))
+        q = q._replace(nbr_mask=jax.vmap(lambda o, n, m: region_mask(o, n, m, region))(q.obs, q.nbr, q.nbr_mask))
     dest_mask = cand_mask if cfg.on("destination") else jnp.zeros_like(cand_mask)
     dest = jax.vmap(lambda o, c, m, n: predict_destination(params, cfg, o, c, m, n))(
         q.obs, cand, dest_mask, q.obs_steps)

@@ -3,7 +3,9 @@
   ``base``       ``Context`` (what a method may read), ``Predictor`` and ``Forecast``
   ``baselines``  ``cvm`` and ``linear``
   ``sim``        ``sim1`` and ``simk`` (matching only)
-  ``pfmap``      ``pfmap`` (the paper's model) and ``pfmap_plus`` (measured deviations)
+  ``pfmap``      ``pfmap`` (the paper's model)
+  ``plus``       ``pfmap_plus`` (the map decides where and when, issue 11) and ``kinematic``
+                 (its speed model alone), with their leave-one-scene-out parameter tables
   ``options``    every ``--set`` key of every method, declared once (``OPTIONS``)
 
 ``make(name, ctx)`` builds one; ``available()`` lists them. Nothing registers itself on
@@ -14,7 +16,7 @@ from __future__ import annotations
 from typing import Callable, NamedTuple
 
 from pfmap_jax.errors import DataError
-from pfmap_jax.methods import baselines, options, pfmap, sim
+from pfmap_jax.methods import baselines, options, pfmap, plus, sim
 from pfmap_jax.methods.base import Context, Forecast, Predictor, local_predictor
 
 
@@ -34,8 +36,11 @@ METHODS: dict[str, Method] = {
                    True),
     "pfmap": Method(pfmap.make_pfmap,
                     "the paper's full model: matched candidates, destination, personality map, shortest path", True),
-    "pfmap_plus": Method(pfmap.make_pfmap_plus, "pfmap with measured deviations chosen on validation: any-angle "
-                                                "path, CVM-point destination, light residual candidates", True),
+    "pfmap_plus": Method(plus.make_pfmap_plus, "the map decides where and when: goal bowl, obstacles and "
+                                               "personality terms, group co-motion, speed profile from the track",
+                         False),
+    "kinematic": Method(plus.make_kinematic, "pfmap_plus's speed model alone (decelerating, straightness-scaled "
+                                             "speed), walked straight; no map", False),
 }
 
 

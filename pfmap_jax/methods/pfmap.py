@@ -1,21 +1,20 @@
-"""The full model as methods (factories ``pfmap``, ``pfmap_plus``): options -> ``PFMap``.
+"""The paper's full model as a method (factory ``pfmap``): options -> ``PFMap``.
 
 Options (``Context.options``, from ``--set KEY=VALUE``) are declared in ``methods.options``
 (``pfmap methods --options`` prints them): the map terms switched off, the number of
 candidates, the matching mode, eq. 14's weights and readings of the paper's ambiguous rules,
-and the measured deviations that ``pfmap_plus`` switches on (``PLUS_OPTIONS``); ``workers``
+the neighbour region (``neighbour_region``: all, or METHOD.md s.2's rectangle, ``maps.region``)
+and the measured deviations of the former ``pfmap_plus`` (``PLUS_OPTIONS``); ``workers``
 sets the threads of the jitted chunks (results identical whatever it is).
 the map sampler's settings (``tau``, ``noise``, ``sigma_heading``, ``sigma_speed``; unset:
 the calibrated ``MAP_SAMPLER`` of the scene).
 
 The sampling hook: a method is a ``Predictor(local, sampler)``; ``sampler(batch, k, keys)``
 returns (prediction, diagnostics, samples [B, k, p, 2]) in the agent frame
-(``methods.base``). ``pfmap`` and ``pfmap_plus`` plug ``PFMap.sample_local`` in; a new
-motion model replaces it by passing its own function with the same signature.
+(``methods.base``). ``pfmap`` plugs ``PFMap.sample_local`` in; a new motion model replaces it by passing its own
+function with the same signature (``pfmap_plus``, methods/plus.py, is deterministic so far).
 """
 from __future__ import annotations
-
-import dataclasses
 
 import jax.numpy as jnp
 
@@ -43,6 +42,7 @@ def model_from_context(ctx: Context, method: str = "pfmap") -> PFMap:
         obstacle_rule=o["obstacle_rule"],
         dcs_rule=o["dcs_rule"],
         dcs_steps=o["dcs_steps"],
+        neighbour_region=o["neighbour_region"],
     )
     cfg = ModelConfig(
         map=mcfg,
@@ -72,8 +72,9 @@ def workers_option(opts) -> int | None:
     return BY_KEY["workers"].parse(opts["workers"])
 
 
-# pfmap_plus: the measured deviations, chosen on the validation splits by
-# experiments/select_plus.py (see results/plus_selection.md and results/analysis.md).
+# The former pfmap_plus (before issue 11's motion model, methods/plus.py): the measured
+# deviations chosen on the validation splits by experiments/select_plus.py (see
+# results/plus_selection.md); ``pfmap --set`` with these options reproduces it.
 PLUS_OPTIONS = (
     ("smoothing", "shortcut"),
     ("dcs_rule", "recent"),
@@ -91,7 +92,6 @@ PLUS_OPTIONS = (
 # this table against the csv). None: every validation file, for ``pfmap predict``.
 MAP_SAMPLER = {  # method -> scene -> (variant, tau, sigma_heading, sigma_speed)
     "pfmap": {s: ("walk", 0.03, 0.15, 0.3) for s in ("eth", "hotel", "univ", "zara1", "zara2", None)},
-    "pfmap_plus": {s: ("walk", 0.03, 0.15, 0.3) for s in ("eth", "hotel", "univ", "zara1", "zara2", None)},
 }
 
 
@@ -130,7 +130,3 @@ def make_pfmap(ctx: Context) -> Predictor:
     """``pfmap``: the paper's full model, with its ``Diagnostics`` and the map sampler."""
     return _predictor("pfmap", ctx)
 
-
-def make_pfmap_plus(ctx: Context) -> Predictor:
-    """``pfmap_plus``: ``pfmap`` with ``PLUS_OPTIONS`` (the context's own options win)."""
-    return _predictor("pfmap_plus", dataclasses.replace(ctx, options=PLUS_OPTIONS + tuple(ctx.options)))
