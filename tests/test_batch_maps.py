@@ -180,6 +180,8 @@ VARIANTS = [
     dict(dcs_rule="recent", dcs_steps=1),
     dict(normalise_destination=False),
     dict(n_candidates=1),
+    dict(neighbour_region="centred"),
+    dict(neighbour_region="ahead"),
     dict(terms=MapConfig().without("personality").terms),
     dict(terms=MapConfig().without("destination", "candidates").terms),
     dict(terms=MapConfig().without("neighbours", "obstacles").terms),
