@@ -1,7 +1,9 @@
 """Stage: fast matching of query structures against the crowd database (section 3.1.1).
 
   ``similarity``  ``Res(Q, A)``: descriptors and distances (after Lerner et al. 2007)
-  ``index``       representative trees and the exact / fast top-k (``Matcher``, ``match``)
+  ``index``       the index (``Matcher``, ``build_matcher``) and the top-k modes (``match``)
+  ``brute``       brute force: every structure scored by one product per database chunk
+  ``ranges``      the paper's range search: contiguous slabs, or gathered slots (capacity)
   ``candidates``  the top-k futures of a batch, the Sim-k weights, the matcher cache
 
 Host loops over fixed-size jitted kernels; the database type is ``types.Database``.

@@ -1,35 +1,23 @@
-"""Top-k matching of query structures against the database (section 3.1.1).
+"""Top-k matching of query structures against the database (section 3.1.1): the index
+(``Matcher``, built once per database by ``build_matcher``) and ``match``, whose modes are
 
-Two jitted paths, both returning the k most similar structures under ``similarity.Res``:
-
-``exact``  brute force, in fixed-size chunks of the database (``lax.scan`` with a
-           ``lax.top_k`` merge) and of the queries (a host loop), so a [B, N] matrix is
-           never held whole; Res by the matrix product ``|q|^2 + |a|^2 - 2 q.a``, the
-           k winners re-scored by explicit differences (float32 cancellation).
-``fast``   the paper's representative trees. ``m`` representatives (default 28) chosen
-           by farthest-point sampling (**Reading** of "differ considerably"; the first is
-           the structure farthest from the database mean, so the choice does not depend
-           on the order of the database). Every other structure joins the group of its
-           most similar representative; each group is sorted by Res to its representative
-           (a sorted array + ``jnp.searchsorted`` is the array form of the balanced search
-           tree). A query computes ``eta_r = Res(Q, rep_r)`` for every r (the
-           representatives are thereby scored too) and scores exactly the structures of
-           group r whose key lies in ``[eta_r - delta, eta_r + delta]``.
+``exact``  brute force (``brute.exact_kernel``): every structure scored by the matrix product,
+           the k winners re-scored by explicit differences.
+``fast``   the paper's representative trees (``ranges``): ``m`` representatives (default 28)
+           chosen by farthest-point sampling (**Reading** of "differ considerably"; the first
+           is the structure farthest from the database mean, so the choice does not depend on
+           the order of the database). Every other structure joins the group of its most
+           similar representative; each group is sorted by Res to its representative (a
+           sorted array + ``jnp.searchsorted`` is the array form of the balanced search
+           tree). A query computes ``eta_r = Res(Q, rep_r)`` for every r and scores exactly
+           the structures of group r whose key lies in ``[eta_r - delta, eta_r + delta]``.
+           Scored on contiguous slabs (``ranges.slab_kernel``); with a ``capacity``, by the
+           gathered-slot kernel (``ranges.gather_kernel``), which returns the same answer
+           when the capacity is N.
 
 Because Res is a metric, ``|Res(A, rep) - eta_r| <= Res(Q, A)``: every structure within
 ``delta`` of the query is scored, so the fast path returns the exact top-k whenever the
 k-th best Res is <= delta (and delta = inf reproduces brute force).
-
-Static capacity: the per-group windows are laid end to end, nearest representative
-first, into one budget of ``capacity`` candidate slots per query (masked beyond the
-query's own total). One budget shared by the groups rather than one capacity per group,
-because the groups are very unequal (farthest-point representatives include outliers
-with tiny groups) and a per-group capacity would have to be the largest group's window,
-R times over. A window that does not fit is cut to the slots left, keeping the
-structures whose key is nearest ``eta_r``; such a query is flagged in ``overflow``.
-``capacity=None`` means N (never truncated). The slot loop is a ``lax.while_loop`` over
-chunks of slots that stops at the largest total in the query chunk, so the work follows
-the windows actually found, not the capacity.
 
 ``scored`` counts the structures whose Res was computed for a query: m representatives
 plus the windows' members (figure 12's "search times").
@@ -44,9 +32,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from pfmap_jax.errors import DataError, check_choice
+from pfmap_jax.matching import brute, ranges
+from pfmap_jax.matching.ranges import Slabs
 from pfmap_jax.matching.similarity import res_direct, res_matrix, sq_dist
 
 MATCH_MODES = ("fast", "exact")
+TILE = 128  # rows per slab tile of the fast path (ranges.slab_kernel)
+REPLAY_TILES = 4  # tiles per step of the second try, one bucket per row of a step
 
 
 class Matcher(NamedTuple):
@@ -58,6 +50,7 @@ class Matcher(NamedTuple):
     group_idx: jax.Array  # [R, G] int32  members of group r sorted by Res to rep r (0-padded)
     group_res: jax.Array  # [R, G] float32  their Res to rep r, ascending (+inf padded)
     group_size: jax.Array  # [R] int32  members (representative excluded)
+    slabs: Slabs  # the same groups laid out one after the other (fast path)
 
     @property
     def size(self) -> int:
@@ -76,6 +69,8 @@ class MatchResult(NamedTuple):
     scored: np.ndarray  # [B] int  structures whose Res was computed
     overflow: np.ndarray  # [B] bool  a window was truncated to fit the capacity
     in_window: np.ndarray  # [B] int  structures in the windows before truncation (+ reps)
+    computed: np.ndarray  # [B] int  distances the kernel computed for the query (chunk-shared tiles included)
+    replayed: np.ndarray  # [B] bool  re-run through another kernel to settle its answer exactly
 
 
 # ----------------------------------------------------------------------------- index
@@ -113,11 +108,30 @@ def _assign(desc, rep_idx):
     return group.astype(jnp.int32), res
 
 
+def _slabs(desc, order, sizes, rep_np, N: int) -> Slabs:
+    """The members by (group, key, index) in one array, with TILE zero rows after them."""
+    R = len(sizes)
+    M = len(order)
+    rows = np.concatenate([order, np.full(TILE, -1, np.int64)])
+    pdesc = jnp.concatenate([desc[jnp.asarray(order, jnp.int32)], jnp.zeros((TILE, desc.shape[1]), desc.dtype)])
+    aa = jnp.sum(pdesc * pdesc, axis=-1)
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int32)
+    group_of = np.zeros(N, np.int32)
+    pos_of = np.zeros(N, np.int32)
+    group_of[rep_np] = np.arange(R)
+    gr = np.repeat(np.arange(R), sizes)
+    group_of[order] = gr
+    pos_of[order] = np.arange(M) - starts[gr]
+    amax = float(np.max(np.asarray(aa), initial=0.0)) * (1 + 1e-6)
+    return Slabs(desc=pdesc, aa=aa, orig=jnp.asarray(rows.astype(np.int32)), start=jnp.asarray(starts),
+                 group_of=jnp.asarray(group_of), pos_of=jnp.asarray(pos_of), amax=jnp.float32(amax))
+
+
 def build_matcher(desc, n_reps: int = 28) -> Matcher:
     """Representatives, groups and sorted keys for descriptors [N, D] (preprocessing).
 
     The farthest-point sampling and the assignment are jitted; packing the groups into
-    padded [R, G] arrays is host-side (G, the largest group, fixes a shape).
+    padded [R, G] arrays and the slab layout is host-side (G, the largest group, fixes a shape).
     """
     desc = jnp.asarray(desc, jnp.float32)
     N = int(desc.shape[0])
@@ -147,109 +161,38 @@ def build_matcher(desc, n_reps: int = 28) -> Matcher:
         group_idx=jnp.asarray(g_idx),
         group_res=jnp.asarray(g_res),
         group_size=jnp.asarray(sizes.astype(np.int32)),
+        slabs=_slabs(desc, order, sizes, rep_np, N),
     )
 
 
-# ----------------------------------------------------------------------------- kernels
-
-
-def _merge(best_d, best_i, d, i, k):
-    """Keep the k smallest of (best, new): [Bq, k] + [Bq, c] -> [Bq, k]."""
-    cat_d = jnp.concatenate([best_d, d], axis=1)
-    cat_i = jnp.concatenate([best_i, i], axis=1)
-    neg, sel = jax.lax.top_k(-cat_d, k)
-    return -neg, jnp.take_along_axis(cat_i, sel, axis=1)
-
-
-def _finish(q, desc, best_i, k):
-    """Re-score the winners by explicit differences and sort them: -> idx, res [Bq, k]."""
-    ok = best_i >= 0
-    res = jnp.where(ok, res_direct(q[:, None, :], desc[jnp.maximum(best_i, 0)]), jnp.inf)
-    order = jnp.argsort(res, axis=1, stable=True)
-    return jnp.take_along_axis(best_i, order, axis=1), jnp.take_along_axis(res, order, axis=1)
-
-
-@functools.partial(jax.jit, static_argnames=("k", "db_chunk"))
-def _exact_kernel(q, desc, *, k: int, db_chunk: int):
-    """Brute-force top-k of q [Bq, D] over desc [N, D], scanning chunks of db_chunk."""
-    N, D = desc.shape
-    C = -(-N // db_chunk)
-    a = jnp.pad(desc, ((0, C * db_chunk - N), (0, 0))).reshape(C, db_chunk, D)
-    ok = (jnp.arange(C * db_chunk) < N).reshape(C, db_chunk)
-    qq = jnp.sum(q * q, axis=-1)
-    kc = min(k, db_chunk)
-
-    def step(carry, xs):
-        a_c, ok_c, base = xs
-        d = qq[:, None] + jnp.sum(a_c * a_c, axis=-1)[None] - 2.0 * (q @ a_c.T)  # [Bq, c]
-        d = jnp.where(ok_c[None], jnp.maximum(d, 0.0), jnp.inf)
-        neg, ii = jax.lax.top_k(-d, kc)
-        ii = jnp.where(jnp.isfinite(neg), ii + base, -1)
-        return _merge(*carry, -neg, ii, k), None
-
-    Bq = q.shape[0]
-    init = (jnp.full((Bq, k), jnp.inf, q.dtype), jnp.full((Bq, k), -1, jnp.int32))
-    (_, best_i), _ = jax.lax.scan(step, init, (a, ok, jnp.arange(C, dtype=jnp.int32) * db_chunk))
-    return _finish(q, desc, best_i, k)
-
-
-@functools.partial(jax.jit, static_argnames=("k", "capacity", "slot_chunk"))
-def _fast_kernel(q, m: Matcher, delta, *, k: int, capacity: int, slot_chunk: int):
-    """Range search in the representative groups for q [Bq, D]."""
-    Bq = q.shape[0]
-    R, G = m.group_res.shape
-    eta = res_direct(q[:, None, :], m.rep_desc[None])  # [Bq, R]
-
-    def window(keys, size, e):  # keys [G], size [], e [Bq] -> lo, hi, mid [Bq]
-        lo = jnp.searchsorted(keys, e - delta, side="left")
-        hi = jnp.minimum(jnp.searchsorted(keys, e + delta, side="right"), size)
-        mid = jnp.clip(jnp.searchsorted(keys, e, side="left"), lo, hi)
-        return lo, jnp.maximum(hi, lo), mid
-
-    lo, hi, mid = jax.vmap(window, in_axes=(0, 0, 1), out_axes=1)(m.group_res, m.group_size, eta)  # [Bq, R]
-    perm = jnp.argsort(eta, axis=1)  # nearest representative first
-    take = functools.partial(jnp.take_along_axis, indices=perm, axis=1)
-    lo, hi, mid = take(lo), take(hi), take(mid)
-    n = (hi - lo).astype(jnp.int32)  # [Bq, R]
-    before = jnp.cumsum(n, axis=1) - n
-    alloc = jnp.clip(capacity - before, 0, n)  # slots given to each window
-    start = jnp.clip(mid - alloc // 2, lo, hi - alloc)  # keep the keys nearest eta
-    cum = jnp.cumsum(alloc, axis=1)  # [Bq, R]
-    total = cum[:, -1]  # [Bq]
-    in_window = jnp.sum(n, axis=1)
-
-    # the representatives are scored by eta itself
-    kr = min(k, R)
-    neg, ri = jax.lax.top_k(-eta, kr)
-    best_d = jnp.full((Bq, k), jnp.inf, q.dtype).at[:, :kr].set(-neg)
-    best_i = jnp.full((Bq, k), -1, jnp.int32).at[:, :kr].set(m.rep_idx[ri])
-
-    jj = jnp.arange(slot_chunk, dtype=jnp.int32)
-    slot_g = jax.vmap(functools.partial(jnp.searchsorted, side="right"))  # per query
-
-    def cond(carry):
-        c, _, _ = carry
-        return (c * slot_chunk < jnp.max(total)) & (c * slot_chunk < capacity)
-
-    def body(carry):
-        c, bd, bi = carry
-        j = jnp.broadcast_to(c * slot_chunk + jj[None, :], (Bq, slot_chunk))  # [Bq, S]
-        valid = j < total[:, None]
-        g = jnp.minimum(slot_g(cum, j), R - 1)  # position in the nearest-first order
-        off = j - jnp.take_along_axis(cum - alloc, g, axis=1)
-        r = jnp.take_along_axis(perm, g, axis=1)
-        pos = jnp.clip(jnp.take_along_axis(start, g, axis=1) + off, 0, G - 1)
-        idx = m.group_idx[r, pos]  # [Bq, S]
-        d = jnp.where(valid, res_direct(q[:, None, :], m.desc[idx]), jnp.inf)
-        bd, bi = _merge(bd, bi, d, jnp.where(valid, idx, -1), k)
-        return c + 1, bd, bi
-
-    _, _, best_i = jax.lax.while_loop(cond, body, (jnp.int32(0), best_d, best_i))
-    idx, res = _finish(q, m.desc, best_i, k)
-    return idx, res, R + total, in_window > capacity, R + in_window
-
-
 # ----------------------------------------------------------------------------- API
+
+
+def _chunks(q_sorted, query_chunk: int):
+    """Fixed-shape chunks (the last padded by repeating its last row): (start, n, chunk)."""
+    for s in range(0, q_sorted.shape[0], query_chunk):
+        q = q_sorted[s : s + query_chunk]
+        nb = q.shape[0]
+        if nb < query_chunk:  # fixed shapes: one compilation
+            q = np.concatenate([q, np.repeat(q[-1:], query_chunk - nb, axis=0)])
+        yield s, nb, jnp.asarray(q)
+
+
+def _run(kernel, q_sorted, query_chunk: int):
+    """``kernel`` over fixed-shape chunks of q_sorted [B, D]: its outputs concatenated, cut to B.
+
+    Every chunk is dispatched before any result is read back, so the host's work (slicing,
+    transfers) overlaps the computation instead of waiting for each chunk in turn.
+    """
+    pending = [(nb, kernel(q)) for _, nb, q in _chunks(q_sorted, query_chunk)]
+    outs = [[np.asarray(x)[:nb] if np.ndim(x) else np.full(nb, np.asarray(x)) for x in o] for nb, o in pending]
+    return [np.concatenate(parts) for parts in zip(*outs)]
+
+
+def _gather(matcher, q, k, delta, cap, query_chunk, slot_chunk):
+    """``ranges.gather_kernel`` over q [n, D] in order: idx, res, scored, overflow, in_window."""
+    return _run(lambda qc: ranges.gather_kernel(qc, matcher, delta, k=k, capacity=cap,
+                                                slot_chunk=min(slot_chunk, max(cap, 1))), q, query_chunk)
 
 
 def match(
@@ -263,45 +206,76 @@ def match(
     query_chunk: int = 128,
     db_chunk: int = 4096,
     slot_chunk: int = 512,
+    shortlist: int = 8,
+    tiles_per_step: int = 4,
+    buckets: int = 128,
 ) -> MatchResult:
     """Top-k structures for each query descriptor [B, D] (host loop over query chunks).
 
     ``mode="exact"``: brute force (``scored`` = N, never overflows). ``mode="fast"``:
     representative trees with window half-width ``delta`` (metres of Res) and at most
-    ``capacity`` window members scored per query (None: N).
+    ``capacity`` window members scored per query (None: N, on the slab layout; a capacity
+    uses the gathered-slot kernel). ``shortlist``, ``tiles_per_step`` and ``buckets`` size
+    the slab kernel (``ranges.slab_kernel``; ``buckets`` a multiple of 128 dividing
+    128 ``tiles_per_step``); they never change the answer.
     """
     check_choice("mode", mode, MATCH_MODES)
     q_all = np.asarray(query_desc, np.float32)
     B, N = q_all.shape[0], matcher.size
     if q_all.ndim != 2 or q_all.shape[1] != matcher.desc.shape[1]:
         raise DataError(f"query descriptors must be [B, {matcher.desc.shape[1]}], got {q_all.shape}")
+    if B == 0:
+        z = np.zeros((0, k))
+        e = np.zeros(0, np.int64)
+        return MatchResult(z.astype(np.int64), z, e, np.zeros(0, bool), e, e, np.zeros(0, bool))
     cap = N if capacity is None else max(0, min(int(capacity), N))
     delta = jnp.float32(delta)
     order = np.arange(B)
     if mode == "fast" and B > query_chunk:
-        # a chunk's slot loop runs to its largest window total: chunk queries that share
-        # their nearest representative (and similar eta) so the totals within a chunk agree
+        # a chunk's work follows the union of its windows: chunk queries that share their
+        # nearest representative (and similar eta) so the windows within a chunk agree
         eta = np.asarray(res_matrix(jnp.asarray(q_all), matcher.rep_desc))  # [B, R]
         near = eta.argmin(axis=1)
         order = np.lexsort((eta[np.arange(B), near], near))
     q_sorted = q_all[order]
-    outs = []
-    for s in range(0, B, query_chunk):
-        q = q_sorted[s : s + query_chunk]
-        nb = q.shape[0]
-        if nb < query_chunk:  # fixed shapes: one compilation
-            q = np.concatenate([q, np.repeat(q[-1:], query_chunk - nb, axis=0)])
-        q = jnp.asarray(q)
-        if mode == "exact":
-            idx, res = _exact_kernel(q, matcher.desc, k=k, db_chunk=min(db_chunk, N))
-            o = (idx, res, np.full(query_chunk, N), np.zeros(query_chunk, bool), np.full(query_chunk, N))
-        else:
-            o = _fast_kernel(q, matcher, delta, k=k, capacity=cap, slot_chunk=min(slot_chunk, max(cap, 1)))
-        outs.append([np.asarray(x)[:nb] for x in o])
-    if not outs:
-        z = np.zeros((0, k))
-        return MatchResult(z.astype(int), z, np.zeros(0, int), np.zeros(0, bool), np.zeros(0, int))
+    replayed = np.zeros(B, bool)
+    if mode == "exact":
+        idx, res = _run(lambda qc: brute.exact_kernel(qc, matcher.desc, k=k, db_chunk=min(db_chunk, N)),
+                        q_sorted, query_chunk)
+        scored = computed = np.full(B, N, np.int64)
+        over, inw = np.zeros(B, bool), scored
+    elif capacity is not None:
+        idx, res, scored, over, inw = _gather(matcher, q_sorted, k, delta, cap, query_chunk, slot_chunk)
+        computed = scored
+    else:
+        # the slab kernel as asked, then (for the few queries its certificate could not
+        # cover) with one bucket per row of a step, then today's kernel decides the rest
+        W, CT = int(buckets), int(tiles_per_step)
+        if W < TILE or W % TILE or (CT * TILE) % W:
+            raise DataError(f"buckets must be a multiple of {TILE} dividing {TILE} x tiles_per_step, got {W}")
+        tiers = [(W, int(shortlist), CT), (REPLAY_TILES * TILE, 2 * int(shortlist), REPLAY_TILES)]
+        todo = np.arange(B)
+        for t, (W, K2, CT) in enumerate(tiers):
+            K2 = min(max(K2, k), W)
+            o = _run(lambda qc: ranges.slab_kernel(qc, matcher, delta, k=k, K2=K2, TF=TILE, CT=CT, W=W),
+                     q_sorted[todo], query_chunk)
+            if t == 0:
+                idx, res, scored, _, computed = o
+                computed = computed + matcher.n_reps
+            else:
+                idx[todo], res[todo] = o[0], o[1]
+                computed[todo] += o[4] + matcher.n_reps
+                replayed[todo] = True
+            todo = todo[~o[3]]
+            if not todo.size:
+                break
+        if todo.size:  # still not covered: today's kernel decides
+            replayed[todo] = True
+            r = _gather(matcher, q_sorted[todo], k, delta, N, query_chunk, slot_chunk)
+            idx[todo], res[todo] = r[0], r[1]
+            computed[todo] += r[2]
+        over, inw = np.zeros(B, bool), scored
     inv = np.empty(B, np.int64)
     inv[order] = np.arange(B)
-    idx, res, scored, over, inw = (np.concatenate(parts)[inv] for parts in zip(*outs))
-    return MatchResult(idx.astype(np.int64), res.astype(np.float64), scored.astype(np.int64), over, inw.astype(np.int64))
+    return MatchResult(idx[inv].astype(np.int64), res[inv].astype(np.float64), scored[inv].astype(np.int64),
+                       over[inv], inw[inv].astype(np.int64), computed[inv].astype(np.int64), replayed[inv])
