@@ -3,6 +3,8 @@
 
 ``exact``  brute force (``brute.exact_kernel``): every structure scored by the matrix product,
            the k winners re-scored by explicit differences.
+``exact_pruned``  the same answer as ``exact``, with LAESA pruning over all representatives
+           (``pruned``): block bounds, a certificate, brute force for what it cannot prove.
 ``fast``   the paper's representative trees (``ranges``): ``m`` representatives (default 28)
            chosen by farthest-point sampling (**Reading** of "differ considerably"; the first
            is the structure farthest from the database mean, so the choice does not depend on
@@ -32,13 +34,17 @@ import jax.numpy as jnp
 import numpy as np
 
 from pfmap_jax.errors import DataError, check_choice
-from pfmap_jax.matching import brute, ranges
+from pfmap_jax.matching import brute, pruned, ranges
+from pfmap_jax.matching.pruned import Blocks
 from pfmap_jax.matching.ranges import Slabs
 from pfmap_jax.matching.similarity import res_direct, res_matrix, sq_dist
 
-MATCH_MODES = ("fast", "exact")
+MATCH_MODES = ("fast", "exact", "exact_pruned")
 TILE = 128  # rows per slab tile of the fast path (ranges.slab_kernel)
 REPLAY_TILES = 4  # tiles per step of the second try, one bucket per row of a step
+# exact_pruned: best values kept per query (the certificate needs more than k), blocks per
+# product, candidate blocks bounded per step, distinct home blocks of a query chunk
+PRUNED = dict(list_len=8, blocks_per_step=8, bound_batch=32, home_blocks=8)
 
 
 class Matcher(NamedTuple):
@@ -51,6 +57,7 @@ class Matcher(NamedTuple):
     group_res: jax.Array  # [R, G] float32  their Res to rep r, ascending (+inf padded)
     group_size: jax.Array  # [R] int32  members (representative excluded)
     slabs: Slabs  # the same groups laid out one after the other (fast path)
+    blocks: Blocks  # LAESA bounds of the slab layout's blocks of TILE rows (exact_pruned)
 
     @property
     def size(self) -> int:
@@ -108,23 +115,30 @@ def _assign(desc, rep_idx):
     return group.astype(jnp.int32), res
 
 
-def _slabs(desc, order, sizes, rep_np, N: int) -> Slabs:
-    """The members by (group, key, index) in one array, with TILE zero rows after them."""
+def _slabs(desc, order, sizes, rep_np, N: int):
+    """The members by (group, key, index) in one array, each group starting on a multiple of
+    TILE rows (the blocks of ``pruned``), TILE zero rows after the last: (Slabs, rows [nb TILE + TILE])."""
     R = len(sizes)
     M = len(order)
-    rows = np.concatenate([order, np.full(TILE, -1, np.int64)])
-    pdesc = jnp.concatenate([desc[jnp.asarray(order, jnp.int32)], jnp.zeros((TILE, desc.shape[1]), desc.dtype)])
+    nblk = -(-sizes // TILE)
+    starts = (np.concatenate([[0], np.cumsum(nblk)[:-1]]) * TILE).astype(np.int64)
+    mstart = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
+    gr = np.repeat(np.arange(R), sizes)
+    pos = np.arange(M) - mstart[gr]
+    rows = np.full(int(nblk.sum()) * TILE + TILE, -1, np.int64)  # database index of each row
+    rows[starts[gr] + pos] = order
+    real = jnp.asarray(rows >= 0)
+    pdesc = jnp.where(real[:, None], desc[jnp.asarray(np.maximum(rows, 0), jnp.int32)], 0.0)
     aa = jnp.sum(pdesc * pdesc, axis=-1)
-    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int32)
     group_of = np.zeros(N, np.int32)
     pos_of = np.zeros(N, np.int32)
     group_of[rep_np] = np.arange(R)
-    gr = np.repeat(np.arange(R), sizes)
     group_of[order] = gr
-    pos_of[order] = np.arange(M) - starts[gr]
+    pos_of[order] = pos
     amax = float(np.max(np.asarray(aa), initial=0.0)) * (1 + 1e-6)
-    return Slabs(desc=pdesc, aa=aa, orig=jnp.asarray(rows.astype(np.int32)), start=jnp.asarray(starts),
-                 group_of=jnp.asarray(group_of), pos_of=jnp.asarray(pos_of), amax=jnp.float32(amax))
+    slabs = Slabs(desc=pdesc, aa=aa, orig=jnp.asarray(rows.astype(np.int32)), start=jnp.asarray(starts.astype(np.int32)),
+                  group_of=jnp.asarray(group_of), pos_of=jnp.asarray(pos_of), amax=jnp.float32(amax))
+    return slabs, rows, starts
 
 
 def build_matcher(desc, n_reps: int = 28) -> Matcher:
@@ -154,14 +168,17 @@ def build_matcher(desc, n_reps: int = 28) -> Matcher:
         sl = order[starts[r] : starts[r] + sizes[r]]
         g_idx[r, : len(sl)] = sl
         g_res[r, : len(sl)] = res[sl]
+    slabs, rows, starts = _slabs(desc, order, sizes, rep_np, N)
+    rep_desc = desc[rep_idx]
     return Matcher(
         desc=desc,
         rep_idx=rep_idx.astype(jnp.int32),
-        rep_desc=desc[rep_idx],
+        rep_desc=rep_desc,
         group_idx=jnp.asarray(g_idx),
         group_res=jnp.asarray(g_res),
         group_size=jnp.asarray(sizes.astype(np.int32)),
-        slabs=_slabs(desc, order, sizes, rep_np, N),
+        slabs=slabs,
+        blocks=pruned.build_blocks(desc, rep_desc, rows, starts, sizes, TILE),
     )
 
 
@@ -195,6 +212,35 @@ def _gather(matcher, q, k, delta, cap, query_chunk, slot_chunk):
                                                 slot_chunk=min(slot_chunk, max(cap, 1))), q, query_chunk)
 
 
+def _pruned(matcher, q_all, order, k, query_chunk, db_chunk, cfg):
+    """``pruned.pruned_kernel`` over q_all[order] (chunks of similar queries); then, in the
+    queries' own order and on chunks of brute force's shape, brute force's re-scoring of
+    the top-k found, the certificate, and brute force for the queries it cannot prove.
+    Returns idx, res, scored [B], replayed [B] in the order of q_all[order]."""
+    K2 = max(cfg["list_len"], k + 1)
+    kern = functools.partial(pruned.pruned_kernel, m=matcher, k=k, K2=K2, T=TILE, S=cfg["blocks_per_step"],
+                             CB=cfg["bound_batch"], H=cfg["home_blocks"])
+    inv = np.empty_like(order)
+    inv[order] = np.arange(len(order))
+    bd, bi, thr, am, nsc = (x[inv] for x in _run(kern, q_all[order], query_chunk))  # the queries' own order
+    top = np.maximum(bi[:, :k], 0).astype(np.int32)
+    B = q_all.shape[0]
+    idx, res = np.empty((B, k), np.int32), np.empty((B, k), np.float32)
+    for s0, nb, qc in _chunks(q_all, query_chunk):
+        t = top[s0 : s0 + nb]
+        t = np.concatenate([t, np.repeat(t[-1:], query_chunk - nb, axis=0)])
+        i, r = brute.finish_jit(qc, matcher.desc, jnp.asarray(t), k=k)
+        idx[s0 : s0 + nb], res[s0 : s0 + nb] = np.asarray(i)[:nb], np.asarray(r)[:nb]
+    ok = pruned.certify(np.asarray(matcher.desc), np.asarray(matcher.rep_idx), q_all, bd, bi, thr, am, res, k)
+    bad = np.flatnonzero(~ok)
+    if bad.size:
+        N = matcher.size
+        r = _run(lambda qc: brute.exact_kernel(qc, matcher.desc, k=k, db_chunk=min(db_chunk, N)), q_all[bad], query_chunk)
+        idx[bad], res[bad] = r
+    scored = np.minimum(matcher.n_reps + TILE * nsc.astype(np.int64), matcher.size)  # reps + the chunk's blocks
+    return idx[order], res[order], scored[order], ~ok[order]
+
+
 def match(
     matcher: Matcher,
     query_desc,
@@ -212,7 +258,9 @@ def match(
 ) -> MatchResult:
     """Top-k structures for each query descriptor [B, D] (host loop over query chunks).
 
-    ``mode="exact"``: brute force (``scored`` = N, never overflows). ``mode="fast"``:
+    ``mode="exact"``: brute force (``scored`` = N, never overflows). ``mode="exact_pruned"``:
+    brute force's idx and res, pruned by the triangle inequality (``pruned``; ``scored``
+    counts the representatives and the blocks its query chunk scored). ``mode="fast"``:
     representative trees with window half-width ``delta`` (metres of Res) and at most
     ``capacity`` window members scored per query (None: N, on the slab layout; a capacity
     uses the gathered-slot kernel). ``shortlist``, ``tiles_per_step`` and ``buckets`` size
@@ -231,7 +279,7 @@ def match(
     cap = N if capacity is None else max(0, min(int(capacity), N))
     delta = jnp.float32(delta)
     order = np.arange(B)
-    if mode == "fast" and B > query_chunk:
+    if mode != "exact" and B > query_chunk:
         # a chunk's work follows the union of its windows: chunk queries that share their
         # nearest representative (and similar eta) so the windows within a chunk agree
         eta = np.asarray(res_matrix(jnp.asarray(q_all), matcher.rep_desc))  # [B, R]
@@ -243,6 +291,10 @@ def match(
         idx, res = _run(lambda qc: brute.exact_kernel(qc, matcher.desc, k=k, db_chunk=min(db_chunk, N)),
                         q_sorted, query_chunk)
         scored = computed = np.full(B, N, np.int64)
+        over, inw = np.zeros(B, bool), scored
+    elif mode == "exact_pruned":
+        idx, res, scored, replayed = _pruned(matcher, q_all, order, k, query_chunk, db_chunk, PRUNED)
+        computed = scored
         over, inw = np.zeros(B, bool), scored
     elif capacity is not None:
         idx, res, scored, over, inw = _gather(matcher, q_sorted, k, delta, cap, query_chunk, slot_chunk)

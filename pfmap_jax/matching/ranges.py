@@ -44,12 +44,14 @@ C_MP = 6e-6
 
 
 class Slabs(NamedTuple):
-    """The members (representatives excluded) by (group, key, index) in one array (M members)."""
+    """The members (representatives excluded) by (group, key, index) in one array; each group
+    starts on a multiple of TF rows (nb blocks of TF rows in all, zero rows padding each
+    group's last block, then one block of zero rows)."""
 
-    desc: jax.Array  # [M + TF, D] float32  zero rows after the last member
-    aa: jax.Array  # [M + TF] float32  |a|^2
-    orig: jax.Array  # [M + TF] int32  database index (-1: padding)
-    start: jax.Array  # [R] int32  first row of group r
+    desc: jax.Array  # [nb TF + TF, D] float32  padding rows zero
+    aa: jax.Array  # [nb TF + TF] float32  |a|^2
+    orig: jax.Array  # [nb TF + TF] int32  database index (-1: padding)
+    start: jax.Array  # [R] int32  first row of group r (a multiple of TF)
     group_of: jax.Array  # [N] int32  group of each database structure (a representative: its own)
     pos_of: jax.Array  # [N] int32  position in its group's sorted keys (a representative: 0)
     amax: jax.Array  # [] float32  max |a|^2 over the members
