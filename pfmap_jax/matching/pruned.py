@@ -275,6 +275,7 @@ def certify(desc, rep_idx, q, bd, bi, thr, amax_scored, res, k: int) -> np.ndarr
     # scored members not listed: at least the last listed value (when the list is full)
     last = bd[:, -1].astype(np.float64)
     full = np.isfinite(last)
+    last = np.where(full, last, 0.0)
     am = amax_scored.astype(np.float64) * (1 + 1e-6)
     ok &= ~full | (last - 2.0 * C_BF * (Q[:, 0] + am) - 1e-6 * (1.0 + np.abs(last)) > UT)
     # not scored: brute force's value is above the final threshold

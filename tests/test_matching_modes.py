@@ -1,0 +1,125 @@
+"""The matching modes against each other: ``exact_pruned`` returns brute force's idx and res
+bit for bit (ties by the same rule); ``fast`` on slabs returns the gathered-slot kernel's
+answer (the range search before the slab layout) bit for bit, and its recall against brute
+force is measured."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pfmap_jax import matching
+from pfmap_jax.data.database import build_database
+from pfmap_jax.data.readers import SCENES
+from pfmap_jax.data.windows import WindowConfig, scene_batch
+from pfmap_jax.matching import matcher_for, similarity
+
+K = 3
+
+
+def _recall(a, b):
+    return float(np.mean([len(set(x) & set(y)) / len(y) for x, y in zip(a, b)]))
+
+
+def _assert_same(r, ref):
+    np.testing.assert_array_equal(r.idx, ref.idx)
+    np.testing.assert_array_equal(r.res, ref.res)
+
+
+def _scene(scene, horizon, n=None):
+    w = WindowConfig(pred_len=horizon)
+    m = matcher_for(build_database(scene, w))
+    q = np.asarray(similarity.batch_descriptors(scene_batch(scene, "test", w)), np.float32)
+    return m, (q if n is None else q[np.random.default_rng(0).permutation(len(q))[:n]])
+
+
+@pytest.fixture(scope="module")
+def hotel():
+    """The hotel database of the golden tests (shared in-process) and 600 of its test queries."""
+    return _scene("hotel", 8, 600)
+
+
+def test_exact_pruned_equals_brute_force_on_a_real_database(hotel):
+    m, q = hotel
+    ex = matching.match(m, q, K, "exact")
+    pr = matching.match(m, q, K, "exact_pruned")
+    _assert_same(pr, ex)
+    assert pr.scored.mean() < 0.9 * m.size  # it does prune
+    assert pr.replayed.mean() < 0.2  # and proves most answers itself
+
+
+@pytest.mark.slow
+def test_exact_pruned_other_k_and_chunks(hotel):
+    m, q = hotel
+    _assert_same(matching.match(m, q[:77], 5, "exact_pruned", query_chunk=40), matching.match(m, q[:77], 5, "exact", query_chunk=40))
+
+
+def test_fast_slabs_equal_the_gathered_range_search_and_recall(hotel):
+    m, q = hotel
+    q = q[:256]  # the gathered kernel is slow
+    ex = matching.match(m, q, K, "exact")
+    for delta in (2.0,):
+        slab = matching.match(m, q, K, "fast", delta=delta)
+        gather = matching.match(m, q, K, "fast", delta=delta, capacity=m.size)  # the old kernel
+        _assert_same(slab, gather)
+        np.testing.assert_array_equal(slab.scored, gather.scored)
+        # exact wherever the k-th best Res lies within delta (Res is a metric)
+        sure = ex.res[:, -1] <= delta * (1 - 1e-4)
+        assert sure.sum() > 20
+        np.testing.assert_array_equal(slab.idx[sure], ex.idx[sure])
+    # the paper's delta = 2: most of the top-3 found, a fraction of the database scored
+    rec = _recall(slab.idx, ex.idx)
+    assert 0.8 < rec < 1.0, rec
+    assert slab.scored.mean() < 0.5 * m.size
+
+
+def _ties(seed):
+    """A database with exact duplicates and lattice points (many equal distances)."""
+    rng = np.random.default_rng(seed)
+    base = rng.integers(-3, 4, (300, 6)).astype(np.float32)  # lattice: ties everywhere
+    dup = base[rng.integers(0, 300, 100)]
+    cont = rng.normal(0, 2, (200, 6)).astype(np.float32)
+    db = np.concatenate([base, dup, cont])[rng.permutation(600)]
+    q = np.concatenate([db[rng.integers(0, 600, 40)], rng.integers(-3, 4, (40, 6)).astype(np.float32),
+                        rng.normal(0, 2, (40, 6)).astype(np.float32)])
+    return db, q
+
+
+def test_exact_pruned_equals_brute_force_with_ties_and_duplicates():
+    db, q = _ties(0)
+    m = matching.build_matcher(db, n_reps=7)
+    _assert_same(matching.match(m, q, K, "exact_pruned"), matching.match(m, q, K, "exact"))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_exact_pruned_and_slabs_with_ties_other_k_and_chunks(seed):
+    db, q = _ties(seed)
+    m = matching.build_matcher(db, n_reps=7 + seed)
+    for k in (1, 3, 8):
+        ex = matching.match(m, q, k, "exact", query_chunk=32)
+        pr = matching.match(m, q, k, "exact_pruned", query_chunk=32)
+        _assert_same(pr, ex)
+    # the slab kernel agrees with the gathered one there too
+    _assert_same(matching.match(m, q, K, "fast", delta=2.0, query_chunk=32),
+                 matching.match(m, q, K, "fast", delta=2.0, query_chunk=32, capacity=len(db)))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("n", [1, 2, 5, 40])
+def test_exact_pruned_on_tiny_databases(n):
+    """Fewer structures than k, all of them representatives, a single group."""
+    rng = np.random.default_rng(n)
+    db = rng.normal(0, 1, (n, 4)).astype(np.float32)
+    m = matching.build_matcher(db, n_reps=28)
+    q = rng.normal(0, 1, (9, 4)).astype(np.float32)
+    _assert_same(matching.match(m, q, 4, "exact_pruned"), matching.match(m, q, 4, "exact"))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scene", SCENES)
+@pytest.mark.parametrize("horizon", [8, 12])
+def test_exact_pruned_and_slabs_on_every_scene(scene, horizon):
+    m, q = _scene(scene, horizon)
+    ex = matching.match(m, q, K, "exact")
+    _assert_same(matching.match(m, q, K, "exact_pruned"), ex)
+    _assert_same(matching.match(m, q, K, "fast"), matching.match(m, q, K, "fast", capacity=m.size))
