@@ -2,6 +2,9 @@
 
     python experiments/scaling.py [--out results] [--report-only]
 
+(The 10^4-10^6 stress test of the matching modes on pooled real data is
+``experiments/scaling_db.py``; its section of scaling.md is written from its CSV.)
+
 Batch: every stage of ``pfmap_jax.harness.bench`` (steady state, compile excluded) at growing
 batch sizes on the ``univ`` database; the predictor runs with ``chunk = min(1024, B)`` so a
 small batch is not padded to a full chunk. Database: the ``univ`` training database
@@ -12,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import sys
 import time
 from pathlib import Path
@@ -106,14 +110,50 @@ def slope(df, x, y):
     return float(np.polyfit(np.log(df[x]), np.log(df[y]), 1)[0])
 
 
-def report(bt, dt) -> str:
+def pooled_section(out: Path) -> list:
+    """The section of ``experiments/scaling_db.py`` (pooled real data, 10^4-10^6), if it ran."""
+    if not (out / "scaling_db.csv").is_file():
+        return []
+    df = pd.read_csv(out / "scaling_db.csv")
+    info = json.loads((out / "scaling_db_info.json").read_text())
+
+    def slope(m):
+        d = df[df.method == m]
+        return float(np.polyfit(np.log(d.n_structures), np.log(d.s_per_query), 1)[0])
+
+    src = ", ".join(f"{s} {n}" for s, n in info["sources"])
+    return [
+        "## Matching against database size: pooled real data, 10^4 to 10^6 structures",
+        "",
+        "Written by `experiments/scaling_db.py` (plot `scaling_db.png`). **A stress test, not an accuracy "
+        "figure.** How each database was made:",
+        "",
+        f"- pool: every window ({info['window']}) of every bundled ETH/UCY scene and of Grand Central resampled "
+        f"from 1.25 to 2.5 Hz ({info['pool']} structures: {src});",
+        f"- queries: {info['queries']};",
+        *[f"- {n} structures: {how};" for n, how in info["sizes"].items()],
+        "- mirror image: y -> -y in the agent frame (descriptors recomputed).",
+        "",
+        "One process per size; peak RSS is that process's (database loaded, index built, every mode run). "
+        "Times: median of interleaved rounds after a compile call, same queries for every mode.",
+        "",
+        "Log-log slope of seconds per query against structures: "
+        + ", ".join(f"{m} {slope(m):.2f}" for m in df.method.unique()) + ".",
+        "",
+        md_table(df[["n_structures", "method", "s_per_query", "ratio_to_brute", "recall_at_k", "exact_equal",
+                     "fraction_scored", "replayed_fraction", "peak_rss_mib", "n_queries", "index_build_s"]], digits=6),
+        "",
+    ]
+
+
+def report(bt, dt, out: Path) -> str:
     """results/scaling.md from the two tables (log-log slopes fitted over all points)."""
     cols = [c for c in bt.columns if c.endswith("_s")]
     lines = [
         "# Scaling",
         "",
         f"Written by `experiments/scaling.py` (scene `{SCENE}`, horizon 12, this 2-core CPU; steady-state "
-        "seconds, compile excluded). Plots: `scaling_batch.png`, `scaling_db.png`.",
+        "seconds, compile excluded). Plots: `scaling_batch.png`, `scaling_db_univ.png`.",
         "",
         "## Batch size",
         "",
@@ -122,7 +162,7 @@ def report(bt, dt) -> str:
         "",
         md_table(bt, digits=4),
         "",
-        "## Database size (batch 1024)",
+        "## Database size: the univ database subsampled (batch 1024)",
         "",
         "Log-log slope against the number of structures: "
         + ", ".join(f"{c} {slope(dt, 'database', c):.2f}" for c in ("predictor_s", "matching_s", "index_build_s",
@@ -131,7 +171,7 @@ def report(bt, dt) -> str:
         md_table(dt, digits=4),
         "",
     ]
-    return "\n".join(lines)
+    return "\n".join(lines + pooled_section(out))
 
 
 def main(argv=None):
@@ -145,7 +185,7 @@ def main(argv=None):
     out.mkdir(parents=True, exist_ok=True)
     if args.report_only:
         (out / "scaling.md").write_text(report(pd.read_csv(out / "scaling_batch.csv"),
-                                               pd.read_csv(out / "scaling_db.csv")))
+                                               pd.read_csv(out / "scaling_db_univ.csv"), out))
         return
     window = WindowConfig(pred_len=12)
     queries = scene_batch(SCENE, "test", window)
@@ -158,12 +198,12 @@ def main(argv=None):
     print("batch slopes (log-log):", {c: round(slope(bt, "batch", c), 2) for c in cols})
 
     dt = db_scaling(model, queries, [int(x) for x in args.db_steps.split(",")])
-    dt.to_csv(out / "scaling_db.csv", index=False, float_format="%.5f")
-    plot(dt, "database", ["predictor_s", "matching_s", "index_build_s"], out / "scaling_db.png",
+    dt.to_csv(out / "scaling_db_univ.csv", index=False, float_format="%.5f")
+    plot(dt, "database", ["predictor_s", "matching_s", "index_build_s"], out / "scaling_db_univ.png",
          f"cost vs database size ({SCENE}, batch 1024)")
     print("database slopes (log-log):", {c: round(slope(dt, "database", c), 2)
                                          for c in ("predictor_s", "matching_s", "index_build_s", "mean_scored")})
-    (out / "scaling.md").write_text(report(bt, dt))
+    (out / "scaling.md").write_text(report(bt, dt, out))
     print(bt.to_string(index=False))
     print(dt.to_string(index=False))
 

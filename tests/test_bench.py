@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import dataclasses
 
+import numpy as np
+
 from pfmap_jax.data.windows import WindowConfig, scene_batch
-from pfmap_jax.harness import bench, bench_report
+from pfmap_jax.harness import bench, bench_matching, bench_report
+from pfmap_jax.matching import build_matcher
 from pfmap_jax.methods import Context
 from pfmap_jax.methods.pfmap import model_from_context
 
@@ -28,3 +31,19 @@ def test_bench_batch_runs_every_stage_and_checks_the_references():
            "machine": bench.machine_info(), "batches": {"8": row}}
     md = bench_report.to_markdown(res)
     assert md.startswith("# Benchmark") and "| 8 |" in md and "not run" in md  # no SciPy pool here
+
+
+def test_matching_bench_times_every_mode_on_the_same_queries():
+    rng = np.random.default_rng(0)
+    db = rng.normal(0, 2, (500, 6)).astype(np.float32)
+    q = rng.normal(0, 2, (60, 6)).astype(np.float32)
+    res = bench_matching.time_modes(build_matcher(db, n_reps=6), q, repeats=1)
+    assert set(bench_matching.MODES) <= set(res)
+    assert res["brute"]["ratio_to_brute"] == 1.0 and res["brute"]["exact_equal"]
+    assert res["exact_pruned"]["exact_equal"] and res["exact_pruned"]["recall_at_k"] == 1.0
+    assert 0.0 <= res["fast"]["recall_at_k"] <= 1.0 and res["fast"]["fraction_scored"] < 1.0
+    assert all(r["s_per_query"] > 0 for k, r in res.items() if k != "_wall_s")
+    res.pop("_wall_s")
+    md = "\n".join(bench_report.matching_lines({"matching": dict(scene="toy", n_structures=500, n_queries=60, k=3,
+                                                                   repeats=1, **res)}))
+    assert "| exact_pruned |" in md and "| fast | 2.0 |" in md

@@ -100,9 +100,36 @@ def to_markdown(res: dict, gpu_note: str | None = None) -> str:
             "- average ADE/FDE: " + ", ".join(
                 f"{k} {ev['avg_ade'][k]:.3f}/{ev['avg_fde'][k]:.3f}" for k in ev["avg_ade"]),
         ]
+    lines += matching_lines(res)
     if gpu_note:
         lines += ["", "## GPU (optional)", "", gpu_note]
     return "\n".join(lines) + "\n"
+
+
+def matching_lines(res: dict) -> list:
+    """The ``matching`` and ``scaling_db`` sections (when present) as markdown lines."""
+    lines = []
+    mt = res.get("matching")
+    if mt:
+        lines += ["", f"## Matching at the full {mt['scene']} database ({mt['n_structures']} structures, "
+                      f"{mt['n_queries']} test queries, k = {mt['k']})", "",
+                  f"Same queries, same run, {mt['repeats']} interleaved rounds, medians "
+                  "(`pfmap_jax.harness.bench_matching`).", "",
+                  "| mode | delta | us/query | x brute | recall@k | exact | scored | computed | replayed |",
+                  "|---|---|---|---|---|---|---|---|---|"]
+        for name in [n for n in mt if isinstance(mt[n], dict)]:
+            r = mt[name]
+            d = "" if name != "fast" and not name.startswith("fast_") else f"{r.get('delta', '')}"
+            lines.append(f"| {name} | {d} | {r['s_per_query'] * 1e6:.1f} | {r['ratio_to_brute']:.2f} | "
+                         f"{r['recall_at_k']:.3f} | {r['exact_equal']} | {r['fraction_scored']:.3f} | "
+                         f"{r['fraction_computed']:.3f} | {r['replayed_fraction']:.3f} |")
+    rows = res.get("scaling_db")
+    if rows:
+        lines += ["", "## Matching against database size (`experiments/scaling_db.py`, one process per size)", "",
+                  "| structures | method | us/query | peak RSS MiB | queries |", "|---|---|---|---|---|"]
+        lines += [f"| {r['n_structures']} | {r['method']} | {r['s_per_query'] * 1e6:.1f} | {r['peak_rss_mib']:.0f} | "
+                  f"{r.get('n_queries', '')} |" for r in rows]
+    return lines
 
 
 def write(res: dict, out: Path, gpu_note: str | None = None) -> None:
