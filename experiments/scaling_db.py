@@ -69,7 +69,7 @@ def make_pool(cache: Path):
     if (cache / "pool.json").is_file():
         return json.loads((cache / "pool.json").read_text())
     tables = [(file_stem(p), read_trajectories(p)) for p in sorted((data_root() / "all").glob("*.txt"))]
-    gc, info = to_model_rate(read_tracks(GC))
+    gc, info = to_model_rate(read_tracks(GC, fps=1.25))  # the README: every 20th video frame, 1.25 Hz
     tables.append(("grand_central_2p5hz", gc))
     parts, mparts, src = [], [], []
     for stem, df in tables:
