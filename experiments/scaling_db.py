@@ -21,7 +21,7 @@ A stress test of the matching modes, not an accuracy figure. How each database i
   The counts (per source, originals against mirrored) are written to ``scaling_db_info.json``.
 
 Each size is measured in its own process (``--measure N``) so that its peak resident set
-(``getrusage`` max RSS: loading its database, building the index, every mode) is its own.
+(VmHWM: loading its database, building the index, every mode) is its own.
 Timing: ``harness.bench_matching.time_modes`` (compile call, then interleaved rounds, median).
 Writes ``scaling_db.csv``, ``scaling_db.png``, ``scaling_db_info.json``, the ``scaling_db``
 rows of ``bench.json`` and the database section of ``scaling.md`` (via ``scaling.py``).
@@ -121,6 +121,15 @@ def make_sizes(cache: Path, sizes, n_queries: int, meta: dict) -> dict:
                               "mirror images", sizes=made)
 
 
+def peak_rss_mib() -> float:
+    """Peak resident set of this process's own memory (VmHWM, MiB). Not ``getrusage``'s max
+    RSS, which Linux carries across exec: a child would report its parent's peak."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) / 1024.0
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
 def measure(cache: Path, n: int, n_queries: int, repeats: int) -> list:
     """Rows of one size, in this process (its peak RSS is the size's own)."""
     db = np.load(cache / f"db_{n}.npy")
@@ -130,12 +139,12 @@ def measure(cache: Path, n: int, n_queries: int, repeats: int) -> list:
     build_s = time.perf_counter() - t
     res = time_modes(m, q, repeats=repeats)
     res.pop("_wall_s")
-    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    rss = peak_rss_mib()
     return [{"n_structures": n, "method": name, "s_per_query": r["s_per_query"], "peak_rss_mib": rss,
              "ratio_to_brute": r["ratio_to_brute"], "recall_at_k": r["recall_at_k"], "exact_equal": r["exact_equal"],
              "fraction_scored": r["fraction_scored"], "fraction_computed": r["fraction_computed"],
              "replayed_fraction": r["replayed_fraction"], "n_queries": len(q), "index_build_s": build_s,
-             "delta": r.get("delta", "")} for name, r in res.items() if name in MODES]
+             "delta": r["delta"] if name == "fast" else ""} for name, r in res.items() if name in MODES]
 
 
 def slope(df, method):

@@ -4,6 +4,7 @@
   ``index``       the index (``Matcher``, ``build_matcher``) and the top-k modes (``match``)
   ``brute``       brute force: every structure scored by one product per database chunk
   ``ranges``      the paper's range search: contiguous slabs, or gathered slots (capacity)
+  ``pruned``      brute force's answer with triangle-inequality (LAESA) pruning, certified
   ``candidates``  the top-k futures of a batch, the Sim-k weights, the matcher cache
 
 Host loops over fixed-size jitted kernels; the database type is ``types.Database``.
