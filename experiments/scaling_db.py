@@ -144,7 +144,7 @@ def measure(cache: Path, n: int, n_queries: int, repeats: int) -> list:
              "ratio_to_brute": r["ratio_to_brute"], "recall_at_k": r["recall_at_k"], "exact_equal": r["exact_equal"],
              "fraction_scored": r["fraction_scored"], "fraction_computed": r["fraction_computed"],
              "replayed_fraction": r["replayed_fraction"], "n_queries": len(q), "index_build_s": build_s,
-             "delta": r["delta"] if name == "fast" else ""} for name, r in res.items() if name in MODES]
+             "delta": r.get("delta", "")} for name, r in res.items() if name in MODES]
 
 
 def slope(df, method):

@@ -1,7 +1,7 @@
 """The matching modes against each other: ``exact_pruned`` returns brute force's idx and res
 bit for bit (ties by the same rule); ``fast`` on slabs returns the gathered-slot kernel's
 answer (the range search before the slab layout) bit for bit, and its recall against brute
-force is measured."""
+force is measured; ``fast_slab`` (no replays) equals ``fast`` wherever its certificate held."""
 from __future__ import annotations
 
 import numpy as np
@@ -70,6 +70,13 @@ def test_fast_slabs_equal_the_gathered_range_search_and_recall(hotel):
     rec = _recall(slab.idx, ex.idx)
     assert 0.8 < rec < 1.0, rec
     assert slab.scored.mean() < 0.5 * m.size
+    # fast_slab: fast's first try alone; where that try was certified, the same answer
+    alone = matching.match(m, q, K, "fast_slab", delta=2.0)
+    sure = ~slab.replayed
+    assert sure.mean() > 0.8 and not alone.replayed.any()
+    np.testing.assert_array_equal(alone.idx[sure], slab.idx[sure])
+    np.testing.assert_array_equal(alone.res[sure], slab.res[sure])
+    assert _recall(alone.idx, ex.idx) > rec - 0.02
 
 
 def _ties(seed):

@@ -23,8 +23,8 @@ from pfmap_jax.data.database import build_database
 from pfmap_jax.data.windows import WindowConfig, scene_batch
 from pfmap_jax.matching import match, matcher_for, similarity
 
-MODES = ("brute", "fast", "exact_pruned")
-_MODE = {"brute": "exact", "fast": "fast", "exact_pruned": "exact_pruned"}
+MODES = ("brute", "fast", "exact_pruned", "fast_slab")
+_MODE = {"brute": "exact", "fast": "fast", "exact_pruned": "exact_pruned", "fast_slab": "fast_slab"}
 
 
 def recall_at_k(found, ref) -> float:
@@ -38,7 +38,8 @@ def time_modes(matcher, queries, *, k: int = 3, delta: float = 2.0, repeats: int
     more named variants, {name: keyword arguments of ``match``}, timed in the same rounds."""
     q = np.asarray(queries, np.float32)
     B, N = q.shape[0], matcher.size
-    calls = {name: dict(mode=_MODE[name], delta=delta) for name in modes}
+    calls = {name: dict(mode=_MODE[name], delta=delta) if name.startswith("fast") else dict(mode=_MODE[name])
+             for name in modes}
     calls.update(extra or {})
     run = {name: (lambda kw=kw: match(matcher, q, k, **kw)) for name, kw in calls.items()}
     t0 = time.perf_counter()

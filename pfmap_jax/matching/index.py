@@ -3,6 +3,11 @@
 
 ``exact``  brute force (``brute.exact_kernel``): every structure scored by the matrix product,
            the k winners re-scored by explicit differences.
+``fast_slab`` the slab kernel alone, without the replays that make ``fast`` the gathered
+           kernel's answer bit for bit: the same candidates, its top-k from the shortlist of
+           bucket winners; where the certificate fails (exact duplicates, near-ties: common once
+           mirror images are pooled) it may return another of equal structures, or miss one
+           that lost its bucket to a better one. Beyond the paper; its recall is measured.
 ``exact_pruned``  the same answer as ``exact``, with LAESA pruning over all representatives
            (``pruned``): block bounds, a certificate, brute force for what it cannot prove.
 ``fast``   the paper's representative trees (``ranges``): ``m`` representatives (default 28)
@@ -39,7 +44,7 @@ from pfmap_jax.matching.pruned import Blocks
 from pfmap_jax.matching.ranges import Slabs
 from pfmap_jax.matching.similarity import res_direct, res_matrix, sq_dist
 
-MATCH_MODES = ("fast", "exact", "exact_pruned")
+MATCH_MODES = ("fast", "exact", "exact_pruned", "fast_slab")
 TILE = 128  # rows per slab tile of the fast path (ranges.slab_kernel)
 REPLAY_TILES = 4  # tiles per step of the second try, one bucket per row of a step
 # exact_pruned: best values kept per query (the certificate needs more than k), blocks per
@@ -260,7 +265,8 @@ def match(
 
     ``mode="exact"``: brute force (``scored`` = N, never overflows). ``mode="exact_pruned"``:
     brute force's idx and res, pruned by the triangle inequality (``pruned``; ``scored``
-    counts the representatives and the blocks its query chunk scored). ``mode="fast"``:
+    counts the representatives and the blocks its query chunk scored). ``mode="fast_slab"``:
+    ``fast``'s slab kernel without its replays (module docstring). ``mode="fast"``:
     representative trees with window half-width ``delta`` (metres of Res) and at most
     ``capacity`` window members scored per query (None: N, on the slab layout; a capacity
     uses the gathered-slot kernel). ``shortlist``, ``tiles_per_step`` and ``buckets`` size
@@ -306,6 +312,8 @@ def match(
         if W < TILE or W % TILE or (CT * TILE) % W:
             raise DataError(f"buckets must be a multiple of {TILE} dividing {TILE} x tiles_per_step, got {W}")
         tiers = [(W, int(shortlist), CT), (REPLAY_TILES * TILE, 2 * int(shortlist), REPLAY_TILES)]
+        if mode == "fast_slab":  # the first tier's answer, certified or not
+            tiers = tiers[:1]
         todo = np.arange(B)
         for t, (W, K2, CT) in enumerate(tiers):
             K2 = min(max(K2, k), W)
@@ -318,7 +326,7 @@ def match(
                 idx[todo], res[todo] = o[0], o[1]
                 computed[todo] += o[4] + matcher.n_reps
                 replayed[todo] = True
-            todo = todo[~o[3]]
+            todo = todo[~o[3]] if mode == "fast" else todo[:0]
             if not todo.size:
                 break
         if todo.size:  # still not covered: today's kernel decides
