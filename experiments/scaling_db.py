@@ -1,7 +1,7 @@
 """Matching against database size, 10^4 to 10^6 structures of real data (issue 14 item 2).
 
     python experiments/scaling_db.py [--out results] [--cache DIR] [--sizes 10000,100000,1000000]
-                                     [--queries 2048] [--queries-1e6 1024] [--repeats 3]
+                                     [--queries 2048] [--queries-1e6 1024] [--repeats 3] [--report-only]
 
 A stress test of the matching modes, not an accuracy figure. How each database is made:
 
@@ -185,8 +185,12 @@ def main(argv=None):
     ap.add_argument("--queries-1e6", type=int, default=1024, help="queries at sizes of 10^6 and more")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--measure", type=int, default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--report-only", action="store_true", help="rewrite the reports from scaling_db.csv")
     args = ap.parse_args(argv)
     cache = Path(args.cache)
+    if args.report_only:
+        write_reports(Path(args.out))
+        return
     if args.measure is not None:  # one size, in this process
         nq = args.queries_1e6 if args.measure >= 1_000_000 else args.queries
         print(json.dumps(measure(cache, args.measure, nq, args.repeats)))
@@ -204,12 +208,23 @@ def main(argv=None):
     out = Path(args.out)
     df = pd.DataFrame(rows)
     df.to_csv(out / "scaling_db.csv", index=False, float_format="%.6g")
-    plot(df, out / "scaling_db.png")
     (out / "scaling_db_info.json").write_text(json.dumps(info, indent=1))
+    write_reports(out)
+    print(df.to_string(index=False))
+
+
+def write_reports(out: Path):
+    """scaling_db.png, bench.json's scaling_db rows (and bench.md) and scaling.md from
+    scaling_db.csv (``--report-only``: after another script rewrote bench.json)."""
+    df = pd.read_csv(out / "scaling_db.csv")
+    plot(df, out / "scaling_db.png")
+    rows = df.to_dict("records")
     bench = out / "bench.json"
     res = json.loads(bench.read_text()) if bench.is_file() else {}
-    res["scaling_db"] = [{k: r[k] for k in ("n_structures", "method", "s_per_query", "peak_rss_mib", "n_queries",
-                                            "ratio_to_brute", "recall_at_k")} for r in rows]
+    res["scaling_db"] = [{"n_structures": int(r["n_structures"]), "method": str(r["method"]),
+                          "s_per_query": float(r["s_per_query"]), "peak_rss_mib": float(r["peak_rss_mib"]),
+                          "n_queries": int(r["n_queries"]), "ratio_to_brute": float(r["ratio_to_brute"]),
+                          "recall_at_k": float(r["recall_at_k"])} for r in rows]
     if "machine" in res:  # a bench.json of experiments/bench.py: its markdown too
         bench_report.write(res, out)
     else:
@@ -218,7 +233,6 @@ def main(argv=None):
     import scaling  # noqa: E402  (experiments/ is on sys.path when run as a script)
 
     scaling.main(["--report-only", "--out", str(out)])
-    print(df.to_string(index=False))
 
 
 if __name__ == "__main__":
