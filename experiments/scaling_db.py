@@ -40,7 +40,8 @@ import numpy as np
 import pandas as pd
 
 from pfmap_jax.data.readers import data_root, file_stem, read_trajectories
-from pfmap_jax.data.tracks import read_tracks, to_model_rate
+from pfmap_jax.data.formats import read_tracks
+from pfmap_jax.data.rates import to_model_rate
 from pfmap_jax.data.windows import WindowConfig, iter_windows
 from pfmap_jax.harness import bench_report
 from pfmap_jax.harness.bench_matching import MODES, time_modes
