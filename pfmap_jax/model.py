@@ -61,7 +61,7 @@ class ModelConfig:
     """
 
     map: MapConfig = MapConfig()
-    match_mode: str = "fast"  # "fast" (representatives + range search) or "exact"
+    match_mode: str = "fast"  # matching.MATCH_MODES: "fast" (representatives + range search), "exact", ...
     chunk: int = 1024  # queries per jitted call (the last chunk is padded)
     cost_temperature: float = DEFAULT_TEMPERATURE
     cost_floor: float = DEFAULT_FLOOR
