@@ -10,15 +10,17 @@ splits are not read.
 Samplers:
   cvm     noisy constant velocity (methods/noisy_cv.py): variant constant | walk, a grid
           over sigma_heading x sigma_speed; every validation sample.
-  pfmap / pfmap_plus  the map sampler (model.PFMap.sample_local), when the model has one:
-          a grid over the Boltzmann temperature and the destination noise, on every
-          STRIDE-th validation sample (the map and its cost-to-come are computed once per
-          scene; only the walks are redrawn per grid point).
+  pfmap   the map sampler (model.PFMap.draw_local): a coordinate search over the destination
+          noise and the Boltzmann temperature, on every MAP_STRIDE-th validation sample (each
+          grid point redraws the map and the walks: about a deterministic run per point).
+  pfmap_plus  noisy steps around its own prediction (methods/noisy_steps.py): the prediction
+          once per scene on every MAP_STRIDE-th validation sample, then cvm's grid
+          (variant x sigma_heading x sigma_speed) around it.
 
 Writes results/calibration.csv (every grid point: method, scene, parameters, n, nll) and
 results/calibration.md (the choices, the best of each alternative, the per-scene grids).
-The chosen values are copied into the code tables (noisy_cv.CVM_NOISE, pfmap sampler
-table); tests/test_samplers.py checks the code against calibration.csv.
+The chosen values are copied into the code tables (noisy_cv.CVM_NOISE, pfmap.MAP_SAMPLER,
+noisy_steps.STEP_NOISE); tests/test_samplers.py checks the code against calibration.csv.
 Run: python experiments/calibrate_samplers.py [--methods cvm,pfmap,pfmap_plus]
 """
 from __future__ import annotations
@@ -38,6 +40,7 @@ from pfmap_jax.data.windows import WindowConfig, concat, load_file, scene_batch
 from pfmap_jax.harness.distribution import kde_nll
 from pfmap_jax.methods.base import Context, row_keys
 from pfmap_jax.methods.noisy_cv import CVM_NOISE, VARIANTS, noisy_constant_velocity
+from pfmap_jax.methods.noisy_steps import STEP_NOISE, noisy_steps
 from pfmap_jax.methods.pfmap import MAP_SAMPLER, PLUS_OPTIONS, model_from_context
 from pfmap_jax.model import SamplerConfig
 
@@ -51,6 +54,9 @@ MAP_STRIDE = 8
 MAP_TAU0 = 0.03
 MAP_SIGMAS = ([0.1, 0.15, 0.22], [0.2, 0.3, 0.45])  # sigma_heading, sigma_speed around cvm's choice
 MAP_TAUS = [0.01, 0.03, 0.1, 0.3]
+MAP_METHODS = ["pfmap"]  # the map sampler (coordinate search)
+STEP_METHODS = ["pfmap_plus"]  # noisy steps around the prediction (full grid, like cvm)
+GRID_METHODS = ["cvm"] + STEP_METHODS
 
 
 def val_batches(window):
@@ -77,6 +83,26 @@ def calibrate_cvm(batches) -> list[dict]:
         best = min((r for r in rows if r["scene"] == scene), key=lambda r: r["nll"])
         print(f"cvm {scene}: best {best['variant']} {best['sigma_heading']} {best['sigma_speed']} "
               f"nll {best['nll']:.3f}", flush=True)
+    return rows
+
+
+def calibrate_steps(method, batches, window) -> list[dict]:
+    """cvm's grid around ``method``'s own prediction (every MAP_STRIDE-th validation sample)."""
+    rows = []
+    for scene, full in batches.items():
+        b = full.take(np.arange(0, full.size, MAP_STRIDE))
+        ctx = Context(window=window, scene=None if scene == "all" else scene,
+                      options=PLUS_OPTIONS if method == "pfmap_plus" else ())
+        t0 = time.perf_counter()
+        mean = jnp.asarray(model_from_context(ctx, method).forecast_local(b).traj, jnp.float32)
+        start, keys = jnp.asarray(b.obs[:, -1], jnp.float32), row_keys(b, SEED)
+        for variant, sh, ss in itertools.product(VARIANTS, SIGMAS, SIGMAS):
+            smp = noisy_steps(mean, start, keys, jnp.float32(sh), jnp.float32(ss), k=SAMPLES, walk=variant == "walk")
+            rows.append(dict(method=method, scene=scene, variant=variant, tau=np.nan, sigma_heading=sh,
+                             sigma_speed=ss, n=b.size, nll=nll(smp, b), fallback=0.0))
+        best = min((r for r in rows if r["scene"] == scene), key=lambda r: r["nll"])
+        print(f"{method} {scene}: best {best['variant']} {best['sigma_heading']} {best['sigma_speed']} "
+              f"nll {best['nll']:.3f} ({time.perf_counter() - t0:.0f} s)", flush=True)
     return rows
 
 
@@ -141,6 +167,10 @@ def report(df, seconds, load) -> str:
           "Per test scene S the validation split holds only the other sequences (leave-one-scene-out); `all` is "
           "every validation file, the setting of `pfmap predict`. The test splits are not read. Every grid point "
           "is in `results/calibration.csv`.", ""]
+    if df.method.isin(MAP_METHODS + STEP_METHODS).any():
+        md += [f"pfmap's map sampler and pfmap_plus's step sampler are calibrated on every {MAP_STRIDE}th validation "
+               "sample (a subsample, for time: each map grid point redraws the maps and the 20 walks of every "
+               "sample; the map sampler by a coordinate search, below); cvm on every validation sample.", ""]
     ch = chosen(df)
     md += ["## Chosen", "", "| method | scene | variant | tau | sigma_heading | sigma_speed | n | val NLL |",
            "|---|---|---|---|---|---|---|---|"]
@@ -152,15 +182,18 @@ def report(df, seconds, load) -> str:
     for (m, s), g in df.groupby(["method", "scene"], sort=False):
         for v, gv in g.groupby("variant", sort=False):
             md.append(f"| {m} | {s} | {v} | {gv['nll'].min():.3f} |")
-        if m == "cvm":
+        if m in GRID_METHODS:
             z = g[(g.sigma_heading == min(SIGMAS)) & (g.sigma_speed == min(SIGMAS)) & (g.variant == "constant")]
             md.append(f"| {m} | {s} | nearly deterministic ({min(SIGMAS)}, {min(SIGMAS)}) | {z['nll'].min():.3f} |")
     md += ["", "## Grids", ""]
-    for (m, s, v), g in df[df.method == "cvm"].groupby(["method", "scene", "variant"], sort=False):
+    for (m, s, v), g in df[df.method.isin(GRID_METHODS)].groupby(["method", "scene", "variant"], sort=False):
         md += [f"### {m}, {s}, {v}", ""] + _grid_md(g) + [""]
-    maps = df[df.method != "cvm"]
+    maps = df[df.method.isin(MAP_METHODS)]
     if len(maps):
-        md += ["### map samplers: every point of the coordinate search", "",
+        fell = maps.loc[maps.groupby("scene", sort=False)["nll"].idxmin()]
+        md += ["### map sampler: every point of the coordinate search", "",
+               "Walks that fell back to a straight line at the chosen point: " + ", ".join(
+                   f"{r.scene} {r.fallback:.2%}" for r in fell.itertuples()) + ".", "",
                "fallback: fraction of sampled walks that did not arrive (straight line instead).", "",
                "| method | scene | variant | tau | sigma_heading | sigma_speed | n | val NLL | fallback |",
                "|---|---|---|---|---|---|---|---|---|"]
@@ -183,9 +216,12 @@ def main():
     rows = []
     if "cvm" in want:
         rows += calibrate_cvm(batches)
-    for m in ("pfmap", "pfmap_plus"):
+    for m in MAP_METHODS:
         if m in want:
             rows += calibrate_map(m, batches, window)
+    for m in STEP_METHODS:
+        if m in want:
+            rows += calibrate_steps(m, batches, window)
     df = pd.DataFrame(rows, columns=COLUMNS)
     old = OUT / "calibration.csv"
     if old.exists():  # keep the rows of methods not rerun
@@ -200,12 +236,18 @@ def main():
     code = {None if r.scene == "all" else r.scene: (r.variant, r.sigma_heading, r.sigma_speed) for r in cv.itertuples()}
     print("CVM_NOISE in the code", "matches" if code == CVM_NOISE or cv.empty else "DOES NOT match", "this choice:")
     print(code)
-    for m in ("pfmap", "pfmap_plus"):
+    for m in MAP_METHODS:
         mp = ch[ch.method == m]
         code = {None if r.scene == "all" else r.scene: (r.variant, r.tau, r.sigma_heading, r.sigma_speed)
                 for r in mp.itertuples()}
         if code:
             print(f"MAP_SAMPLER[{m!r}] in the code", "matches" if code == MAP_SAMPLER[m] else "DOES NOT match", code)
+    for m in STEP_METHODS:
+        mp = ch[ch.method == m]
+        code = {None if r.scene == "all" else r.scene: (r.variant, r.sigma_heading, r.sigma_speed)
+                for r in mp.itertuples()}
+        if code:
+            print(f"STEP_NOISE[{m!r}] in the code", "matches" if code == STEP_NOISE[m] else "DOES NOT match", code)
 
 
 if __name__ == "__main__":

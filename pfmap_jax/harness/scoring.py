@@ -9,7 +9,7 @@ prediction (k = 1). Host-side driver of the jitted metrics in ``distribution``,
 
 Conventions (printed with every sampled run, ``RULES``):
 
-* ``min_ade_k`` / ``min_fde_k`` over the first ``k`` samples (``distribution.MIN_OF_K_RULE``);
+* ``min_ade_k`` / ``min_fde_k`` over the first ``k`` samples (``distribution.MIN_OF_K_RULE``, float64);
 * ``nll_kde`` over the first ``s`` samples (Trajectron++; undefined, NaN, for k = 1);
 * ``col_gt``: a sample collides when it comes within 2 x 0.1 m of a true neighbour at a
   common future frame (3 points per segment). The neighbours are the window's K nearest
@@ -32,7 +32,7 @@ import numpy as np
 
 from pfmap_jax.harness.categories import trajectory_type
 from pfmap_jax.harness.collisions import collisions, window_neighbours
-from pfmap_jax.harness.distribution import MIN_OF_K_RULE, SGAN_MIN_NOTE, kde_nll, min_of_k
+from pfmap_jax.harness.distribution import MIN_OF_K_RULE, SGAN_MIN_NOTE, kde_nll
 from pfmap_jax.types import Batch, to_world
 
 _BUDGET = 1 << 23  # elements of one [rows, k, neighbours, p] collision array per chunk
@@ -120,8 +120,10 @@ def score_rows(batch: Batch, world, samples, *, k: int, s: int, types: bool = Fa
         m = max(n, cap)
         smp = _pad(samples[rows], m)  # [m, k', p, 2]
         tru = _pad(truth[rows], m)
-        mad, mfd = min_of_k(smp[:, :k], tru)
-        out["min_ade_k"][rows], out["min_fde_k"][rows] = np.asarray(mad)[:n], np.asarray(mfd)[:n]
+        # best-of-k on the host in float64 (distribution.min_of_k's rule; JAX's float32 of world
+        # coordinates would put k = 1 a few 1e-7 m off the ade column)
+        err = np.linalg.norm(samples[rows, :k] - truth[rows, None], axis=-1)  # [n, k, p]
+        out["min_ade_k"][rows], out["min_fde_k"][rows] = err.mean(axis=2).min(axis=1), err[:, :, -1].min(axis=1)
         out["nll_kde"][rows] = np.asarray(kde_nll(smp[:, :s], tru))[:n] if s > 1 else np.nan
         origin, rot = batch.origin[rows], batch.rotation[rows]
         others = _pad(_world(batch.nbr_fut[rows], origin, rot), m)  # [m, K, p, 2]

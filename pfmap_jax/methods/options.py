@@ -157,13 +157,13 @@ OPTIONS: tuple[Option, ...] = (
     Option("workers", "int", None, "threads running the jitted chunks (unset: every CPU; same results)", PFMAP,
            lo=1, hi=1024),
     # the samplers (``evaluate --samples K``; unset: the calibrated table of the scene,
-    # noisy_cv.CVM_NOISE for cvm, pfmap.MAP_SAMPLER for the map models)
+    # noisy_cv.CVM_NOISE for cvm, pfmap.MAP_SAMPLER for pfmap, noisy_steps.STEP_NOISE for pfmap_plus)
     Option("noise", "choice", None, "sampler noise: constant per sample or a random walk over the steps",
            ("cvm",) + PFMAP, choices=VARIANTS),
     Option("sigma_heading", "float", None, "sampler heading noise, radians", ("cvm",) + PFMAP, lo=0),
     Option("sigma_speed", "float", None, "sampler speed noise, log-speed (log-distance for the map's goal)",
            ("cvm",) + PFMAP, lo=0),
-    Option("tau", "float", None, "Boltzmann temperature of the map sampler's walks (cost units)", PFMAP,
+    Option("tau", "float", None, "Boltzmann temperature of the map sampler's walks (cost units)", ("pfmap",),
            lo=0, lo_open=True),
     # the matching baselines
     Option("delta", "float", 2.0, "range-search half-width in Res units (inf: brute force)", SIM, lo=0,

@@ -5,13 +5,13 @@ Options (``Context.options``, from ``--set KEY=VALUE``) are declared in ``method
 candidates, the matching mode, eq. 14's weights and readings of the paper's ambiguous rules,
 and the measured deviations that ``pfmap_plus`` switches on (``PLUS_OPTIONS``); ``workers``
 sets the threads of the jitted chunks (results identical whatever it is).
-the map sampler's settings (``tau``, ``noise``, ``sigma_heading``, ``sigma_speed``; unset:
-the calibrated ``MAP_SAMPLER`` of the scene).
+the samplers' settings (``noise``, ``sigma_heading``, ``sigma_speed`` and, for pfmap's map
+sampler, ``tau``; unset: the calibrated ``MAP_SAMPLER`` / ``noisy_steps.STEP_NOISE`` of the scene).
 
 The sampling hook: a method is a ``Predictor(local, sampler)``; ``sampler(batch, k, keys)``
 returns (prediction, diagnostics, samples [B, k, p, 2]) in the agent frame
-(``methods.base``). ``pfmap`` and ``pfmap_plus`` plug ``PFMap.sample_local`` in; a new
-motion model replaces it by passing its own function with the same signature.
+(``methods.base``). ``pfmap`` plugs ``PFMap.sample_local`` in; ``pfmap_plus`` the generic
+``noisy_steps.step_sampler`` around its own prediction, which any deterministic model can use.
 """
 from __future__ import annotations
 
@@ -24,6 +24,7 @@ from pfmap_jax.errors import DataError, check_choice
 from pfmap_jax.matching.candidates import matcher_for
 from pfmap_jax.methods.base import Context, Predictor
 from pfmap_jax.methods.noisy_cv import VARIANTS
+from pfmap_jax.methods.noisy_steps import step_note, step_noise, step_sampler
 from pfmap_jax.methods.options import BY_KEY, resolve
 from pfmap_jax.model import ModelConfig, PFMap, SamplerConfig, params_from_json
 from pfmap_jax.params import ALL_TERMS, K_MAX, MapConfig, default_params
@@ -89,9 +90,9 @@ PLUS_OPTIONS = (
 # chosen by experiments/calibrate_samplers.py on the validation KDE NLL of 20 samples at
 # p = 12 (results/calibration.md, results/calibration.csv; tests/test_samplers.py checks
 # this table against the csv). None: every validation file, for ``pfmap predict``.
+# pfmap_plus draws noisy steps around its own prediction instead (methods.noisy_steps, STEP_NOISE).
 MAP_SAMPLER = {  # method -> scene -> (variant, tau, sigma_heading, sigma_speed)
     "pfmap": {s: ("walk", 0.03, 0.15, 0.3) for s in ("eth", "hotel", "univ", "zara1", "zara2", None)},
-    "pfmap_plus": {s: ("walk", 0.03, 0.15, 0.3) for s in ("eth", "hotel", "univ", "zara1", "zara2", None)},
 }
 
 
@@ -132,5 +133,9 @@ def make_pfmap(ctx: Context) -> Predictor:
 
 
 def make_pfmap_plus(ctx: Context) -> Predictor:
-    """``pfmap_plus``: ``pfmap`` with ``PLUS_OPTIONS`` (the context's own options win)."""
-    return _predictor("pfmap_plus", dataclasses.replace(ctx, options=PLUS_OPTIONS + tuple(ctx.options)))
+    """``pfmap_plus``: ``pfmap`` with ``PLUS_OPTIONS`` (the context's own options win); its
+    samples are noisy steps around its prediction (``noisy_steps.step_sampler``, ``STEP_NOISE``)."""
+    ctx = dataclasses.replace(ctx, options=PLUS_OPTIONS + tuple(ctx.options))
+    model = model_from_context(ctx, "pfmap_plus")
+    noise = step_noise("pfmap_plus", ctx.scene, resolve("pfmap_plus", ctx.options))
+    return Predictor(model.forecast_local, step_sampler(model.forecast_local, noise), step_note(noise))
