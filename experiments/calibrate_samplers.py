@@ -21,7 +21,7 @@ Writes results/calibration.csv (every grid point: method, scene, parameters, n, 
 results/calibration.md (the choices, the best of each alternative, the per-scene grids).
 The chosen values are copied into the code tables (noisy_cv.CVM_NOISE, pfmap.MAP_SAMPLER,
 noisy_steps.STEP_NOISE); tests/test_samplers.py checks the code against calibration.csv.
-Run: python experiments/calibrate_samplers.py [--methods cvm,pfmap,pfmap_plus]
+Run: python experiments/calibrate_samplers.py [--methods cvm,pfmap,pfmap_plus] [--resume]
 """
 from __future__ import annotations
 
@@ -52,7 +52,7 @@ SIGMAS = [0.01, 0.02, 0.04, 0.07, 0.1, 0.15, 0.2, 0.3, 0.45, 0.7]
 COLUMNS = ["method", "scene", "variant", "tau", "sigma_heading", "sigma_speed", "n", "nll", "fallback"]
 MAP_STRIDE = 8
 MAP_TAU0 = 0.03
-MAP_SIGMAS = ([0.1, 0.15, 0.22], [0.2, 0.3, 0.45])  # sigma_heading, sigma_speed around cvm's choice
+MAP_SIGMAS = ([0.1, 0.15, 0.22, 0.33, 0.5, 0.75], [0.2, 0.3, 0.45, 0.7, 1.0, 1.5])  # sigma_heading, sigma_speed
 MAP_TAUS = [0.01, 0.03, 0.1, 0.3]
 MAP_METHODS = ["pfmap"]  # the map sampler (coordinate search)
 STEP_METHODS = ["pfmap_plus"]  # noisy steps around the prediction (full grid, like cvm)
@@ -112,22 +112,33 @@ def _map_point(model, b, keys, variant, tau, sh, ss) -> tuple[float, float]:
     return nll(jnp.asarray(smp, jnp.float32), b), float(1.0 - reached.mean())
 
 
-def calibrate_map(method, batches, window) -> list[dict]:
+def calibrate_map(method, batches, window, prev=None) -> list[dict]:
     """Coordinate search (the map's sampling costs about a deterministic run per point):
-    MAP_SIGMAS at MAP_TAU0 (walk noise), then MAP_TAUS at the best sigmas, then the
-    constant-noise variant at the best point. Every MAP_STRIDE-th validation sample."""
+    a hill climb on the MAP_SIGMAS grid at MAP_TAU0 (walk noise) from its second point
+    (each step to the best of the 8 grid neighbours, until the centre is best, so that the
+    choice is never on an edge the grid could extend), then MAP_TAUS at the best sigmas,
+    then the constant-noise variant at the best point. Every MAP_STRIDE-th validation
+    sample. ``prev``: rows of an earlier run (same method, scene and n) reused, not redrawn."""
     rows = []
     for scene, full in batches.items():
         b = full.take(np.arange(0, full.size, MAP_STRIDE))
         ctx = Context(window=window, scene=None if scene == "all" else scene,
                       options=PLUS_OPTIONS if method == "pfmap_plus" else ())
-        model = model_from_context(ctx)
+        done, model = {}, None
+        if prev is not None:
+            old = prev[(prev.method == method) & (prev.scene == scene) & (prev.n == b.size)]
+            for r in old.itertuples():
+                done[r.variant, float(r.tau), float(r.sigma_heading), float(r.sigma_speed)] = (r.nll, r.fallback)
+                rows.append(dict(method=method, scene=scene, variant=r.variant, tau=r.tau,
+                                 sigma_heading=r.sigma_heading, sigma_speed=r.sigma_speed, n=r.n, nll=r.nll,
+                                 fallback=r.fallback))
         keys = row_keys(b, SEED)
-        done = {}
 
         def run(variant, tau, sh, ss):
-            key = (variant, tau, sh, ss)
+            nonlocal model
+            key = (variant, float(tau), float(sh), float(ss))
             if key not in done:
+                model = model or model_from_context(ctx)
                 t0 = time.perf_counter()
                 done[key] = _map_point(model, b, keys, variant, tau, sh, ss)
                 rows.append(dict(method=method, scene=scene, variant=variant, tau=tau, sigma_heading=sh,
@@ -136,7 +147,16 @@ def calibrate_map(method, batches, window) -> list[dict]:
                       f"({time.perf_counter() - t0:.0f} s)", flush=True)
             return done[key][0]
 
-        best = min(itertools.product(*MAP_SIGMAS), key=lambda s: run("walk", MAP_TAU0, *s))
+        sh_grid, ss_grid = MAP_SIGMAS
+        at = (1, 1)
+        while True:
+            near = [(i, j) for i in range(max(at[0] - 1, 0), min(at[0] + 2, len(sh_grid)))
+                    for j in range(max(at[1] - 1, 0), min(at[1] + 2, len(ss_grid)))]
+            nxt = min(near, key=lambda ij: run("walk", MAP_TAU0, sh_grid[ij[0]], ss_grid[ij[1]]))
+            if nxt == at:
+                break
+            at = nxt
+        best = (sh_grid[at[0]], ss_grid[at[1]])
         tau = min(MAP_TAUS, key=lambda t: run("walk", t, *best))
         run("constant", tau, *best)
     return rows
@@ -207,6 +227,7 @@ def report(df, seconds, load) -> str:
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--methods", default="cvm,pfmap,pfmap_plus")
+    ap.add_argument("--resume", action="store_true", help="reuse the map points already in calibration.csv")
     args = ap.parse_args()
     want = [m for m in args.methods.split(",") if m]
     t0 = time.perf_counter()
@@ -214,18 +235,18 @@ def main():
     window = WindowConfig(pred_len=HORIZON)
     batches = val_batches(window)
     rows = []
+    old = OUT / "calibration.csv"
+    prev = pd.read_csv(old) if old.exists() else None
     if "cvm" in want:
         rows += calibrate_cvm(batches)
     for m in MAP_METHODS:
         if m in want:
-            rows += calibrate_map(m, batches, window)
+            rows += calibrate_map(m, batches, window, prev if args.resume else None)
     for m in STEP_METHODS:
         if m in want:
             rows += calibrate_steps(m, batches, window)
     df = pd.DataFrame(rows, columns=COLUMNS)
-    old = OUT / "calibration.csv"
-    if old.exists():  # keep the rows of methods not rerun
-        prev = pd.read_csv(old)
+    if prev is not None:  # keep the rows of methods not rerun
         df = pd.concat([prev[~prev["method"].isin(want)], df], ignore_index=True)
     OUT.mkdir(exist_ok=True)
     df.to_csv(OUT / "calibration.csv", index=False, float_format="%.5g")

@@ -1,11 +1,15 @@
-"""``pfmap show``: draw one test sample's map terms and predictions (figure 5)."""
+"""``pfmap show``: draw one test sample's map terms and predictions (figure 5), or with
+``--samples K`` a method's K sampled futures and their density over the final map."""
 from __future__ import annotations
 
 import click
 
 from pfmap_jax.data.readers import SCENES
 from pfmap_jax.data.windows import WindowConfig, scene_batch
+from pfmap_jax.errors import DataError
 from pfmap_jax.methods import Context, available, make
+from pfmap_jax.methods.base import check_count
+from pfmap_jax.types import to_local
 from pfmap_jax.methods.pfmap import model_from_context
 
 
@@ -16,9 +20,14 @@ from pfmap_jax.methods.pfmap import model_from_context
 @click.option("--baselines", default="linear,cvm,simk", show_default=True,
               help="comma list of methods drawn on the final panel ('' for none)")
 @click.option("--params", type=click.Path(dir_okay=False), default=None, help="tuned weights (JSON from `pfmap tune`)")
+@click.option("--samples", "samples", default=None, metavar="K",
+              help="draw K sampled futures of --method and their density over the final map instead")
+@click.option("--method", "method", default="pfmap", show_default=True, help="the method sampled by --samples")
+@click.option("--seed", default="0", show_default=True, help="seed of the samples")
 @click.option("--out", required=True, type=click.Path(dir_okay=False), help="PNG file to write")
-def command(scene, sample, horizon, baselines, params, out):
-    """Draw sample SAMPLE of SCENE's test set: map terms, final map, path, truth, baselines."""
+def command(scene, sample, horizon, baselines, params, samples, method, seed, out):
+    """Draw sample SAMPLE of SCENE's test set: map terms, final map, path, truth, baselines
+    (or, with --samples K, K samples of --method and their KDE density over the final map)."""
     # matplotlib only for the command that draws: at the top it would add 0.8 s to every
     # `pfmap` start-up (measured, see cli/__init__.py)
     from pfmap_jax.harness.plots import plot_sample
@@ -28,6 +37,23 @@ def command(scene, sample, horizon, baselines, params, out):
     if not 0 <= sample < batch.size:  # checked before the (slow) model is built
         raise click.BadParameter(f"{sample} is out of range: {scene} has test samples 0..{batch.size - 1}",
                                  param_hint="'--sample'")
+    if samples is not None:  # checked before the (slow) model is built: one line, exit status 2
+        k, seed = check_count(samples, "--samples"), check_count(seed, "--seed", least=0)
+        if method not in available():
+            raise DataError(f"unknown method {method!r}; choose from {', '.join(sorted(available()))}")
+        ctx = Context(window=window, scene=scene, params=params if method.startswith("pfmap") else None)
+        predictor = make(method, ctx)
+        if not predictor.can_sample:
+            raise DataError(f"--method {method} is deterministic ({predictor.sampler_note}); it draws no samples")
+        from pfmap_jax.harness.plots import plot_samples
+
+        one = batch.take([sample])
+        drawn = predictor.sample(one, k, seed=seed)  # [1, K, p, 2] world
+        local = to_local(drawn.reshape(1, -1, 2), one.origin, one.rotation).reshape(drawn.shape[1:])
+        plot_samples(batch, sample, model_from_context(Context(window=window, scene=scene, params=params)), local,
+                     method, out)
+        click.echo(f"wrote {out}")
+        return
     names = [b.strip() for b in baselines.split(",") if b.strip()]
     known = available()
     bad = [b for b in names if b not in known or b == "pfmap"]

@@ -156,3 +156,28 @@ def kde_nll(samples, truth, *, lower: float = LOG_PDF_LOWER, min_var: float = KD
     dtype = jnp.result_type(samples, truth)
     return _kde_nll(samples.astype(dtype), truth.astype(dtype), jnp.asarray(lower, dtype), jnp.asarray(min_var, dtype))
 
+
+
+@jax.jit
+def _kde_density(samples, x, lower, min_var):
+    logpdf = jax.vmap(  # steps
+        jax.vmap(_kde_logpdf, in_axes=(None, 0, None, None)),  # points x
+        in_axes=(1, None, None, None),
+    )(samples, x, lower, min_var)  # [p, M]
+    return jnp.exp(logpdf).mean(axis=0)
+
+
+def kde_density(samples, x, *, min_var: float = KDE_MIN_VAR) -> jax.Array:
+    """Where one agent's samples say it will be: the density of ``kde_nll``'s per-step KDEs
+    (the same Scott bandwidth and jitter), averaged over the p steps, at points x.
+
+    samples [S, p, 2], x [M, 2] -> [M] (1 / m^2; each step's KDE integrates to 1, so the
+    average does too). For drawing the samples over a map (``pfmap show --samples``)."""
+    samples, x = as_float(samples), as_float(x)
+    check_xy(samples, 3, "kde_density samples", "[S, p, 2]")
+    check_xy(x, 2, "kde_density points", "[M, 2]")
+    need(samples.shape[0] > 0 and samples.shape[1] > 0, "kde_density: need S >= 1 samples of p >= 1 steps")
+    need(min_var > 0, f"kde_density: min_var must be > 0 m^2, got {min_var}")
+    dtype = jnp.result_type(samples, x)
+    return _kde_density(samples.astype(dtype), x.astype(dtype), jnp.asarray(-jnp.inf, dtype),
+                        jnp.asarray(min_var, dtype))

@@ -1,14 +1,16 @@
-"""Figures: the weight-updating panels of the paper's figure 5 and a figure-10 scene view.
+"""Figures: the weight-updating panels of the paper's figure 5, a query's samples and a figure-10 scene view.
 
 Matplotlib lives only here (the core never imports this module; the CLI imports it only
-inside the commands that draw). Host-side throughout. Over 400 lines: both figures share
-one colour table and their drawing helpers, and each half alone would be a thin module.
+inside the commands that draw). Host-side throughout. Over 400 lines: the three figures share
+one colour table and their drawing helpers (matplotlib lives only here), and each alone
+would be a thin module.
 
 * ``plot_sample``: one query in its agent frame (x along the observed heading, y to its
   left): a heat map per finite map term (``MapTerms``), the obstacle mask
   (``passable``) and the final weight map, with the shortest path, the truth, the
   observed track, the neighbours, the matched candidates, the destination and any
   baselines drawn on the final panel.
+* ``plot_samples``: one query's K sampled futures and their KDE density over its final map.
 * ``plot_scene``: predictions of several methods against the truth for a selection of a
   scene's samples, in world coordinates, over the scene's obstacles.
 """
@@ -27,6 +29,7 @@ from matplotlib import colors as mcolors  # noqa: E402
 from matplotlib.patches import Circle, Patch  # noqa: E402
 
 from pfmap_jax.grid import GridConfig  # noqa: E402
+from pfmap_jax.harness.distribution import kde_density  # noqa: E402
 from pfmap_jax.types import Batch, to_local, to_world  # noqa: E402
 
 # One colour per method, shared by both figures.
@@ -304,6 +307,67 @@ def _fmt_id(a) -> str:
         return str(int(f)) if f.is_integer() else f"{f:g}"
     except (TypeError, ValueError):
         return str(a)
+
+
+# ----------------------------------------------------------------------------- samples
+
+
+def plot_samples(batch: Batch, i: int, model, samples, method: str, out_png, *, dpi: int = 110,
+                 close: bool = True):
+    """The K sampled futures of sample ``i`` (``pfmap show --samples K``) over its final map.
+
+    samples [K, p, 2] in the agent frame (``to_local`` of a method's world samples). One
+    panel: the final weight map in grey, the density of the samples (``distribution.
+    kde_density``: the per-step KDEs of ``nll_kde``, averaged over the steps) in colour, the
+    samples, the truth and pfmap's prediction. Writes ``out_png``; returns the drawn data
+    (``sample_outputs`` plus ``samples``, ``density`` [X, Y] on ``mesh`` (xs, ys)), or
+    ``(data, figure)`` with ``close=False``.
+    """
+    s = sample_outputs(batch, i, model)
+    samples = np.asarray(samples, np.float64)
+    grid, one = s["grid"], s["batch"]
+    s["baselines"] = {"samples": samples.reshape(-1, 2)}  # the view covers them (``_view_limits``)
+    xlim, ylim = _view_limits(s, grid)
+    xs, ys = np.linspace(*xlim, 140), np.linspace(*ylim, 100)
+    mesh = np.stack(np.meshgrid(xs, ys, indexing="ij"), axis=-1).reshape(-1, 2)
+    dens = np.asarray(kde_density(samples, mesh)).reshape(len(xs), len(ys))
+    s.update(samples=samples, density=dens, mesh=(xs, ys))
+
+    span = (xlim[1] - xlim[0]) / max(ylim[1] - ylim[0], 1e-6)
+    fig, ax = plt.subplots(figsize=(12.0, 12.0 / span + 1.4), constrained_layout=True)
+    ax.imshow(s["weights"].T, origin="lower", extent=grid_extent(grid), cmap="Greys", interpolation="nearest",
+              aspect="equal", zorder=1, alpha=0.45, norm=mcolors.SymLogNorm(linthresh=1.0))
+    _impassable_overlay(ax, s["passable"], grid)
+    masked = np.ma.masked_less(dens.T, dens.max() * 1e-3 if dens.max() > 0 else np.inf)
+    im = ax.imshow(masked, origin="lower", extent=(xs[0], xs[-1], ys[0], ys[-1]), cmap="magma_r", alpha=0.75,
+                   interpolation="bilinear", aspect="equal", zorder=2, gid="density")
+    fig.colorbar(im, ax=ax, shrink=0.8, label="sample density, mean over steps [1/m$^2$]")
+    _draw_obstacles_local(ax, one, color="#8b0000")
+    _draw_context(ax, s)
+    for j, smp in enumerate(samples):
+        p = _with_start(smp)
+        ax.plot(p[:, 0], p[:, 1], "-", color="#1f77b4", lw=0.9, alpha=0.7, zorder=7, gid=f"sample{j}",
+                label=f"{len(samples)} samples of {method}" if j == 0 else None)
+    truth = _with_start(one.fut[0])
+    ax.plot(truth[:, 0], truth[:, 1], "o-", color=METHOD_COLOURS["truth"], ms=4, lw=2.5, zorder=9,
+            label="ground truth")
+    path = _with_start(s["pfmap"])
+    ax.plot(path[:, 0], path[:, 1], "D-", color=METHOD_COLOURS["pfmap"], ms=4, lw=2.0, zorder=8,
+            label="pfmap prediction")
+    ax.set_xlim(*xlim)
+    ax.set_ylim(*ylim)
+    ax.set_xlabel("x along the observed heading [m]")
+    ax.set_ylabel("y, to the agent's left [m]")
+    ax.legend(loc="best", fontsize=9)
+    ax.set_title(f"{one.scene[0]}  sample {i}  agent {_fmt_id(one.agent_id[0])}  frame {int(one.start_frame[0])}  "
+                 f"p={samples.shape[1]}: {method}'s samples and their density over pfmap's final map", fontsize=10)
+    out_png = Path(out_png)
+    out_png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out_png, dpi=dpi)
+    if not close:
+        return s, fig
+    plt.close(fig)
+    return s
 
 
 # ----------------------------------------------------------------------------- figure 10
