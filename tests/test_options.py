@@ -33,7 +33,9 @@ def test_every_key_declared_once_with_help_and_methods():
     assert O.keys_of("linear") == ()
     assert set(O.keys_of("cvm")) == {"noise", "sigma_heading", "sigma_speed"}  # its sampler only
     assert set(O.keys_of("cvm")) < set(O.keys_of("pfmap"))
-    assert set(O.keys_of("pfmap")) == set(O.keys_of("pfmap_plus"))
+    # pfmap_plus samples noisy steps around its prediction (methods.noisy_steps): no walk temperature
+    assert set(O.keys_of("pfmap")) - {"tau"} == set(O.keys_of("pfmap_plus"))
+    assert set(O.keys_of("cvm")) < set(O.keys_of("pfmap_plus"))
     assert {"k", "weights", "eps", "temperature"} <= set(O.keys_of("simk")) - set(O.keys_of("sim1"))
 
 
