@@ -5,6 +5,7 @@ noise they claim, the deterministic prediction untouched, and the calibrated tab
 to what experiments/calibrate_samplers.py chose on the validation splits."""
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import jax
@@ -21,6 +22,7 @@ from pfmap_jax.methods.noisy_cv import CVM_NOISE, noisy_constant_velocity
 from pfmap_jax.methods.noisy_steps import STEP_NOISE, noisy_steps, step_noise, step_sampler
 from pfmap_jax.methods.pfmap import MAP_SAMPLER
 from pfmap_jax.methods.sim import top_modes
+from pfmap_jax.model import PFMap
 from pfmap_jax.path.cost import cell_cost
 from pfmap_jax.path.relax import distance_to_target
 from pfmap_jax.path.sample import boltzmann_walk, resample_at, reversed_cells
@@ -44,7 +46,11 @@ def made():
 
     def get(name, options=()):
         if (name, options) not in cache:
-            cache[name, options] = methods.make(name, methods.Context(window=window, scene="hotel", options=options))
+            pr = methods.make(name, methods.Context(window=window, scene="hotel", options=options))
+            model = getattr(pr._local, "__self__", None)  # pfmap, pfmap_plus: the PFMap behind the predictor
+            if isinstance(model, PFMap):  # a dozen rows need no 1024-query chunk (same numbers, less padding)
+                model.cfg = dataclasses.replace(model.cfg, chunk=16)
+            cache[name, options] = pr
         return cache[name, options]
 
     return get

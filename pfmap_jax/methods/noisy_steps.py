@@ -42,12 +42,12 @@ from pfmap_jax.methods.noisy_cv import VARIANTS
 # method -> scene -> (variant, sigma_heading [rad], sigma_speed [log]); None: every validation file
 STEP_NOISE = {
     "pfmap_plus": {
-        "eth": ("walk", 0.1, 0.2),
-        "hotel": ("walk", 0.1, 0.2),
-        "univ": ("walk", 0.1, 0.2),
-        "zara1": ("walk", 0.1, 0.2),
-        "zara2": ("walk", 0.1, 0.2),
-        None: ("walk", 0.1, 0.2),
+        "eth": ("walk", 0.2, 0.3),
+        "hotel": ("walk", 0.15, 0.3),
+        "univ": ("walk", 0.15, 0.3),
+        "zara1": ("walk", 0.15, 0.3),
+        "zara2": ("walk", 0.2, 0.3),
+        None: ("walk", 0.2, 0.3),
     },
 }
 

@@ -92,7 +92,14 @@ PLUS_OPTIONS = (
 # this table against the csv). None: every validation file, for ``pfmap predict``.
 # pfmap_plus draws noisy steps around its own prediction instead (methods.noisy_steps, STEP_NOISE).
 MAP_SAMPLER = {  # method -> scene -> (variant, tau, sigma_heading, sigma_speed)
-    "pfmap": {s: ("walk", 0.03, 0.15, 0.3) for s in ("eth", "hotel", "univ", "zara1", "zara2", None)},
+    "pfmap": {
+        "eth": ("walk", 0.03, 0.33, 0.45),
+        "hotel": ("walk", 0.03, 0.5, 0.3),
+        "univ": ("walk", 0.03, 0.22, 0.45),
+        "zara1": ("walk", 0.03, 0.5, 0.45),
+        "zara2": ("walk", 0.03, 0.5, 0.3),
+        None: ("walk", 0.01, 0.5, 0.3),
+    },
 }
 
 
