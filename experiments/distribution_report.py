@@ -30,6 +30,7 @@ import pandas as pd
 
 from pfmap_jax.data.readers import SCENES
 from pfmap_jax.harness.evaluate import average_rows, evaluate
+from pfmap_jax.methods import available
 
 OUT = Path(__file__).resolve().parents[1] / "results"
 BASE = "cvm"
@@ -79,13 +80,15 @@ def _f(v, d=3) -> str:
     return "" if pd.isna(v) else f"{v:.{d}f}"
 
 
-def report(ev, args, seconds, load) -> str:
+def report(ev, args, seconds, load, reused=()) -> str:
     t = ev.table
     methods = list(dict.fromkeys(t["method"]))
     md = ["# Distributions on the test splits (issue 12)", "",
           f"Written by `python experiments/distribution_report.py --methods {','.join(methods)} --samples {args.samples}"
           + (f" --max-samples {args.max_samples}" if args.max_samples else "")
-          + f" --horizons {args.horizons}` in {seconds:.0f} s (load average at the start {load}), through "
+          + f" --horizons {args.horizons}` (this run {seconds:.0f} s, load average at the start {load}; "
+          f"evaluations of {', '.join(reused) or 'no method'} reused from earlier runs of the same settings, "
+          "their prediction times in the Timing table), through "
           "`harness.evaluate.evaluate`, what `pfmap evaluate --samples K --per-sample` runs. "
           "Deterministic ADE/FDE are each method's single prediction; the sampled columns use its K samples "
           "(a method that does not sample is scored with k = 1). The samplers' settings are the tables chosen "
@@ -93,6 +96,8 @@ def report(ev, args, seconds, load) -> str:
     if args.max_samples:
         md += [f"**Subsample:** a scene with more than {args.max_samples} test samples is scored on an even-stride "
                "subsample of about that many (for time; counts below). The numbers are not the full test sets'.", ""]
+    md += ["The methods, as this code describes them (`pfmap methods`):", ""]
+    md += [f"- {m}: {available()[m]}" for m in methods] + [""]
     md += ["```", ev.header(), "```", ""]
     for h, th in t.groupby("horizon", sort=False):
         md += [f"## p = {h}", "", "| scene | method | n | ADE/FDE | min_ade_k/min_fde_k | nll_kde | col_gt | col_pred |",
@@ -181,7 +186,7 @@ def main():
     load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
     t0 = time.perf_counter()
     horizons = [int(h) for h in args.horizons.split(",")]
-    runs = []
+    runs, reused = [], []
     for m in methods:  # one evaluation per method, kept in --runs so a rerun redoes only what changed
         path = Path(args.runs) / f"{m}_p{'-'.join(map(str, horizons))}_k{args.samples}_seed{args.seed}_max" \
             f"{args.max_samples or 'all'}.pkl"
@@ -191,12 +196,14 @@ def main():
             path.parent.mkdir(parents=True, exist_ok=True)
             path.write_bytes(pickle.dumps(ev))
             print(f"{m}: evaluated in {sum(ev.seconds.values()):.0f} s of prediction", flush=True)
+        else:
+            reused.append(m)
         runs.append(pickle.loads(path.read_bytes()))
     ev = merged(runs)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     ev.table.to_csv(out / "distribution.csv", index=False, float_format="%.4f")
-    text = report(ev, args, time.perf_counter() - t0, load)
+    text = report(ev, args, time.perf_counter() - t0, load, reused)
     (out / "distribution.md").write_text(text)
     print(text)
 
