@@ -41,7 +41,9 @@ from pfmap_jax.harness.distribution import kde_nll
 from pfmap_jax.methods.base import Context, row_keys
 from pfmap_jax.methods.noisy_cv import CVM_NOISE, VARIANTS, noisy_constant_velocity
 from pfmap_jax.methods.noisy_steps import STEP_NOISE, noisy_steps
-from pfmap_jax.methods.pfmap import MAP_SAMPLER, PLUS_OPTIONS, model_from_context
+from pfmap_jax.methods import make as make_method
+from pfmap_jax.methods.pfmap import MAP_SAMPLER, model_from_context
+from pfmap_jax.types import to_local
 from pfmap_jax.model import SamplerConfig
 
 OUT = Path(__file__).resolve().parents[1] / "results"
@@ -91,10 +93,10 @@ def calibrate_steps(method, batches, window) -> list[dict]:
     rows = []
     for scene, full in batches.items():
         b = full.take(np.arange(0, full.size, MAP_STRIDE))
-        ctx = Context(window=window, scene=None if scene == "all" else scene,
-                      options=PLUS_OPTIONS if method == "pfmap_plus" else ())
+        ctx = Context(window=window, scene=None if scene == "all" else scene)
         t0 = time.perf_counter()
-        mean = jnp.asarray(model_from_context(ctx, method).forecast_local(b).traj, jnp.float32)
+        world = make_method(method, ctx)(b)  # any deterministic method: its own prediction is the mean
+        mean = jnp.asarray(to_local(world, b.origin, b.rotation), jnp.float32)
         start, keys = jnp.asarray(b.obs[:, -1], jnp.float32), row_keys(b, SEED)
         for variant, sh, ss in itertools.product(VARIANTS, SIGMAS, SIGMAS):
             smp = noisy_steps(mean, start, keys, jnp.float32(sh), jnp.float32(ss), k=SAMPLES, walk=variant == "walk")
@@ -122,8 +124,7 @@ def calibrate_map(method, batches, window, prev=None) -> list[dict]:
     rows = []
     for scene, full in batches.items():
         b = full.take(np.arange(0, full.size, MAP_STRIDE))
-        ctx = Context(window=window, scene=None if scene == "all" else scene,
-                      options=PLUS_OPTIONS if method == "pfmap_plus" else ())
+        ctx = Context(window=window, scene=None if scene == "all" else scene)
         done, model = {}, None
         if prev is not None:
             old = prev[(prev.method == method) & (prev.scene == scene) & (prev.n == b.size)]

@@ -29,7 +29,7 @@ from pfmap_jax.path.sample import boltzmann_walk, resample_at, reversed_cells
 from pfmap_jax.path.walk import extract_path, resample_polyline
 
 CALIBRATION = Path(__file__).resolve().parents[1] / "results" / "calibration.csv"
-SAMPLING = sorted(m for m in methods.available() if m not in ("linear", "sim1"))
+SAMPLING = ["cvm", "pfmap", "simk"]  # the methods with a sampler (pfmap_plus, kinematic: deterministic so far)
 
 
 def _hotel(n=12):
@@ -47,7 +47,7 @@ def made():
     def get(name, options=()):
         if (name, options) not in cache:
             pr = methods.make(name, methods.Context(window=window, scene="hotel", options=options))
-            model = getattr(pr._local, "__self__", None)  # pfmap, pfmap_plus: the PFMap behind the predictor
+            model = getattr(pr._local, "__self__", None)  # pfmap: the PFMap behind the predictor
             if isinstance(model, PFMap):  # a dozen rows need no 1024-query chunk (same numbers, less padding)
                 model.cfg = dataclasses.replace(model.cfg, chunk=16)
             cache[name, options] = pr
@@ -231,13 +231,12 @@ def test_step_sampler_seed_batch_independence_and_standing_agents():
         assert "\n" not in str(err.value)
 
 
-def test_pfmap_plus_samples_around_its_own_prediction(made):
-    window, batch = _hotel(4)
-    pr = made("pfmap_plus", (("sigma_heading", "0"), ("sigma_speed", "0")))
-    fc = pr.predict(batch, samples=2, seed=0)
-    np.testing.assert_allclose(fc.samples, np.repeat(fc.world[:, None], 2, axis=1), atol=1e-4)
-    assert step_noise("pfmap_plus", "hotel", {"noise": "constant"})[0] == "constant"
+def test_step_noise_reads_its_table_and_the_options():
+    assert step_noise("pfmap_plus", "hotel", {}) == STEP_NOISE["pfmap_plus"]["hotel"]
+    assert step_noise("pfmap_plus", "hotel", {"noise": "constant", "sigma_speed": "0.5"})[::2] == ("constant", 0.5)
     assert step_noise("pfmap_plus", "nowhere", {}) == STEP_NOISE["pfmap_plus"][None]
+    with pytest.raises(DataError):
+        step_noise("pfmap_plus", "hotel", {"sigma_heading": "-1"})
 
 
 # --------------------------------------------------------------------------- path.sample

@@ -5,7 +5,7 @@ import click
 
 from pfmap_jax.methods import available
 from pfmap_jax.methods.options import describe
-from pfmap_jax.methods.pfmap import PLUS_OPTIONS
+from pfmap_jax.methods.plus import PLUS_DEFAULTS
 
 
 @click.command("methods")
@@ -14,7 +14,7 @@ from pfmap_jax.methods.pfmap import PLUS_OPTIONS
 def command(show_options):
     """List the available methods (or their options)."""
     if show_options:
-        click.echo(describe({"pfmap_plus": dict(PLUS_OPTIONS)}))
+        click.echo(describe({"pfmap_plus": dict(PLUS_DEFAULTS)}))
         return
     for name, desc in sorted(available().items()):
         click.echo(f"{name:10s} {desc}")

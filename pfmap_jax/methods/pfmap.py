@@ -1,21 +1,21 @@
-"""The full model as methods (factories ``pfmap``, ``pfmap_plus``): options -> ``PFMap``.
+"""The paper's full model as a method (factory ``pfmap``): options -> ``PFMap``.
 
 Options (``Context.options``, from ``--set KEY=VALUE``) are declared in ``methods.options``
 (``pfmap methods --options`` prints them): the map terms switched off, the number of
 candidates, the matching mode, eq. 14's weights and readings of the paper's ambiguous rules,
-and the measured deviations that ``pfmap_plus`` switches on (``PLUS_OPTIONS``); ``workers``
+the neighbour region (``neighbour_region``: all, or METHOD.md s.2's rectangle, ``maps.region``)
+and the measured deviations of the former ``pfmap_plus`` (``PLUS_OPTIONS``); ``workers``
 sets the threads of the jitted chunks (results identical whatever it is).
-the samplers' settings (``noise``, ``sigma_heading``, ``sigma_speed`` and, for pfmap's map
-sampler, ``tau``; unset: the calibrated ``MAP_SAMPLER`` / ``noisy_steps.STEP_NOISE`` of the scene).
+the map sampler's settings (``tau``, ``noise``, ``sigma_heading``, ``sigma_speed``; unset:
+the calibrated ``MAP_SAMPLER`` of the scene).
 
 The sampling hook: a method is a ``Predictor(local, sampler)``; ``sampler(batch, k, keys)``
 returns (prediction, diagnostics, samples [B, k, p, 2]) in the agent frame
-(``methods.base``). ``pfmap`` plugs ``PFMap.sample_local`` in; ``pfmap_plus`` the generic
-``noisy_steps.step_sampler`` around its own prediction, which any deterministic model can use.
+(``methods.base``). ``pfmap`` plugs ``PFMap.sample_local`` in; any deterministic model can plug in
+``noisy_steps.step_sampler(local, noise)`` (noisy steps around its own prediction; ``pfmap_plus``,
+methods/plus.py, is deterministic so far).
 """
 from __future__ import annotations
-
-import dataclasses
 
 import jax.numpy as jnp
 
@@ -24,7 +24,6 @@ from pfmap_jax.errors import DataError, check_choice
 from pfmap_jax.matching.candidates import matcher_for
 from pfmap_jax.methods.base import Context, Predictor
 from pfmap_jax.methods.noisy_cv import VARIANTS
-from pfmap_jax.methods.noisy_steps import step_note, step_noise, step_sampler
 from pfmap_jax.methods.options import BY_KEY, resolve
 from pfmap_jax.model import ModelConfig, PFMap, SamplerConfig, params_from_json
 from pfmap_jax.params import ALL_TERMS, K_MAX, MapConfig, default_params
@@ -44,6 +43,7 @@ def model_from_context(ctx: Context, method: str = "pfmap") -> PFMap:
         obstacle_rule=o["obstacle_rule"],
         dcs_rule=o["dcs_rule"],
         dcs_steps=o["dcs_steps"],
+        neighbour_region=o["neighbour_region"],
     )
     cfg = ModelConfig(
         map=mcfg,
@@ -73,8 +73,9 @@ def workers_option(opts) -> int | None:
     return BY_KEY["workers"].parse(opts["workers"])
 
 
-# pfmap_plus: the measured deviations, chosen on the validation splits by
-# experiments/select_plus.py (see results/plus_selection.md and results/analysis.md).
+# The former pfmap_plus (before issue 11's motion model, methods/plus.py): the measured
+# deviations chosen on the validation splits by experiments/select_plus.py (see
+# results/plus_selection.md); ``pfmap --set`` with these options reproduces it.
 PLUS_OPTIONS = (
     ("smoothing", "shortcut"),
     ("dcs_rule", "recent"),
@@ -90,7 +91,6 @@ PLUS_OPTIONS = (
 # chosen by experiments/calibrate_samplers.py on the validation KDE NLL of 20 samples at
 # p = 12 (results/calibration.md, results/calibration.csv; tests/test_samplers.py checks
 # this table against the csv). None: every validation file, for ``pfmap predict``.
-# pfmap_plus draws noisy steps around its own prediction instead (methods.noisy_steps, STEP_NOISE).
 MAP_SAMPLER = {  # method -> scene -> (variant, tau, sigma_heading, sigma_speed)
     "pfmap": {
         "eth": ("walk", 0.03, 0.33, 0.45),
@@ -138,11 +138,3 @@ def make_pfmap(ctx: Context) -> Predictor:
     """``pfmap``: the paper's full model, with its ``Diagnostics`` and the map sampler."""
     return _predictor("pfmap", ctx)
 
-
-def make_pfmap_plus(ctx: Context) -> Predictor:
-    """``pfmap_plus``: ``pfmap`` with ``PLUS_OPTIONS`` (the context's own options win); its
-    samples are noisy steps around its prediction (``noisy_steps.step_sampler``, ``STEP_NOISE``)."""
-    ctx = dataclasses.replace(ctx, options=PLUS_OPTIONS + tuple(ctx.options))
-    model = model_from_context(ctx, "pfmap_plus")
-    noise = step_noise("pfmap_plus", ctx.scene, resolve("pfmap_plus", ctx.options))
-    return Predictor(model.forecast_local, step_sampler(model.forecast_local, noise), step_note(noise))
