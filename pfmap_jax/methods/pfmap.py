@@ -11,8 +11,9 @@ the calibrated ``MAP_SAMPLER`` of the scene).
 
 The sampling hook: a method is a ``Predictor(local, sampler)``; ``sampler(batch, k, keys)``
 returns (prediction, diagnostics, samples [B, k, p, 2]) in the agent frame
-(``methods.base``). ``pfmap`` plugs ``PFMap.sample_local`` in; a new motion model replaces it by passing its own
-function with the same signature (``pfmap_plus``, methods/plus.py, is deterministic so far).
+(``methods.base``). ``pfmap`` plugs ``PFMap.sample_local`` in; any deterministic model can plug in
+``noisy_steps.step_sampler(local, noise)`` (noisy steps around its own prediction; ``pfmap_plus``,
+methods/plus.py, is deterministic so far).
 """
 from __future__ import annotations
 
@@ -91,7 +92,14 @@ PLUS_OPTIONS = (
 # p = 12 (results/calibration.md, results/calibration.csv; tests/test_samplers.py checks
 # this table against the csv). None: every validation file, for ``pfmap predict``.
 MAP_SAMPLER = {  # method -> scene -> (variant, tau, sigma_heading, sigma_speed)
-    "pfmap": {s: ("walk", 0.03, 0.15, 0.3) for s in ("eth", "hotel", "univ", "zara1", "zara2", None)},
+    "pfmap": {
+        "eth": ("walk", 0.03, 0.33, 0.45),
+        "hotel": ("walk", 0.03, 0.5, 0.3),
+        "univ": ("walk", 0.03, 0.22, 0.45),
+        "zara1": ("walk", 0.03, 0.5, 0.45),
+        "zara2": ("walk", 0.03, 0.5, 0.3),
+        None: ("walk", 0.01, 0.5, 0.3),
+    },
 }
 
 
