@@ -40,10 +40,8 @@ from pfmap_jax.methods.base import LocalFn, SampleFn
 from pfmap_jax.methods.noisy_cv import VARIANTS
 
 # method -> scene -> (variant, sigma_heading [rad], sigma_speed [log]); None: every validation file.
-# The "pfmap_plus" rows were calibrated around the FORMER pfmap_plus (pfmap + PLUS_OPTIONS, before
-# issue 11's motion model took the name); no method plugs this sampler in yet. Once the motion
-# model does, rerun `experiments/calibrate_samplers.py --methods pfmap_plus` (it calibrates
-# around whatever `methods.make("pfmap_plus")` predicts) and copy its choice here.
+# The "pfmap_plus" rows: calibrated around issue 11's motion model (methods/plus.py plugs this
+# sampler in) by `experiments/calibrate_samplers.py --methods pfmap_plus`.
 STEP_NOISE = {
     "pfmap_plus": {
         "eth": ("walk", 0.2, 0.3),

@@ -180,10 +180,10 @@ OPTIONS: tuple[Option, ...] = (
     # the samplers (``evaluate --samples K``; unset: the calibrated table of the scene,
     # noisy_cv.CVM_NOISE for cvm, pfmap.MAP_SAMPLER for pfmap, noisy_steps.STEP_NOISE for pfmap_plus)
     Option("noise", "choice", None, "sampler noise: constant per sample or a random walk over the steps",
-           ("cvm",) + PFMAP, choices=VARIANTS),
-    Option("sigma_heading", "float", None, "sampler heading noise, radians", ("cvm",) + PFMAP, lo=0),
+           ("cvm",) + PFMAP + PLUS, choices=VARIANTS),
+    Option("sigma_heading", "float", None, "sampler heading noise, radians", ("cvm",) + PFMAP + PLUS, lo=0),
     Option("sigma_speed", "float", None, "sampler speed noise, log-speed (log-distance for the map's goal)",
-           ("cvm",) + PFMAP, lo=0),
+           ("cvm",) + PFMAP + PLUS, lo=0),
     Option("tau", "float", None, "Boltzmann temperature of the map sampler's walks (cost units)", ("pfmap",),
            lo=0, lo_open=True),
     # the matching baselines

@@ -48,6 +48,7 @@ from pfmap_jax.errors import DataError
 from pfmap_jax.matching.candidates import candidates as match_candidates
 from pfmap_jax.matching.candidates import matcher_for
 from pfmap_jax.methods.base import Context, Predictor, local_predictor
+from pfmap_jax.methods.noisy_steps import step_noise, step_note, step_sampler
 from pfmap_jax.methods.options import resolve
 from pfmap_jax.motion_model import (MotionConfig, MotionModel, MotionParams, kinematic_local,
                                     motion_map_config, motion_params, params_from_json)
@@ -137,8 +138,12 @@ def plus_model(ctx: Context) -> MotionModel:
 
 
 def make_pfmap_plus(ctx: Context) -> Predictor:
-    """``pfmap_plus``: the map decides where and when (``motion_model``), with its diagnostics."""
-    return Predictor(plus_model(ctx).forecast_local, sampler_note=DETERMINISTIC)
+    """``pfmap_plus``: the map decides where and when (``motion_model``), with its diagnostics;
+    its samples are noisy steps around its own prediction (``noisy_steps.step_sampler``, the
+    calibrated ``STEP_NOISE`` of the scene unless ``noise``/``sigma_heading``/``sigma_speed`` say)."""
+    local = plus_model(ctx).forecast_local
+    noise = step_noise("pfmap_plus", ctx.scene, resolve("pfmap_plus", ctx.options))
+    return Predictor(local, step_sampler(local, noise), step_note(noise))
 
 
 def make_kinematic(ctx: Context) -> Predictor:
