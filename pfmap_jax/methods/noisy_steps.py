@@ -47,7 +47,7 @@ STEP_NOISE = {
         "eth": ("walk", 0.2, 0.3),
         "hotel": ("walk", 0.15, 0.3),
         "univ": ("walk", 0.15, 0.3),
-        "zara1": ("walk", 0.15, 0.3),
+        "zara1": ("walk", 0.2, 0.3),
         "zara2": ("walk", 0.2, 0.3),
         None: ("walk", 0.2, 0.3),
     },
