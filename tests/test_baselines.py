@@ -50,6 +50,7 @@ def test_rigid_motion_equivariance(seed, angle, tx, ty):
         np.testing.assert_allclose(pred(b1), expected, atol=2e-4)
 
 
+@pytest.mark.slow  # dataset-wide or a second route to a default check; kept for -m slow (suite time)
 def test_method_md_check_on_real_test_sets():
     ev = evaluate(["cvm", "linear"], horizons=[12], progress=False)
     t = ev.table.set_index(["scene", "method"])

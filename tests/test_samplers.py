@@ -197,6 +197,7 @@ def test_step_sampler_has_the_noise_it_claims():
             np.testing.assert_allclose(dh, np.broadcast_to(dh[:, :1], dh.shape), atol=1e-4)
 
 
+@pytest.mark.slow  # dataset-wide or a second route to a default check; kept for -m slow (suite time)
 def test_step_sampler_around_a_constant_velocity_mean_is_noisy_cv():
     """The noisy-CV rule applied to the mean steps: with cvm's prediction as the mean, the
     samples are noisy_cv's (same keys, same normals)."""

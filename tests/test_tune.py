@@ -59,6 +59,7 @@ def test_round_trip_and_constraints():
 # ----------------------------------------------------------------------- relaxation
 
 
+@pytest.mark.slow  # dataset-wide or a second route to a default check; kept for -m slow (suite time)
 def test_soft_approaches_hard_on_real_queries(data):
     train, _ = data
     d = train.take(np.arange(16))
@@ -133,6 +134,7 @@ def test_one_step_decreases_loss(data):
 # ----------------------------------------------------------------------- data
 
 
+@pytest.mark.slow  # dataset-wide or a second route to a default check; kept for -m slow (suite time)
 def test_leave_one_out_candidates():
     from pfmap_jax.data.windows import WindowConfig
     from pfmap_jax.matching.candidates import candidates, matcher_for
