@@ -14,18 +14,8 @@ import pandas as pd
 
 from pfmap_jax.data.formats import format_of
 from pfmap_jax.data.ndjson import json_kind, json_num, json_show, ndjson_rows
-from pfmap_jax.data.parsing import CSV_ALIASES, parse_delimited, read_text, validate, whole
+from pfmap_jax.data.parsing import PRED_ALIASES, parse_delimited, read_text, validate, whole
 from pfmap_jax.errors import DataError
-
-PRED_ALIASES = {
-    "agent_id": CSV_ALIASES["agent_id"],
-    "start_frame": ("start_frame", "startframe", "first_frame"),
-    "sample": ("sample", "prediction_number", "pred_number", "mode"),
-    "step": ("step",),
-    "frame": CSV_ALIASES["frame"],
-    "x": CSV_ALIASES["x"],
-    "y": CSV_ALIASES["y"],
-}
 
 
 def read_predictions(path, *, fmt=None) -> pd.DataFrame:
