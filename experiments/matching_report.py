@@ -130,6 +130,27 @@ def plot(df, path):
     fig.savefig(path, dpi=120)
 
 
+def speed_prose(prune, dim: int) -> str:
+    """The wall-time comparison in words, from this run's per-scene ratios (never fixed text)."""
+    per = prune[prune.scene != "avg"]
+    ratio = per["fast/exact time"]
+    faster = per[ratio < 1.0]
+    slower = per[ratio >= 1.0]
+    lead = (f"In wall time the fast path beats brute force on {len(faster)} of {len(per)} scenes "
+            f"(fast/exact {ratio.min():.2f}x to {ratio.max():.2f}x"
+            + (f"; slower on {', '.join(f'{r.scene} ({int(r.queries)} test queries)' for r in slower.itertuples())}"
+               if len(slower) else "") + ").")
+    return (lead + f""" Brute force is one dense matrix
+product per chunk (|q|^2 + |a|^2 - 2 q.a, D = {dim}), which XLA runs at BLAS speed. The fast path
+lays each representative's members out sorted by their Res to it, so a query's +-delta range is
+one contiguous slab scored by a dense product too; it pays the m representative distances and a
+top-k merge per slab, a fixed cost per query (and per compiled call) that a short test split
+may not repay. The paper's saving is counted in structures visited ("search
+times"), which the table reports as "fraction scored"; how the two grow with the database size
+is in `scaling.md` and `bench.md` (matching against database size).
+""")
+
+
 def md_table(df, digits=3):
     def fmt(v):
         if isinstance(v, (float, np.floating)) and float(v).is_integer() and abs(v) >= 100:
@@ -202,13 +223,7 @@ metric). Times: all test queries of the scene, wall seconds, same run, after war
 Average: **{a['fraction scored'] * 100:.1f}%** of the database scored per query (paper: about
 10%), recall@3 **{a['recall@3']:.3f}**, fast/exact wall time **{a['fast/exact time']:.1f}x**.
 
-On the CPU the fast path is *slower* than brute force, although it scores a fraction
-of the structures: the brute force is one dense matrix product per chunk
-(|q|^2 + |a|^2 - 2 q.a, D = {cache['eth'][0].descriptor.shape[1]}), which XLA runs at full
-BLAS speed, while the fast path must gather each candidate's descriptor row by row
-(random access) and merge top-k per slot chunk. The paper's saving is counted in
-structures visited ("search times"), which we reproduce; in wall time on vector hardware
-the brute force wins at this database size (about 10^4 - 3x10^4 structures).
+{speed_prose(prune, cache['eth'][0].descriptor.shape[1])}
 Recall is lowest on eth, whose test walkers are faster than anything in the
 training data: their best matches are far (large Res) and fall outside the +-delta
 windows more often.

@@ -118,8 +118,7 @@ def join(columns) -> bytes:
     columns = list(columns)
     n = columns[0].shape[0]
     block = np.concatenate(columns + [literal("\n", n)], axis=1)
-    flat = block.reshape(-1)
-    return flat[flat != 0].tobytes()
+    return block.tobytes().translate(None, b"\x00")  # the unused cells dropped (a C loop)
 
 
 def rows(columns, n_rows: int | None = None) -> np.ndarray:
@@ -136,5 +135,4 @@ def pad_to(a: np.ndarray, w: int) -> np.ndarray:
 
 def squeeze(block: np.ndarray) -> bytes:
     """Any array of characters with 0 for unused cells -> its bytes in order, zeros dropped."""
-    flat = np.ascontiguousarray(block).reshape(-1)
-    return flat[flat != 0].tobytes()
+    return np.ascontiguousarray(block).tobytes().translate(None, b"\x00")
