@@ -21,7 +21,7 @@ from pfmap_jax.harness import bench as b, bench_matching, bench_report
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--out", default=str(Path(__file__).resolve().parents[1] / "results"))
-    ap.add_argument("--no-eval", action="store_true", help="skip the five-scene evaluation (about 3-4 minutes)")
+    ap.add_argument("--no-eval", action="store_true", help="skip the five-scene evaluation of every method, twice (several minutes)")
     ap.add_argument("--batches", default="256,1024,4096")
     ap.add_argument("--gpu-note", default=None, help="markdown paragraph with an optional GPU figure")
     ap.add_argument("--only", choices=["matching"], default=None, help="rerun one section into an existing bench.json")

@@ -350,8 +350,10 @@ def machine_info() -> dict:
     }
 
 
-def time_evaluation(methods=("linear", "cvm", "sim1", "simk", "pfmap"), horizon: int = 12) -> dict:
-    """The whole five-scene evaluation, twice in this process: cold (compiles) and warm."""
+def time_evaluation(methods=("linear", "cvm", "kinematic", "sim1", "simk", "pfmap", "pfmap_plus"),
+                    horizon: int = 12) -> dict:
+    """The whole five-scene evaluation of every method, twice in this process: cold (compiles)
+    and warm."""
     out = {"methods": list(methods), "horizon": horizon}
     for name in ("first_s", "second_s"):
         t0 = time.perf_counter()

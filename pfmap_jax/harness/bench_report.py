@@ -98,6 +98,8 @@ def to_markdown(res: dict, gpu_note: str | None = None) -> str:
             f"({ev['samples']} test samples)",
             "- per method, second run (prediction only): "
             + ", ".join(f"{k} {v:.2f} s" for k, v in ev["second_per_method_s"].items()),
+            f"- the rest of the second run, host work (windows, databases, matchers, metrics): "
+            f"{ev['second_s'] - sum(ev['second_per_method_s'].values()):.1f} s",
             f"- peak RSS: {ev['peak_rss_mib']:.0f} MiB",
             "- average ADE/FDE: " + ", ".join(
                 f"{k} {ev['avg_ade'][k]:.3f}/{ev['avg_fde'][k]:.3f}" for k in ev["avg_ade"]),
