@@ -16,6 +16,7 @@ from pfmap_jax.data.windows import WindowConfig, scene_batch  # noqa: E402
 from pfmap_jax.harness import plots  # noqa: E402
 from pfmap_jax.matching.candidates import matcher_for  # noqa: E402
 from pfmap_jax.model import PFMap  # noqa: E402
+from pfmap_jax.types import to_local  # noqa: E402
 
 WINDOW = WindowConfig(pred_len=12)
 
@@ -82,3 +83,45 @@ def test_show_rejects_out_of_range_sample_without_traceback(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "Traceback" not in err and "0..180" in err
     assert not out.exists()
+
+
+@pytest.fixture(scope="module")
+def drawn_plus(tmp_path_factory):
+    """Sample 0 of eth's test set drawn for pfmap_plus (``MotionModel``): its grid is scaled
+    for that agent (1.26 x metres per cell), so an unscaled drawing would misplace the map."""
+    from pfmap_jax.methods.plus import plus_model
+
+    batch = scene_batch("eth", "test", WINDOW)
+    ctx = m.Context(window=WINDOW, scene="eth")
+    model = plus_model(ctx)
+    out = tmp_path_factory.mktemp("plots") / "plus.png"
+    s, fig = plots.plot_sample(batch, 0, model, {"cvm": m.make("cvm", ctx)}, out, dpi=40, close=False)
+    yield batch, ctx, model, s, fig, out
+    matplotlib.pyplot.close(fig)
+
+
+def test_plus_maps_are_drawn_on_the_agents_scaled_grid(drawn_plus):
+    _, _, model, s, fig, out = drawn_plus
+    assert out.is_file() and s["method"] == "pfmap_plus"
+    assert s["scale"] > 1.1  # the case this test is about
+    g, k = model.cfg.map.grid, s["scale"]
+    want = [g.x_min * k, (g.x_min + g.rows * g.cell) * k, g.y_min * k, -g.y_min * k]
+    heats = [im for ax in fig.axes for im in ax.get_images() if im.get_gid() in ("heat", "goal")]
+    assert len(heats) == 7 and sum(im.get_gid() == "goal" for im in heats) == 1
+    for im in heats:
+        np.testing.assert_allclose(im.get_extent(), want, atol=1e-6)
+        assert im.get_array().shape == (g.cols, g.rows)
+    np.testing.assert_allclose(np.asarray(heats[-1].get_array()), s["weights"].T)
+    goal = next(im for im in heats if im.get_gid() == "goal").get_array()
+    assert np.ma.getmaskarray(goal).T.tolist() == (~s["passable"]).tolist()  # +inf (impassable) masked
+
+
+def test_plus_path_drawn_is_the_methods_prediction(drawn_plus):
+    batch, ctx, _, s, fig, _ = drawn_plus
+    lines = {ln.get_gid(): ln for ax in fig.axes for ln in ax.get_lines() if ln.get_gid()}
+    one = batch.take([0])
+    want = to_local(np.asarray(m.make("pfmap_plus", ctx)(one), np.float64), one.origin, one.rotation)[0]
+    np.testing.assert_allclose(lines["pfmap_plus_path"].get_xydata()[1:], want, atol=1e-5)
+    path = lines["pfmap_plus_map_path"].get_xydata()
+    np.testing.assert_allclose(path[0], [0.0, 0.0], atol=1e-6)  # the map path starts at the agent
+    assert "pfmap_path" not in lines

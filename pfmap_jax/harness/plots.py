@@ -9,7 +9,9 @@ would be a thin module.
   left): a heat map per finite map term (``MapTerms``), the obstacle mask
   (``passable``) and the final weight map, with the shortest path, the truth, the
   observed track, the neighbours, the matched candidates, the destination and any
-  baselines drawn on the final panel.
+  baselines drawn on the final panel. The model is a ``PFMap`` (pfmap) or a
+  ``MotionModel`` (pfmap_plus: its per-agent scaled grid, its goal bowl in place of an
+  all-zero phi_c panel, the descended path and the trajectory walked along it).
 * ``plot_samples``: one query's K sampled futures and their KDE density over its final map.
 * ``plot_scene``: predictions of several methods against the truth for a selection of a
   scene's samples, in world coordinates, over the scene's obstacles.
@@ -30,6 +32,7 @@ from matplotlib.patches import Circle, Patch  # noqa: E402
 
 from pfmap_jax.grid import GridConfig  # noqa: E402
 from pfmap_jax.harness.distribution import kde_density  # noqa: E402
+from pfmap_jax.model import cvm_fallback  # noqa: E402
 from pfmap_jax.types import Batch, to_local, to_world  # noqa: E402
 
 # One colour per method, shared by both figures.
@@ -40,6 +43,7 @@ METHOD_COLOURS = {
     "linear": "#9467bd",
     "simk": "#ff7f0e",
     "sim1": "#8c564b",
+    "pfmap_plus": "#e377c2",
 }
 _TERM_PANELS = (  # (MapTerms field, panel title)
     ("neighbours", r"$\varphi_{in}$: neighbours' influence"),
@@ -65,9 +69,18 @@ def sample_outputs(batch: Batch, i: int, model, predictors: dict | None = None) 
 
     Runs the model on that one sample (chunk of 1, so no padding to the model's chunk).
     Baseline predictors are world-frame (``methods.make``) and are brought back to the
-    agent frame here.
+    agent frame here. ``out["pfmap"]`` is the model's trajectory whichever model it is
+    (``out["method"]`` names it).
     """
     one = batch.take([i])
+    out = _motion_outputs(one, model) if hasattr(model, "fields_local") else _pfmap_outputs(one, model)
+    for name, predictor in (predictors or {}).items():
+        world = np.asarray(predictor(one), np.float64)
+        out["baselines"][name] = to_local(world, one.origin, one.rotation)[0]
+    return out
+
+
+def _pfmap_outputs(one: Batch, model) -> dict:
     single = _single_chunk(model)
     traj, pred, fm, cand, cand_mask = single.maps_local(one)
     out = {
@@ -83,11 +96,50 @@ def sample_outputs(batch: Batch, i: int, model, predictors: dict | None = None) 
         "cand": np.asarray(cand[0]),
         "cand_mask": np.asarray(cand_mask[0]),
         "baselines": {},
+        "method": "pfmap",
     }
-    for name, predictor in (predictors or {}).items():
-        world = np.asarray(predictor(one), np.float64)
-        out["baselines"][name] = to_local(world, one.origin, one.rotation)[0]
     return out
+
+
+def scaled_grid(grid: GridConfig, scale: float) -> GridConfig:
+    """``grid`` with metres per cell times ``scale`` (pfmap_plus's per-agent grid), same cells."""
+    cell = grid.cell * scale  # lengths set so that rows/cols round to the same counts
+    return GridConfig(length=grid.rows * cell, width=(grid.cols - 0.5) * cell, cell=cell, x_min=grid.x_min * scale)
+
+
+def _motion_outputs(one: Batch, model) -> dict:
+    """``sample_outputs`` of a ``MotionModel`` (pfmap_plus): its map on the scaled grid, the
+    goal bowl, the descended path (``verts``) and the trajectory walked along it."""
+    pred, field, verts = (jax_tree_numpy(x) for x in model.fields_local(one))
+    traj, _ = cvm_fallback(one.obs, np.asarray(pred.traj, np.float64))  # as ``forecast_local``
+    fm = field.fmap
+    verts = np.asarray(verts[0], np.float64)
+    keep = np.concatenate([[True], np.any(np.diff(verts, axis=0) != 0, axis=1)])  # padded tail repeats the end
+    return {
+        "batch": one,
+        "grid": scaled_grid(model.cfg.map.grid, float(pred.scale[0])),
+        "scale": float(pred.scale[0]),
+        "pfmap": traj[0],
+        "dest": np.asarray(field.dest[0]),
+        "reached": bool(pred.goal_reached[0]),
+        "weights": np.asarray(fm.weights[0]),
+        "passable": np.asarray(fm.passable[0]),
+        "target_ij": np.asarray(fm.target_ij[0]),
+        "terms": {name: np.asarray(getattr(fm.terms, name)[0]) for name in fm.terms._fields},
+        "goal": np.asarray(field.terminal[0]),
+        "path": verts[keep],
+        "cand": np.zeros((0,) + traj.shape[1:]),
+        "cand_mask": np.zeros(0, bool),
+        "baselines": {},
+        "method": "pfmap_plus",
+    }
+
+
+def jax_tree_numpy(x):
+    """A NamedTuple (or array) of device arrays as NumPy, field by field."""
+    if hasattr(x, "_fields"):
+        return type(x)(*(jax_tree_numpy(v) for v in x))
+    return np.asarray(x)
 
 
 def _single_chunk(model):
@@ -213,6 +265,9 @@ def plot_sample(batch: Batch, i: int, model, predictors: dict | None, out_png, *
 
     for ax, (name, ttl), letter in zip(panels[1:], _TERM_PANELS, "bcdef"):
         vals = s["terms"][name]
+        if name == "candidates" and "goal" in s and not np.any(vals):
+            _goal_panel(ax, fig, s, letter)
+            continue
         _heat(ax, fig, vals, grid, cmap="RdBu_r", norm=_term_norm(vals), label="weight change")
         _draw_context(ax, s, neighbours=name in ("neighbours", "min_distance"))
         if name == "candidates":
@@ -248,16 +303,24 @@ def plot_sample(batch: Batch, i: int, model, predictors: dict | None, out_png, *
         p = _with_start(path)
         ax.plot(p[:, 0], p[:, 1], "s--", color=METHOD_COLOURS.get(name), ms=3, lw=1.6, zorder=9,
                 label=f"{name} (ADE {_ade(path, one.fut[0]):.2f} m)")
+    method = s["method"]
+    if "path" in s:  # pfmap_plus: the descended map path, then the trajectory walked along it
+        ax.plot(s["path"][:, 0], s["path"][:, 1], ":", color=METHOD_COLOURS[method], lw=1.8, zorder=9.8,
+                label=f"{method} map path (descended, shortcut)", gid=f"{method}_map_path")
+        what, star = "walked at its speed profile", "goal centre D (speed model)"
+    else:
+        what, star = "shortest path", "predicted destination"
     path = _with_start(s["pfmap"])
-    ax.plot(path[:, 0], path[:, 1], "D-", color=METHOD_COLOURS["pfmap"], ms=4, lw=2.5, zorder=10,
-            label=f"pfmap shortest path (ADE {_ade(s['pfmap'], one.fut[0]):.2f} m)", gid="pfmap_path")
+    ax.plot(path[:, 0], path[:, 1], "D-", color=METHOD_COLOURS[method], ms=4, lw=2.5, zorder=10,
+            label=f"{method} {what} (ADE {_ade(s['pfmap'], one.fut[0]):.2f} m)", gid=f"{method}_path")
     ax.plot(*s["dest"], "*", color="gold", mec="k", ms=16, zorder=11,
-            label="predicted destination" + ("" if s["reached"] else " (not reached)"))
+            label=star + ("" if s["reached"] else " (not reached)"))
     leg_h, leg_l = ax.get_legend_handles_labels()
     leg_h += [h for h in handles if h is not None]
     leg_l += [h.get_label() for h in handles if h is not None]
     legend_ax.legend(leg_h, leg_l, loc="center left", fontsize=10, frameon=True)
-    ax.set_title("(g) final map and predictions (dotted box: map extent; gold box: destination cell)",
+    scaled = f", {s['scale']:.2f} x metres per cell" if s.get("scale", 1.0) > 1.0 else ""
+    ax.set_title(f"(g) final map and predictions (dotted box: map extent{scaled}; gold box: destination cell)",
                  fontsize=11)
 
     for ax in panels + [final]:
@@ -273,7 +336,7 @@ def plot_sample(batch: Batch, i: int, model, predictors: dict | None, out_png, *
     final.set_ylabel("y, to the agent's left [m]")
 
     head = (f"{one.scene[0]}  sample {i}  agent {_fmt_id(one.agent_id[0])}  frame {int(one.start_frame[0])}  "
-            f"p={len(s['pfmap'])}")
+            f"p={len(s['pfmap'])}  model {s['method']}")
     fig.suptitle(head + (f"\n{title}" if title else ""), fontsize=12)
     out_png = Path(out_png)
     out_png.parent.mkdir(parents=True, exist_ok=True)
@@ -284,6 +347,19 @@ def plot_sample(batch: Batch, i: int, model, predictors: dict | None, out_png, *
         return s, fig
     plt.close(fig)
     return s
+
+
+def _goal_panel(ax, fig, s: dict, letter: str):
+    """pfmap_plus's goal bowl (the terminal cost of stopping in a cell; +inf: impassable)."""
+    goal = s["goal"]
+    fin = goal[np.isfinite(goal)]
+    hi = float(fin.max()) if fin.size and fin.max() > 0 else 1.0
+    im = _heat(ax, fig, np.ma.masked_invalid(goal), s["grid"], cmap="viridis_r", norm=mcolors.Normalize(0.0, hi),
+               label="cost of stopping (path-cost units)")
+    im.set_gid("goal")
+    _draw_context(ax, s, neighbours=False)
+    ax.plot(*s["dest"], "*", color="gold", mec="k", ms=13, zorder=8)
+    ax.set_title(rf"({letter}) goal region $w_{{goal}}|c-D|^2/2\sigma^2$ ($\varphi_c$ off)", fontsize=10)
 
 
 def _draw_candidates(ax, s: dict, *, label=False):
@@ -443,11 +519,10 @@ def plot_scene(scene: str, batch: Batch, predictions: dict, out_png, *, idx=None
                 continue
             ades[name].append(_ade(pw, fut_w[r]))
             p = np.concatenate([start, pw])
-            ax.plot(p[:, 0], p[:, 1], "--" if name != "pfmap" else "-", color=METHOD_COLOURS.get(name),
-                    lw=2.0 if name == "pfmap" else 1.4, zorder=5 if name == "pfmap" else 4,
-                    label=name if r == 0 else None)
-            ax.plot(*pw[-1], "o" if name == "pfmap" else "x", color=METHOD_COLOURS.get(name), ms=4,
-                    zorder=5)
+            solid = name.startswith("pfmap")  # the map models solid, the baselines dashed
+            ax.plot(p[:, 0], p[:, 1], "-" if solid else "--", color=METHOD_COLOURS.get(name),
+                    lw=2.0 if solid else 1.4, zorder=5 if solid else 4, label=name if r == 0 else None)
+            ax.plot(*pw[-1], "o" if solid else "x", color=METHOD_COLOURS.get(name), ms=4, zorder=5)
     handles, labels = ax.get_legend_handles_labels()  # method labels get their mean ADE here
     labels = [f"{lb} (mean ADE of these {np.mean(ades[lb]):.2f} m)" if ades.get(lb) else lb for lb in labels]
     ax.legend(handles, labels, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=9)
