@@ -13,7 +13,8 @@
    kinematic and pfmap_plus with the ETH/UCY database of every training file and the
    POOLED values (no scene), sgan windows at p = 8 and 12.
 
-Run: ``nice python experiments/motion_report.py``.
+Run: ``nice python experiments/motion_report.py``. The figures section (between ``FIG_START``
+and ``FIG_END``) is written by ``experiments/figures.py``; a rewrite of motion.md keeps it as it was.
 """
 from __future__ import annotations
 
@@ -36,6 +37,7 @@ TEST_METHODS = ["cvm", "kinematic", "pfmap", "pfmap_plus"]
 GC_METHODS = ["cvm", "linear", "simk", "pfmap", "kinematic", "pfmap_plus"]
 HORIZONS = [8, 12]
 N_BOOT, SEED, VAL_MAX = 2000, 0, 2500
+FIG_START, FIG_END = "<!-- figures:start -->", "<!-- figures:end -->"  # also in figures.py
 MAP_TERMS = "neighbours,candidates,linearity,speed,min_distance"  # the issue's ablation set
 ABLATIONS = [
     ("pfmap_plus (all on)", ()),
@@ -165,6 +167,14 @@ def gc_section() -> tuple[list[str], pd.DataFrame]:
     return md + [""], df
 
 
+def figures_block(path: Path) -> list[str]:
+    """The block ``experiments/figures.py`` wrote into ``path`` (kept on a rewrite), or []."""
+    text = path.read_text() if path.exists() else ""
+    if FIG_START not in text or FIG_END not in text:
+        return []
+    return ["", FIG_START + text.split(FIG_START, 1)[1].split(FIG_END, 1)[0] + FIG_END]
+
+
 def main():
     """``python experiments/motion_report.py [test] [ablation] [gc]`` (default: all three, into
     results/motion.md; a subset writes results/motion_<parts>.md). The file is rewritten after
@@ -176,8 +186,10 @@ def main():
           "Written by `experiments/motion_report.py`; ADE/FDE in metres. Parameters: "
           "`results/motion_selection.md` (validation only).", ""]
 
+    kept = figures_block(OUT / name)
+
     def flush():
-        tail = [f"Generated in {time.perf_counter() - t0:.0f} s (wall, shared 2-core CPU)."]
+        tail = [f"Generated in {time.perf_counter() - t0:.0f} s (wall, shared 2-core CPU).", *kept]
         (OUT / name).write_text("\n".join(md + tail) + "\n")
 
     if "test" in parts:

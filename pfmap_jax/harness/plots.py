@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import textwrap
 from pathlib import Path
 
 import matplotlib
@@ -531,9 +532,10 @@ def plot_scene(scene: str, batch: Batch, predictions: dict, out_png, *, idx=None
     ax.set_aspect("equal")
     ax.set_xlabel("world x [m]")
     ax.set_ylabel("world y [m]")
-    ax.set_title(f"{scene}: {len(idx)} test samples (number: sample index at the track's start; "
-                 f"markers: final points), p={batch.fut.shape[1]}"
-                 + (f"\n{title}" if title else ""))
+    head = (f"{scene}: {len(idx)} test samples (number: sample index at the track's start; "
+            f"markers: final points), p={batch.fut.shape[1]}")
+    width = int(fig.get_size_inches()[0] * 8)  # characters that fit: a narrow scene wraps its title
+    ax.set_title("\n".join(textwrap.fill(ln, width) for ln in [head] + ([title] if title else [])))
     out_png = Path(out_png)
     out_png.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out_png, dpi=dpi)
