@@ -1,4 +1,5 @@
 """Any-angle shortcutting, the recent-velocity D_cs and candidate speed matching."""
+import jax
 import jax.numpy as jnp
 import numpy as np
 from hypothesis import given, settings, strategies as st
@@ -10,6 +11,13 @@ from pfmap_jax.path import cell_cost, distance_to_target, extract_path, walk_pat
 from pfmap_jax.path.smoothing import path_vertices, segment_cost, shortcut, shortcut_walk
 
 GRID = GridConfig()
+
+# The functions under test, jitted once here (fixed shapes): run eagerly, every primitive of
+# their bodies compiles on its own for each new shape, hundreds of small compilations per test.
+_shortcut_walk = jax.jit(shortcut_walk, static_argnames=("grid", "p"))
+_path_vertices = jax.jit(path_vertices, static_argnames=("grid", "n_max"))
+_shortcut = jax.jit(shortcut, static_argnames=("grid",))
+_segment_cost = jax.jit(segment_cost, static_argnames=("grid", "samples"))
 
 
 def _path(weights, passable, start, end):
@@ -33,7 +41,7 @@ def test_flat_map_gives_the_straight_line():
     start, end = jnp.array([0.0, 0.0]), jnp.array([5.3, 1.45])
     cost, cells, length, reached = _path(w, ok, start, end)
     assert bool(reached)
-    traj = np.asarray(shortcut_walk(cells, length, start, end, cost, GRID, 12))
+    traj = np.asarray(_shortcut_walk(cells, length, start, end, cost, GRID, 12))
     grid_traj = np.asarray(walk_path(cells, length, start, end, GRID, 12))
     assert _dist_to_line(traj, np.zeros(2), np.asarray(end)).max() < 1e-4
     assert _dist_to_line(grid_traj, np.zeros(2), np.asarray(end)).max() > 0.1  # the 8-connected path is not
@@ -57,11 +65,15 @@ def test_shortcut_never_costs_more_and_avoids_obstacles(seed):
     cost, cells, length, reached = _path(w, ok, start, end)
     if not bool(reached):
         return
-    verts, n, fits = path_vertices(cells, length, start, end, GRID, 96)
+    verts, n, fits = _path_vertices(cells, length, start, end, GRID, 96)
     assert bool(fits)
-    kept = np.asarray(shortcut(verts, n, cost, GRID))
+    kept = np.asarray(_shortcut(verts, n, cost, GRID))
     orig = np.asarray(verts)[: int(n)]
-    seg = lambda v: np.asarray(segment_cost(jnp.asarray(v[:-1]), jnp.asarray(v[1:]), cost, GRID, 12))  # noqa: E731
+    # segment costs of a whole padded [96, 2] polyline (one shape: one compilation), cut to
+    # the segments of v's own length (segment_cost is per segment)
+    pad = lambda v: np.concatenate([v, np.repeat(v[-1:], 96 - len(v), axis=0)])  # noqa: E731
+    seg = lambda v: np.asarray(_segment_cost(jnp.asarray(pad(v)[:-1]), jnp.asarray(pad(v)[1:]), cost, GRID, 12))[
+        : len(v) - 1]  # noqa: E731
     # no segment the shortcut introduced crosses a blocked cell (the path's own edges may
     # graze one at a cell corner: the exact start point lies on a cell border)
     edges = {(tuple(a), tuple(b)) for a, b in zip(orig[:-1], orig[1:])}
