@@ -97,9 +97,12 @@ def test_gradients_match_finite_differences(data):
             lambda a: jnp.asarray(np.asarray(a), jnp.float64) if np.issubdtype(np.asarray(a).dtype, np.floating)
             else jnp.asarray(a), train.take(np.arange(4)))
         raw = T.unconstrain(default_params(jnp.float64))
-        loss = jax.jit(T.make_loss(CFG, 0.05, fde_weight=0.5))
-        value, grad = jax.jit(jax.value_and_grad(T.make_loss(CFG, 0.05, fde_weight=0.5)))(raw, d)
-        assert float(value) == pytest.approx(float(loss(raw, d)), rel=1e-12)
+        # one compiled program (value and gradient): a separately jitted loss would be a
+        # second compilation as large; the finite differences use its value
+        value_and_grad = jax.jit(jax.value_and_grad(T.make_loss(CFG, 0.05, fde_weight=0.5)))
+        loss = lambda r, b: value_and_grad(r, b)[0]  # noqa: E731
+        value, grad = value_and_grad(raw, d)
+        assert np.isfinite(float(value))
         for name, i in (("w0", ()), ("cand_w", 0), ("dest_w", 0), ("dest_w", 5), ("cost_scale", ())):
             assert abs(float(np.asarray(getattr(grad, name))[i])) > 1e-7, (name, i)
         rng = np.random.default_rng(1)
@@ -113,12 +116,21 @@ def test_gradients_match_finite_differences(data):
             assert ad == pytest.approx(fd, rel=1e-4, abs=1e-8)
 
 
+def _fit_step(opt):
+    """``make_step`` called exactly as ``fit`` calls it with the default ``TuneConfig`` (the
+    memo is keyed on the call's arguments as written): the fit test below reuses this step's
+    compilation."""
+    tc = T.TuneConfig()
+    return T.make_step(CFG, opt, float(tc.tau), fde_weight=float(tc.fde_weight), n_iter=tc.n_iter,
+                       n_steps=tc.n_iter, frozen=tuple(tc.frozen))
+
+
 def test_one_step_decreases_loss(data):
     train, _ = data
     mb = train.take(np.arange(BS))
     opt = T.make_optimizer(0.05)
-    step = T.make_step(CFG, opt, T.DEFAULT_TAU)
-    assert T.make_step(CFG, opt, T.DEFAULT_TAU) is step  # memoised: one compile per setting
+    step = _fit_step(opt)
+    assert _fit_step(opt) is step  # memoised: one compile per setting
     raw0 = T.unconstrain(default_params())
     raw1, state1, loss0 = step(raw0, opt.init(raw0), mb)
     _, _, loss1 = step(raw1, state1, mb)  # the loss at raw1
