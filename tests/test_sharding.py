@@ -29,7 +29,9 @@ SCRIPT = textwrap.dedent(
     db = database.from_batch(train.take(np.arange(0, train.size, max(1, train.size // 400))))
     queries = load_file(split_files("hotel", "test")[0], window)
     batch = queries.take(np.arange(0, min(queries.size, 37)))  # not a multiple of the chunk
-    model = PFMap(db, matcher_for(db), cfg=ModelConfig(map=MapConfig(horizon=12), chunk=16))
+    # exact matching: the candidates are host-side inputs of the sharded call, whatever the
+    # mode, and the exact kernel compiles in a tenth of the fast mode's slab kernel
+    model = PFMap(db, matcher_for(db), cfg=ModelConfig(map=MapConfig(horizon=12), chunk=16, match_mode="exact"))
 
     plain = model.predict_local(batch)
     # the chunks (3 of 16 rows) on 3 threads against a plain loop on this thread
