@@ -5,7 +5,6 @@ noise they claim, the deterministic prediction untouched, and the calibrated tab
 to what experiments/calibrate_samplers.py chose on the validation splits."""
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 
 import jax
@@ -22,7 +21,6 @@ from pfmap_jax.methods.noisy_cv import CVM_NOISE, noisy_constant_velocity
 from pfmap_jax.methods.noisy_steps import STEP_NOISE, noisy_steps, step_noise, step_sampler
 from pfmap_jax.methods.pfmap import MAP_SAMPLER
 from pfmap_jax.methods.sim import top_modes
-from pfmap_jax.model import PFMap
 from pfmap_jax.path.cost import cell_cost
 from pfmap_jax.path.relax import distance_to_target
 from pfmap_jax.path.sample import boltzmann_walk, resample_at, reversed_cells
@@ -38,19 +36,21 @@ def _hotel(n=12):
     return window, batch.take(np.arange(0, batch.size, batch.size // n)[:n])
 
 
+# as many samples as tests/test_leakage.py draws: with the shipped chunk, pfmap's compiled
+# predict_chunk and sample_chunk are the ones the leakage (and golden) tests compiled
+K = 5
+
+
 @pytest.fixture(scope="module")
 def made():
-    """Each method built once for the module (its database and its compiled chunks shared)."""
+    """Each method built once for the module (its database and its compiled chunks shared;
+    the shipped chunk, padded, so that the compilations of test_golden / test_leakage serve)."""
     window, _ = _hotel()
     cache = {}
 
     def get(name, options=()):
         if (name, options) not in cache:
-            pr = methods.make(name, methods.Context(window=window, scene="hotel", options=options))
-            model = getattr(pr._local, "__self__", None)  # pfmap: the PFMap behind the predictor
-            if isinstance(model, PFMap):  # a dozen rows need no 1024-query chunk (same numbers, less padding)
-                model.cfg = dataclasses.replace(model.cfg, chunk=16)
-            cache[name, options] = pr
+            cache[name, options] = methods.make(name, methods.Context(window=window, scene="hotel", options=options))
         return cache[name, options]
 
     return get
@@ -61,14 +61,14 @@ def test_samples_shapes_seed_and_batch_independence(name, made):
     window, batch = _hotel()
     pr = made(name)
     assert pr.can_sample and pr.sampler_note
-    fc = pr.predict(batch, samples=6, seed=4)
-    assert fc.samples.shape == (batch.size, 6, 8, 2) and np.isfinite(fc.samples).all()
+    fc = pr.predict(batch, samples=K, seed=4)
+    assert fc.samples.shape == (batch.size, K, 8, 2) and np.isfinite(fc.samples).all()
     np.testing.assert_array_equal(fc.world, pr(batch))  # the single prediction is untouched
-    np.testing.assert_array_equal(pr.sample(batch, 6, seed=4), fc.samples)  # reproducible
+    np.testing.assert_array_equal(pr.sample(batch, K, seed=4), fc.samples)  # reproducible
     # a row draws the same samples in another batch (row keys from scene, frame and agent)
     idx = np.array([5, 0, 7])
-    np.testing.assert_allclose(pr.sample(batch.take(idx), 6, seed=4), fc.samples[idx], atol=1e-5)
-    other = pr.sample(batch, 6, seed=5)
+    np.testing.assert_allclose(pr.sample(batch.take(idx), K, seed=4), fc.samples[idx], atol=1e-5)
+    other = pr.sample(batch, K, seed=5)
     if name == "simk":  # its modes are the matches: the seed is not used
         np.testing.assert_array_equal(other, fc.samples)
     else:
