@@ -168,8 +168,8 @@ def test_step_sampler_with_zero_noise_is_the_prediction():
         np.testing.assert_array_equal(fc.world, pr(batch))  # the prediction untouched
         np.testing.assert_allclose(fc.samples, np.repeat(fc.world[:, None], 4, axis=1), atol=1e-4)
         traj, diag, smp = step_sampler(lambda b: (_curve(b.obs), "diag"), (variant, 0.0, 0.0))(
-            batch, 2, row_keys(batch, 0))
-        assert diag == "diag" and smp.shape == (batch.size, 2, 8, 2)
+            batch, 4, row_keys(batch, 0))  # the shapes of the predict call above: no new compilation
+        assert diag == "diag" and smp.shape == (batch.size, 4, 8, 2)
 
 
 def test_step_sampler_has_the_noise_it_claims():
@@ -216,16 +216,17 @@ def test_step_sampler_around_a_constant_velocity_mean_is_noisy_cv():
 def test_step_sampler_seed_batch_independence_and_standing_agents():
     window, batch = _hotel()
     pr = _toy_predictor(("walk", 0.2, 0.3))
-    fc = pr.predict(batch, samples=6, seed=4)
+    # 4 samples of the dozen rows: the shapes of the zero-noise test (one compilation of noisy_steps)
+    fc = pr.predict(batch, samples=4, seed=4)
     assert np.isfinite(fc.samples).all() and np.ptp(fc.samples, axis=1).max() > 0.05
-    np.testing.assert_array_equal(pr.sample(batch, 6, seed=4), fc.samples)
+    np.testing.assert_array_equal(pr.sample(batch, 4, seed=4), fc.samples)
     idx = np.array([7, 2, 0])
-    np.testing.assert_allclose(pr.sample(batch.take(idx), 6, seed=4), fc.samples[idx], atol=1e-5)
-    assert not np.allclose(pr.sample(batch, 6, seed=5), fc.samples)
+    np.testing.assert_allclose(pr.sample(batch.take(idx), 4, seed=4), fc.samples[idx], atol=1e-5)
+    assert not np.allclose(pr.sample(batch, 4, seed=5), fc.samples)
     # a model that stops the agent: every sample stands, no NaN (the KDE adds its jitter)
     stand = lambda b: (np.repeat(b.obs[:, -1:], 8, axis=1), None)  # noqa: E731
-    _, _, smp = step_sampler(stand, ("walk", 0.3, 0.3))(batch, 3, row_keys(batch, 0))
-    np.testing.assert_allclose(smp, np.repeat(np.repeat(batch.obs[:, None, -1:], 3, 1), 8, 2), atol=1e-6)
+    _, _, smp = step_sampler(stand, ("walk", 0.3, 0.3))(batch, 4, row_keys(batch, 0))
+    np.testing.assert_allclose(smp, np.repeat(np.repeat(batch.obs[:, None, -1:], 4, 1), 8, 2), atol=1e-6)
     for bad in (("walk", -0.1, 0.2), ("walk", 0.1, float("inf")), ("drift", 0.1, 0.1)):
         with pytest.raises(DataError) as err:
             step_sampler(stand, bad)
