@@ -79,8 +79,12 @@ def test_shortcut_never_costs_more_and_avoids_obstacles(seed):
     edges = {(tuple(a), tuple(b)) for a, b in zip(orig[:-1], orig[1:])}
     for a, b, c in zip(kept[:-1], kept[1:], seg(kept)):
         assert np.isfinite(c) or (tuple(a), tuple(b)) in edges or np.allclose(a, b)
-    fin = lambda c: np.where(np.isfinite(c), c, 0.0).sum()  # noqa: E731
-    assert fin(seg(kept)) <= fin(seg(orig)) * (1 + 1e-4) + 1e-5
+    # cost comparison where the path's own edges are finitely priced: an edge that grazes a
+    # blocked cell's corner is infinite under segment_cost, and dropping it from the sum made
+    # the original look cheaper than it is (seed 433)
+    c_orig = seg(orig)
+    if np.isfinite(c_orig).all():
+        assert seg(kept).sum() <= c_orig.sum() * (1 + 1e-4) + 1e-5
     np.testing.assert_allclose(kept[0], start)
     np.testing.assert_allclose(kept[-1], end, atol=1e-6)
 
