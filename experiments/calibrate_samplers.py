@@ -13,14 +13,20 @@ Samplers:
   pfmap   the map sampler (model.PFMap.draw_local): a coordinate search over the destination
           noise and the Boltzmann temperature, on every MAP_STRIDE-th validation sample (each
           grid point redraws the map and the walks: about a deterministic run per point).
-  pfmap_plus  noisy steps around its own prediction (methods/noisy_steps.py): the prediction
-          once per scene on every MAP_STRIDE-th validation sample, then cvm's grid
-          (variant x sigma_heading x sigma_speed) around it.
+  pfmap_plus  the mixture of methods/mixture.py: a fraction ``mix`` of the 20 samples are the
+          top matched futures (residual form), the rest noisy steps around its own prediction
+          (methods/noisy_steps.py). The prediction once per scene on every MAP_STRIDE-th
+          validation sample; mix 0 (noisy steps alone) on cvm's full grid (variant x
+          sigma_heading x sigma_speed), every mix of MIXES on the walk variant over
+          MIX_SIGMAS x MIX_SIGMAS. The validation candidates leave each window's own sequence
+          out of the database (``tune.batches.loo_candidates``, exclude="file"): at test time the
+          test scene is not in its database either, and a same-sequence match would make the
+          candidates look better on validation than they can be on a test scene.
 
 Writes results/calibration.csv (every grid point: method, scene, parameters, n, nll) and
 results/calibration.md (the choices, the best of each alternative, the per-scene grids).
 The chosen values are copied into the code tables (noisy_cv.CVM_NOISE, pfmap.MAP_SAMPLER,
-noisy_steps.STEP_NOISE); tests/test_samplers.py checks the code against calibration.csv.
+noisy_steps.STEP_NOISE, mixture.MIX); tests/test_samplers.py checks the code against calibration.csv.
 Run: python experiments/calibrate_samplers.py [--methods cvm,pfmap,pfmap_plus] [--resume]
 """
 from __future__ import annotations
@@ -40,7 +46,10 @@ from pfmap_jax.data.windows import WindowConfig, concat, load_file, scene_batch
 from pfmap_jax.harness.distribution import kde_nll
 from pfmap_jax.methods.base import Context, row_keys
 from pfmap_jax.methods.noisy_cv import CVM_NOISE, VARIANTS, noisy_constant_velocity
+from pfmap_jax.methods.mixture import MIX, mix_count, mix_samples
 from pfmap_jax.methods.noisy_steps import STEP_NOISE, noisy_steps
+from pfmap_jax.data.database import build_database
+from pfmap_jax.tune.batches import loo_candidates
 from pfmap_jax.methods import make as make_method
 from pfmap_jax.methods.pfmap import MAP_SAMPLER, model_from_context
 from pfmap_jax.types import to_local
@@ -51,7 +60,7 @@ HORIZON = 12
 SAMPLES = 20
 SEED = 1  # calibration draws; evaluation uses its own --seed (default 0)
 SIGMAS = [0.01, 0.02, 0.04, 0.07, 0.1, 0.15, 0.2, 0.3, 0.45, 0.7]
-COLUMNS = ["method", "scene", "variant", "tau", "sigma_heading", "sigma_speed", "n", "nll", "fallback"]
+COLUMNS = ["method", "scene", "variant", "tau", "sigma_heading", "sigma_speed", "mix", "n", "nll", "fallback"]
 MAP_STRIDE = 8
 MAP_TAU0 = 0.03
 MAP_SIGMAS = ([0.1, 0.15, 0.22, 0.33, 0.5, 0.75], [0.2, 0.3, 0.45, 0.7, 1.0, 1.5])  # sigma_heading, sigma_speed
@@ -59,6 +68,9 @@ MAP_TAUS = [0.01, 0.03, 0.1, 0.3]
 MAP_METHODS = ["pfmap"]  # the map sampler (coordinate search)
 STEP_METHODS = ["pfmap_plus"]  # noisy steps around the prediction (full grid, like cvm)
 GRID_METHODS = ["cvm"] + STEP_METHODS
+MIXES = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0]  # fractions of the 20 samples: 2, 4, .. 20 matches
+MIX_SIGMAS = [0.07, 0.1, 0.15, 0.2, 0.3, 0.45]  # the step noise beside a mixture (walk)
+SAME = "cvm_same_windows"  # reference rows: cvm's chosen sampler on the step methods' subsample (chooses nothing)
 
 
 def val_batches(window):
@@ -88,8 +100,23 @@ def calibrate_cvm(batches) -> list[dict]:
     return rows
 
 
+def val_candidates(b, scene, window):
+    """Top-SAMPLES matched futures of validation windows in residual form (as
+    ``matching.candidates(..., residual=True)``), each window's own sequence left out of the
+    scene's training database -> (cand [B, SAMPLES, p, 2], mask [B, SAMPLES])."""
+    db = build_database(None if scene == "all" else scene, window)
+    cand, mask, idx = loo_candidates(b, db, SAMPLES, exclude="file", mode="fast")
+    safe = np.maximum(idx, 0)
+    v_c = db.obs[safe, -1] - db.obs[safe, -2]  # [B, k, 2]
+    v_q = np.asarray(b.obs[:, -1] - b.obs[:, -2])  # [B, 2]
+    t = np.arange(1, cand.shape[2] + 1)[:, None]
+    cand = np.where(mask[..., None, None], cand + t * (v_q[:, None, None, :] - v_c[:, :, None, :]), 0.0)
+    return jnp.asarray(cand, jnp.float32), jnp.asarray(mask)
+
+
 def calibrate_steps(method, batches, window) -> list[dict]:
-    """cvm's grid around ``method``'s own prediction (every MAP_STRIDE-th validation sample)."""
+    """The mixture around ``method``'s own prediction (every MAP_STRIDE-th validation sample):
+    mix 0 on cvm's grid, every MIXES weight on the walk variant over MIX_SIGMAS."""
     rows = []
     for scene, full in batches.items():
         b = full.take(np.arange(0, full.size, MAP_STRIDE))
@@ -98,13 +125,24 @@ def calibrate_steps(method, batches, window) -> list[dict]:
         world = make_method(method, ctx)(b)  # any deterministic method: its own prediction is the mean
         mean = jnp.asarray(to_local(world, b.origin, b.rotation), jnp.float32)
         start, keys = jnp.asarray(b.obs[:, -1], jnp.float32), row_keys(b, SEED)
-        for variant, sh, ss in itertools.product(VARIANTS, SIGMAS, SIGMAS):
+        cand, mask = val_candidates(b, scene, window)
+        variant, sh, ss = CVM_NOISE[None if scene == "all" else scene]
+        ref = noisy_constant_velocity(jnp.asarray(b.obs, jnp.float32), keys, jnp.float32(sh), jnp.float32(ss),
+                                      k=SAMPLES, p=HORIZON, walk=variant == "walk")
+        rows.append(dict(method=SAME, scene=scene, variant=variant, tau=np.nan, sigma_heading=sh, sigma_speed=ss,
+                         mix=np.nan, n=b.size, nll=nll(ref, b), fallback=0.0))
+        grid = [(0.0, v, sh, ss) for v, sh, ss in itertools.product(VARIANTS, SIGMAS, SIGMAS)]
+        grid += [(mx, "walk", sh, ss) for mx, sh, ss in itertools.product(MIXES, MIX_SIGMAS, MIX_SIGMAS)]
+        for mx, variant, sh, ss in grid:
             smp = noisy_steps(mean, start, keys, jnp.float32(sh), jnp.float32(ss), k=SAMPLES, walk=variant == "walk")
+            m = mix_count(mx, SAMPLES)
+            smp = mix_samples(smp, cand, mask, m=m)
             rows.append(dict(method=method, scene=scene, variant=variant, tau=np.nan, sigma_heading=sh,
-                             sigma_speed=ss, n=b.size, nll=nll(smp, b), fallback=0.0))
+                             sigma_speed=ss, mix=mx, n=b.size, nll=nll(smp, b),
+                             fallback=float(1.0 - np.asarray(mask[:, :m]).mean()) if m else 0.0))
         best = min((r for r in rows if r["scene"] == scene), key=lambda r: r["nll"])
-        print(f"{method} {scene}: best {best['variant']} {best['sigma_heading']} {best['sigma_speed']} "
-              f"nll {best['nll']:.3f} ({time.perf_counter() - t0:.0f} s)", flush=True)
+        print(f"{method} {scene}: best mix {best['mix']} {best['variant']} {best['sigma_heading']} "
+              f"{best['sigma_speed']} nll {best['nll']:.3f} ({time.perf_counter() - t0:.0f} s)", flush=True)
     return rows
 
 
@@ -176,7 +214,8 @@ def _grid_md(df, value="nll") -> list[str]:
 
 
 def chosen(df) -> pd.DataFrame:
-    """The grid point of smallest validation NLL per (method, scene)."""
+    """The grid point of smallest validation NLL per (method, scene) (the reference rows excluded)."""
+    df = df[df.method != SAME]
     return df.loc[df.groupby(["method", "scene"], sort=False)["nll"].idxmin()]
 
 
@@ -193,22 +232,58 @@ def report(df, seconds, load) -> str:
                "sample (a subsample, for time: each map grid point redraws the maps and the 20 walks of every "
                "sample; the map sampler by a coordinate search, below); cvm on every validation sample.", ""]
     ch = chosen(df)
-    md += ["## Chosen", "", "| method | scene | variant | tau | sigma_heading | sigma_speed | n | val NLL |",
-           "|---|---|---|---|---|---|---|---|"]
+    md += ["## Chosen", "", "mix: the fraction of the samples that are matched futures (pfmap_plus's mixture, "
+           "methods/mixture.py; empty for the other samplers).", "",
+           "| method | scene | variant | tau | sigma_heading | sigma_speed | mix | n | val NLL |",
+           "|---|---|---|---|---|---|---|---|---|"]
     for r in ch.itertuples():
         md.append(f"| {r.method} | {r.scene} | {r.variant} | {'' if pd.isna(r.tau) else f'{r.tau:g}'} | "
-                  f"{r.sigma_heading:g} | {r.sigma_speed:g} | {r.n} | {r.nll:.3f} |")
+                  f"{r.sigma_heading:g} | {r.sigma_speed:g} | {'' if pd.isna(r.mix) else f'{r.mix:g}'} | {r.n} | "
+                  f"{r.nll:.3f} |")
     md += ["", "## Alternatives (best validation NLL of each)", "", "| method | scene | alternative | val NLL |",
            "|---|---|---|---|"]
-    for (m, s), g in df.groupby(["method", "scene"], sort=False):
+    for (m, s), g in df[df.method != SAME].groupby(["method", "scene"], sort=False):
+        mixed = g[g.mix.fillna(0) > 0]
+        g = g[g.mix.fillna(0) == 0]
         for v, gv in g.groupby("variant", sort=False):
-            md.append(f"| {m} | {s} | {v} | {gv['nll'].min():.3f} |")
+            md.append(f"| {m} | {s} | {v}{' (noisy steps alone, mix 0)' if len(mixed) else ''} | "
+                      f"{gv['nll'].min():.3f} |")
+        if len(mixed):
+            md.append(f"| {m} | {s} | mixture (mix > 0, walk) | {mixed['nll'].min():.3f} |")
+            md.append(f"| {m} | {s} | matched futures alone (mix 1) | {mixed[mixed.mix == 1]['nll'].min():.3f} |")
         if m in GRID_METHODS:
             z = g[(g.sigma_heading == min(SIGMAS)) & (g.sigma_speed == min(SIGMAS)) & (g.variant == "constant")]
             md.append(f"| {m} | {s} | nearly deterministic ({min(SIGMAS)}, {min(SIGMAS)}) | {z['nll'].min():.3f} |")
+    mixed = df[df.mix.fillna(0) > 0]
+    if len(mixed):
+        md += ["", "## Mixture weight (pfmap_plus)", "",
+               "Best validation NLL over the step noise at each mix (mix 0: the noisy-steps grid below; "
+               "fallback: fraction of the matched slots without a match, filled by step samples).", "",
+               "| method | scene | " + " | ".join(f"mix {x:g}" for x in [0.0] + MIXES) + " | fallback at 1 |",
+               "|---" * (len(MIXES) + 4) + "|"]
+        for (m, s), g in df[df.method.isin(STEP_METHODS)].groupby(["method", "scene"], sort=False):
+            by = g.groupby(g.mix.fillna(0))["nll"].min()
+            fb = g[g.mix == 1]["fallback"].max()
+            md.append(f"| {m} | {s} | " + " | ".join(f"{by.get(x, np.nan):.3f}" for x in [0.0] + MIXES)
+                      + f" | {fb:.4f} |")
+    same = df[df.method == SAME]
+    if len(same):
+        md += ["", "## The same validation windows (pfmap_plus's subsample)", "",
+               "cvm's chosen noisy-CV sampler (its table, CVM_NOISE) drawn on the windows the step methods are "
+               "calibrated on, beside their best without and with the mixture (val NLL, lower is better):", "",
+               "| scene | n | noisy CV (cvm's table) | " + " | ".join(
+                   f"{m} mix 0 | {m} chosen" for m in STEP_METHODS) + " |",
+               "|---|---|---|" + "---|---|" * len(STEP_METHODS)]
+        for r in same.itertuples():
+            cells = []
+            for m in STEP_METHODS:
+                g = df[(df.method == m) & (df.scene == r.scene)]
+                cells += [f"{g[g.mix.fillna(0) == 0]['nll'].min():.3f}", f"{g['nll'].min():.3f}"]
+            md.append(f"| {r.scene} | {r.n} | {r.nll:.3f} | " + " | ".join(cells) + " |")
     md += ["", "## Grids", ""]
-    for (m, s, v), g in df[df.method.isin(GRID_METHODS)].groupby(["method", "scene", "variant"], sort=False):
-        md += [f"### {m}, {s}, {v}", ""] + _grid_md(g) + [""]
+    grids = df[df.method.isin(GRID_METHODS) & (df.mix.fillna(0) == 0)]
+    for (m, s, v), g in grids.groupby(["method", "scene", "variant"], sort=False):
+        md += [f"### {m}, {s}, {v}{' (mix 0)' if m in STEP_METHODS else ''}", ""] + _grid_md(g) + [""]
     maps = df[df.method.isin(MAP_METHODS)]
     if len(maps):
         fell = maps.loc[maps.groupby("scene", sort=False)["nll"].idxmin()]
@@ -248,7 +323,7 @@ def main():
             rows += calibrate_steps(m, batches, window)
     df = pd.DataFrame(rows, columns=COLUMNS)
     if prev is not None:  # keep the rows of methods not rerun
-        df = pd.concat([prev[~prev["method"].isin(want)], df], ignore_index=True)
+        df = pd.concat([prev[~prev["method"].isin(want)].reindex(columns=COLUMNS), df], ignore_index=True)
     OUT.mkdir(exist_ok=True)
     df.to_csv(OUT / "calibration.csv", index=False, float_format="%.5g")
     (OUT / "calibration.md").write_text(report(df, time.perf_counter() - t0, load))
@@ -270,6 +345,8 @@ def main():
                 for r in mp.itertuples()}
         if code:
             print(f"STEP_NOISE[{m!r}] in the code", "matches" if code == STEP_NOISE[m] else "DOES NOT match", code)
+            mixes = {None if r.scene == "all" else r.scene: float(r.mix) for r in mp.itertuples()}
+            print(f"MIX[{m!r}] in the code", "matches" if mixes == MIX.get(m) else "DOES NOT match", mixes)
 
 
 if __name__ == "__main__":

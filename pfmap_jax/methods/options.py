@@ -178,12 +178,14 @@ OPTIONS: tuple[Option, ...] = (
     Option("social_sv", "float", None, "group term relative velocity spread", PLUS, lo=0, lo_open=True),
     Option("w_goal", "float", None, "goal bowl weight (w_goal / sigma^2 per m^2)", PLUS, lo=0),
     # the samplers (``evaluate --samples K``; unset: the calibrated table of the scene,
-    # noisy_cv.CVM_NOISE for cvm, pfmap.MAP_SAMPLER for pfmap, noisy_steps.STEP_NOISE for pfmap_plus)
+    # noisy_cv.CVM_NOISE for cvm, pfmap.MAP_SAMPLER for pfmap, noisy_steps.STEP_NOISE and mixture.MIX for pfmap_plus)
     Option("noise", "choice", None, "sampler noise: constant per sample or a random walk over the steps",
            ("cvm",) + PFMAP + PLUS, choices=VARIANTS),
     Option("sigma_heading", "float", None, "sampler heading noise, radians", ("cvm",) + PFMAP + PLUS, lo=0),
     Option("sigma_speed", "float", None, "sampler speed noise, log-speed (log-distance for the map's goal)",
            ("cvm",) + PFMAP + PLUS, lo=0),
+    Option("mix", "float", None, "fraction of the K samples that are the top matched futures (residual form; "
+           "0: noisy steps only; unset: mixture.MIX of the scene)", PLUS, lo=0, hi=1),
     Option("tau", "float", None, "Boltzmann temperature of the map sampler's walks (cost units)", ("pfmap",),
            lo=0, lo_open=True),
     # the matching baselines

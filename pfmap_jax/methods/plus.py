@@ -34,6 +34,9 @@ alternative stays measurable, and overrides of the table's values):
   ``cand_scale``    weight of phi_c's residual candidates relative to the paper's 30/15/10
                     (default 0: no database and no matching at all)
   ``workers``       threads of the jitted chunks (results identical)
+  ``mix``, ``noise``, ``sigma_heading``, ``sigma_speed``  the sampler (``evaluate --samples K``,
+                    ``methods.mixture``): the fraction of matched futures and the step noise
+                    (unset: the calibrated ``mixture.MIX`` / ``noisy_steps.STEP_NOISE`` of the scene)
 Options of ``kinematic``: ``decel``, ``kappa``.
 """
 from __future__ import annotations
@@ -48,7 +51,8 @@ from pfmap_jax.errors import DataError
 from pfmap_jax.matching.candidates import candidates as match_candidates
 from pfmap_jax.matching.candidates import matcher_for
 from pfmap_jax.methods.base import Context, Predictor, local_predictor
-from pfmap_jax.methods.noisy_steps import step_noise, step_note, step_sampler
+from pfmap_jax.methods.mixture import MIX, mixture_note, mixture_sampler
+from pfmap_jax.methods.noisy_steps import step_noise
 from pfmap_jax.methods.options import resolve
 from pfmap_jax.motion_model import (MotionConfig, MotionModel, MotionParams, kinematic_local,
                                     motion_map_config, motion_params, params_from_json)
@@ -137,13 +141,33 @@ def plus_model(ctx: Context) -> MotionModel:
     return MotionModel(params, cfg, _candidate_source(ctx, params, cfg), workers=opts["workers"])
 
 
+def sample_candidates(ctx: Context):
+    """``(batch, m) -> (cand [B, m, p, 2], mask [B, m])``: the top-m matched futures in residual
+    form (``mixture``), from the scene's training database, built on the first call (a
+    deterministic run never builds it). The matching is ``simk``'s (fast, delta 2)."""
+    state = {}
+
+    def fn(batch, m):
+        if "db" not in state:
+            state["db"] = build_database(ctx.scene, ctx.window, exclude=frozenset(ctx.exclude))
+            state["m"] = matcher_for(state["db"])
+        cand, mask, _, _ = match_candidates(batch, state["db"], state["m"], m, mode="fast", residual=True)
+        return np.asarray(cand, np.float32), np.asarray(mask, bool)
+
+    return fn
+
+
 def make_pfmap_plus(ctx: Context) -> Predictor:
     """``pfmap_plus``: the map decides where and when (``motion_model``), with its diagnostics;
-    its samples are noisy steps around its own prediction (``noisy_steps.step_sampler``, the
-    calibrated ``STEP_NOISE`` of the scene unless ``noise``/``sigma_heading``/``sigma_speed`` say)."""
+    its samples are the mixture of ``methods.mixture``: a fraction ``mix`` of the top matched
+    futures, the rest noisy steps around its own prediction (``noisy_steps``), with the scene's
+    calibrated ``MIX`` and ``STEP_NOISE`` unless ``mix``/``noise``/``sigma_heading``/``sigma_speed`` say."""
     local = plus_model(ctx).forecast_local
-    noise = step_noise("pfmap_plus", ctx.scene, resolve("pfmap_plus", ctx.options))
-    return Predictor(local, step_sampler(local, noise), step_note(noise))
+    opts = resolve("pfmap_plus", ctx.options)
+    noise = step_noise("pfmap_plus", ctx.scene, opts)
+    table = MIX["pfmap_plus"]
+    mix = opts["mix"] if opts["mix"] is not None else table.get(ctx.scene, table[None])
+    return Predictor(local, mixture_sampler(local, noise, mix, sample_candidates(ctx)), mixture_note(noise, mix))
 
 
 def make_kinematic(ctx: Context) -> Predictor:
