@@ -1,13 +1,16 @@
 """pfmap_plus's sampler: the matched candidates' futures mixed with noisy steps around the prediction (issue 12).
 
-Why. Noisy steps around pfmap_plus's prediction alone (``noisy_steps``) lost the validation
-KDE NLL to the noisy-CV sampler on every scene although the prediction itself is the better
-one (measured in ``experiments/calibrate_samplers.py``: the same CV-shaped cloud moved onto the
-pfmap_plus prediction still loses on eth, hotel and zara2, and no heading or speed noise
-structure, constant turn rate, per-sample speed multiplier or an isotropic noise floor, closes
-the gap). A cloud around one mean cannot cover the futures the mean does not predict (a turn,
-a stop); the matched candidates, the personality-aware matching of the paper's method
-(``matching.candidates``), are such alternatives, observed in the training crowds.
+Why. Noisy steps around pfmap_plus's prediction alone (``noisy_steps``, mix 0) lost the
+validation KDE NLL to the noisy-CV sampler on every scene although the prediction itself is
+the better one (``results/calibration.md`` compares both on the same validation windows). A
+prototype on those windows (not kept as a script) found no noise structure that closes the
+gap: noisy CV's own cloud moved onto the pfmap_plus prediction still lost on three of five
+scenes; a constant turn rate per sample, a per-sample speed multiplier or an isotropic noise
+floor were no better than the random walk; the loss sits mostly in slow agents (a last step
+under 2 cm), where the NLL is very sensitive to the exact mean. A cloud around one mean cannot
+cover the futures the mean does not predict (a turn, a stop, a start); the matched candidates,
+the personality-aware matching of the paper's method (``matching.candidates``), are such
+alternatives, observed in the training crowds.
 
 The K samples of an agent are::
 

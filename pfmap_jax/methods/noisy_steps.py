@@ -40,8 +40,9 @@ from pfmap_jax.methods.base import LocalFn, SampleFn
 from pfmap_jax.methods.noisy_cv import VARIANTS
 
 # method -> scene -> (variant, sigma_heading [rad], sigma_speed [log]); None: every validation file.
-# The "pfmap_plus" rows: calibrated around issue 11's motion model (methods/plus.py plugs this
-# sampler in) by `experiments/calibrate_samplers.py --methods pfmap_plus`.
+# The "pfmap_plus" rows: calibrated around issue 11's motion model jointly with the mixture weight
+# of methods/mixture.py (methods/plus.py plugs the mixture in) by
+# `experiments/calibrate_samplers.py --methods pfmap_plus`.
 STEP_NOISE = {
     "pfmap_plus": {
         "eth": ("walk", 0.2, 0.3),
