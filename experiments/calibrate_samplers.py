@@ -69,7 +69,7 @@ MAP_METHODS = ["pfmap"]  # the map sampler (coordinate search)
 STEP_METHODS = ["pfmap_plus"]  # noisy steps around the prediction (full grid, like cvm)
 GRID_METHODS = ["cvm"] + STEP_METHODS
 MIXES = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0]  # fractions of the 20 samples: 2, 4, .. 20 matches
-MIX_SIGMAS = [0.07, 0.1, 0.15, 0.2, 0.3, 0.45]  # the step noise beside a mixture (walk)
+MIX_SIGMAS = [0.07, 0.1, 0.15, 0.2, 0.3, 0.45, 0.7]  # the step noise beside a mixture (walk)
 SAME = "cvm_same_windows"  # reference rows: cvm's chosen sampler on the step methods' subsample (chooses nothing)
 
 

@@ -51,12 +51,12 @@ from pfmap_jax.methods.noisy_steps import step_note, step_sampler
 # Written from experiments/calibrate_samplers.py --methods pfmap_plus (results/calibration.csv).
 MIX = {
     "pfmap_plus": {
-        "eth": 0.0,
-        "hotel": 0.0,
-        "univ": 0.0,
-        "zara1": 0.0,
-        "zara2": 0.0,
-        None: 0.0,
+        "eth": 0.8,
+        "hotel": 0.7,
+        "univ": 0.5,
+        "zara1": 0.6,
+        "zara2": 0.8,
+        None: 0.8,
     },
 }
 

@@ -45,12 +45,12 @@ from pfmap_jax.methods.noisy_cv import VARIANTS
 # `experiments/calibrate_samplers.py --methods pfmap_plus`.
 STEP_NOISE = {
     "pfmap_plus": {
-        "eth": ("walk", 0.2, 0.3),
-        "hotel": ("walk", 0.15, 0.3),
-        "univ": ("walk", 0.15, 0.3),
-        "zara1": ("walk", 0.2, 0.3),
-        "zara2": ("walk", 0.2, 0.3),
-        None: ("walk", 0.2, 0.3),
+        "eth": ("walk", 0.45, 0.15),
+        "hotel": ("walk", 0.2, 0.2),
+        "univ": ("walk", 0.15, 0.1),
+        "zara1": ("walk", 0.2, 0.2),
+        "zara2": ("walk", 0.45, 0.2),
+        None: ("walk", 0.45, 0.2),
     },
 }
 
