@@ -40,16 +40,17 @@ from pfmap_jax.methods.base import LocalFn, SampleFn
 from pfmap_jax.methods.noisy_cv import VARIANTS
 
 # method -> scene -> (variant, sigma_heading [rad], sigma_speed [log]); None: every validation file.
-# The "pfmap_plus" rows: calibrated around issue 11's motion model (methods/plus.py plugs this
-# sampler in) by `experiments/calibrate_samplers.py --methods pfmap_plus`.
+# The "pfmap_plus" rows: calibrated around issue 11's motion model jointly with the mixture weight
+# of methods/mixture.py (methods/plus.py plugs the mixture in) by
+# `experiments/calibrate_samplers.py --methods pfmap_plus`.
 STEP_NOISE = {
     "pfmap_plus": {
-        "eth": ("walk", 0.2, 0.3),
-        "hotel": ("walk", 0.15, 0.3),
-        "univ": ("walk", 0.15, 0.3),
-        "zara1": ("walk", 0.2, 0.3),
-        "zara2": ("walk", 0.2, 0.3),
-        None: ("walk", 0.2, 0.3),
+        "eth": ("walk", 0.45, 0.15),
+        "hotel": ("walk", 0.2, 0.2),
+        "univ": ("walk", 0.15, 0.1),
+        "zara1": ("walk", 0.2, 0.2),
+        "zara2": ("walk", 0.45, 0.2),
+        None: ("walk", 0.45, 0.2),
     },
 }
 
