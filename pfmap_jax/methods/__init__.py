@@ -25,7 +25,9 @@ class Method(NamedTuple):
 
     factory: Callable[[Context], Predictor]
     description: str
-    database: bool  # it matches against the crowd database (so ``Context.exclude`` matters)
+    database: bool  # its prediction matches against the crowd database (so ``Context.exclude`` matters
+    # to ``pfmap predict``'s guard); pfmap_plus's *sampler* (``methods.mixture``, ``evaluate --samples``)
+    # matches too, on the scene's training database, and honours ``Context.exclude`` as well
 
 
 METHODS: dict[str, Method] = {
