@@ -30,6 +30,7 @@ import pandas as pd
 
 from pfmap_jax.data.readers import SCENES
 from pfmap_jax.harness.evaluate import average_rows, evaluate
+from pfmap_jax.harness.sections import sections
 from pfmap_jax.methods import available
 
 OUT = Path(__file__).resolve().parents[1] / "results"
@@ -204,7 +205,9 @@ def main():
     out.mkdir(parents=True, exist_ok=True)
     ev.table.to_csv(out / "distribution.csv", index=False, float_format="%.4f")
     text = report(ev, args, time.perf_counter() - t0, load, reused)
-    (out / "distribution.md").write_text(text)
+    md = out / "distribution.md"
+    kept = sections(md.read_text()) if md.is_file() else {}  # other scripts' marked sections
+    md.write_text(text.rstrip() + "\n" + "".join("\n" + b for b in kept.values()))
     print(text)
 
 
