@@ -30,7 +30,7 @@ import pandas as pd
 
 from pfmap_jax.data.readers import SCENES
 from pfmap_jax.harness.evaluate import average_rows, evaluate
-from pfmap_jax.harness.sections import sections
+from pfmap_jax.harness.sections import keep_sections
 from pfmap_jax.methods import available
 
 OUT = Path(__file__).resolve().parents[1] / "results"
@@ -206,8 +206,7 @@ def main():
     ev.table.to_csv(out / "distribution.csv", index=False, float_format="%.4f")
     text = report(ev, args, time.perf_counter() - t0, load, reused)
     md = out / "distribution.md"
-    kept = sections(md.read_text()) if md.is_file() else {}  # other scripts' marked sections
-    md.write_text(text.rstrip() + "\n" + "".join("\n" + b for b in kept.values()))
+    md.write_text(keep_sections(md, text))  # experiments/sampling_cost.py's section survives
     print(text)
 
 
