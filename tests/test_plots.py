@@ -125,3 +125,18 @@ def test_plus_path_drawn_is_the_methods_prediction(drawn_plus):
     path = lines["pfmap_plus_map_path"].get_xydata()
     np.testing.assert_allclose(path[0], [0.0, 0.0], atol=1e-6)  # the map path starts at the agent
     assert "pfmap_path" not in lines
+
+
+def test_show_draws_pfmap_plus_and_refuses_a_method_without_a_map(tmp_path):
+    out = tmp_path / "plus.png"
+    res = CliRunner().invoke(cli, ["show", "--scene", "eth", "--sample", "0", "--method", "pfmap_plus",
+                                   "--baselines", "cvm", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert out.is_file() and mpimg.imread(out)[..., :3].std() > 0.05
+    bad = tmp_path / "cvm.png"
+    res = CliRunner().invoke(cli, ["show", "--scene", "eth", "--sample", "0", "--method", "cvm", "--out", str(bad)])
+    assert res.exit_code == 2 and "no map to draw" in res.output and "Traceback" not in res.output
+    assert not bad.exists()
+    res = CliRunner().invoke(cli, ["show", "--scene", "eth", "--sample", "0", "--method", "pfmap_plus",
+                                   "--baselines", "pfmap", "--out", str(bad)])
+    assert res.exit_code == 2 and "unknown baseline pfmap" in res.output

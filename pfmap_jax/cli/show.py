@@ -1,5 +1,6 @@
-"""``pfmap show``: draw one test sample's map terms and predictions (figure 5), or with
-``--samples K`` a method's K sampled futures and their density over the final map."""
+"""``pfmap show``: draw one test sample's map terms and predictions (figure 5) for pfmap or
+pfmap_plus (``--method``), or with ``--samples K`` a method's K sampled futures and their
+density over the final map."""
 from __future__ import annotations
 
 import click
@@ -11,6 +12,9 @@ from pfmap_jax.methods import Context, available, make
 from pfmap_jax.methods.base import check_count
 from pfmap_jax.types import to_local
 from pfmap_jax.methods.pfmap import model_from_context
+from pfmap_jax.methods.plus import plus_model
+
+MAP_MODELS = ("pfmap", "pfmap_plus")  # the methods whose map ``plot_sample`` draws
 
 
 @click.command("show")
@@ -22,12 +26,14 @@ from pfmap_jax.methods.pfmap import model_from_context
 @click.option("--params", type=click.Path(dir_okay=False), default=None, help="tuned weights (JSON from `pfmap tune`)")
 @click.option("--samples", "samples", default=None, metavar="K",
               help="draw K sampled futures of --method and their density over the final map instead")
-@click.option("--method", "method", default="pfmap", show_default=True, help="the method sampled by --samples")
+@click.option("--method", "method", default="pfmap", show_default=True,
+              help="the map model drawn (pfmap or pfmap_plus), or with --samples the method sampled")
 @click.option("--seed", default="0", show_default=True, help="seed of the samples")
 @click.option("--out", required=True, type=click.Path(dir_okay=False), help="PNG file to write")
 def command(scene, sample, horizon, baselines, params, samples, method, seed, out):
-    """Draw sample SAMPLE of SCENE's test set: map terms, final map, path, truth, baselines
-    (or, with --samples K, K samples of --method and their KDE density over the final map)."""
+    """Draw sample SAMPLE of SCENE's test set: map terms, final map, path, truth, baselines of
+    --method's map (pfmap or pfmap_plus), or with --samples K, K samples of --method and their
+    KDE density over the final map."""
     # matplotlib only for the command that draws: at the top it would add 0.8 s to every
     # `pfmap` start-up (measured, see cli/__init__.py)
     from pfmap_jax.harness.plots import plot_sample
@@ -54,14 +60,17 @@ def command(scene, sample, horizon, baselines, params, samples, method, seed, ou
                      method, out)
         click.echo(f"wrote {out}")
         return
+    if method not in MAP_MODELS:
+        raise click.BadParameter(f"{method!r} has no map to draw; choose from {', '.join(MAP_MODELS)} (or sample "
+                                 f"another method with --samples K)", param_hint="'--method'")
     names = [b.strip() for b in baselines.split(",") if b.strip()]
     known = available()
-    bad = [b for b in names if b not in known or b == "pfmap"]
+    bad = [b for b in names if b not in known or b in MAP_MODELS]  # the map models draw their own panels
     if bad:
         raise click.BadParameter(f"unknown baseline {', '.join(bad)}; choose from "
-                                 f"{', '.join(sorted(set(known) - {'pfmap'}))}", param_hint="'--baselines'")
+                                 f"{', '.join(sorted(set(known) - set(MAP_MODELS)))}", param_hint="'--baselines'")
     ctx = Context(window=window, scene=scene, params=params)
-    model = model_from_context(ctx)
+    model = plus_model(ctx) if method == "pfmap_plus" else model_from_context(ctx)
     predictors = {name: make(name, ctx) for name in names}
     plot_sample(batch, sample, model, predictors, out)
     click.echo(f"wrote {out}")
