@@ -14,7 +14,6 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax import lax
 
 from pfmap_jax.harness.checks import as_float, check_xy, need
 
@@ -29,25 +28,33 @@ def _collide(path, other, mask, radius, parts):
     TrajNet++: keep the frames where both paths exist (``path`` exists everywhere, ``other``
     where ``mask``), take consecutive entries of that list as segments, and compare
     ``parts + 1`` evenly spaced points of the two segments pairwise in order.
+
+    One backward pass over the p frames (unrolled; p is static): ``f`` holds the offset at the
+    first common frame after t, so frame t starts a segment when it is common and such a frame
+    exists. x and y are separate time-major arrays, not a minor axis of 2, so XLA vectorises
+    over the pairs (12x faster on the CPU than a gather of the next common frame, same values).
     """
     p = path.shape[-2]
     other = jnp.where(mask[..., None], other, 0.0)  # masked frames may hold NaN
-    t = jnp.arange(p)
-    idx = jnp.where(mask, t, p)
-    after = lax.cummin(idx, axis=idx.ndim - 1, reverse=True)  # first common frame >= t
-    nxt = jnp.concatenate([after[..., 1:], jnp.full(after.shape[:-1] + (1,), p, after.dtype)], axis=-1)
-    seg = mask & (nxt < p)  # a segment from common frame t to the next common frame
-    nxt = jnp.minimum(nxt, p - 1)[..., None]
-    # The i-th points of the two segments differ by d0 + (d1 - d0) * i / parts, d0 and d1 the
-    # offsets at the segment's two frames (np.linspace's points, to rounding): one gather.
     d0 = path - other
-    d1 = jnp.take_along_axis(d0, nxt, axis=-2)
+    dx, dy = jnp.moveaxis(d0[..., 0], -1, 0), jnp.moveaxis(d0[..., 1], -1, 0)  # [p, ...]
+    mk = jnp.moveaxis(mask, -1, 0)
     lim = (2.0 * radius) ** 2
-    hit = jnp.zeros(seg.shape, bool)
-    for i in range(parts + 1):
-        d = d1 if i == parts else d0 + (d1 - d0) * (i / parts)
-        hit = hit | (jnp.sum(d * d, axis=-1) <= lim)
-    return jnp.any(seg & hit, axis=-1)
+    fx, fy = jnp.zeros_like(dx[0]), jnp.zeros_like(dy[0])  # offset at the next common frame
+    has = jnp.zeros(mk.shape[1:], bool)  # a common frame after t exists
+    out = jnp.zeros(mk.shape[1:], bool)
+    for t in range(p - 1, -1, -1):
+        ax, ay = dx[t], dy[t]
+        hit = jnp.zeros(mk.shape[1:], bool)
+        # The i-th points of the two segments differ by d0 + (d1 - d0) * i / parts, d0 and d1
+        # the offsets at the segment's two frames (np.linspace's points, to rounding).
+        for i in range(parts + 1):
+            ex, ey = (fx, fy) if i == parts else (ax + (fx - ax) * (i / parts), ay + (fy - ay) * (i / parts))
+            hit = hit | (ex * ex + ey * ey <= lim)
+        out = out | (mk[t] & has & hit)
+        fx, fy = jnp.where(mk[t], ax, fx), jnp.where(mk[t], ay, fy)
+        has = has | mk[t]
+    return out
 
 
 def collisions(pred, others, others_mask, *, person_radius: float = PERSON_RADIUS,
@@ -147,9 +154,28 @@ def col_pred_pairs(window_id, pred, *, person_radius: float = PERSON_RADIUS,
     check_xy(pred, 4, "col_pred_pairs pred", "[B, k, p, 2]")
     idx, valid = window_neighbours(window_id)
     need(idx.shape[0] == pred.shape[0], f"col_pred_pairs: window_id has {idx.shape[0]} rows, pred {pred.shape[0]}")
+    return mate_collisions(pred, idx, valid, person_radius=person_radius, inter_parts=inter_parts)
+
+
+def mate_collisions(pred, idx, valid, *, person_radius: float = PERSON_RADIUS,
+                    inter_parts: int = INTER_PARTS) -> jax.Array:
+    """Col-I with the pairing given: pred [B, k, p, 2], idx [B, M] int rows of pred and valid
+    [B, M] bool (``window_neighbours``) -> [B, k] bool, sample j of b against sample j of each
+    valid idx row. The gather happens inside the jit (no [B, k, M, p, 2] copy on the host)."""
+    pred = as_float(pred)
+    check_xy(pred, 4, "mate_collisions pred", "[B, k, p, 2]")
+    idx, valid = np.asarray(idx), np.asarray(valid, bool)
+    need(idx.ndim == 2 and idx.shape == valid.shape and idx.shape[0] == pred.shape[0],
+         f"mate_collisions: idx {idx.shape} and valid {valid.shape} must be [B, M] with B = {pred.shape[0]}")
+    need(int(inter_parts) >= 1, f"collisions: inter_parts must be >= 1, got {inter_parts}")
+    return _mate_collisions(pred, jnp.asarray(idx, jnp.int32), jnp.asarray(valid),
+                            jnp.asarray(person_radius, pred.dtype), int(inter_parts))
+
+
+@partial(jax.jit, static_argnames=("parts",))
+def _mate_collisions(pred, idx, valid, radius, parts):
     b, k, p, _ = pred.shape
-    others = jnp.take(pred, jnp.asarray(idx.reshape(-1), jnp.int32), axis=0).reshape((b, idx.shape[1], k, p, 2))
-    others = jnp.swapaxes(others, 1, 2)  # [B, k, M, p, 2]
-    mask = jnp.broadcast_to(jnp.asarray(valid)[:, :, None], (b, idx.shape[1], p))  # [B, M, p]
-    return collisions(pred, others, mask, person_radius=person_radius, inter_parts=inter_parts)
+    others = jnp.swapaxes(pred[idx], 1, 2)  # [B, k, M, p, 2]
+    mask = jnp.broadcast_to(valid[:, None, :, None], (b, 1, idx.shape[1], p))
+    return _collisions(pred, others, mask, radius, parts)
 

@@ -31,7 +31,7 @@ from typing import NamedTuple
 import numpy as np
 
 from pfmap_jax.harness.categories import trajectory_type
-from pfmap_jax.harness.collisions import collisions, window_neighbours
+from pfmap_jax.harness.collisions import collisions, mate_collisions, window_neighbours
 from pfmap_jax.harness.distribution import MIN_OF_K_RULE, SGAN_MIN_NOTE, kde_nll
 from pfmap_jax.types import Batch, to_world
 
@@ -133,8 +133,7 @@ def score_rows(batch: Batch, world, samples, *, k: int, s: int, types: bool = Fa
         idx, valid = window_neighbours(wid[rows])
         idx = _pad(np.pad(idx, ((0, 0), (0, mates - idx.shape[1]))), m)
         valid = _pad(np.pad(valid, ((0, 0), (0, mates - valid.shape[1]))), m, False)
-        mate = np.swapaxes(smp[:, :k][idx], 1, 2)  # [m, k, mates, p, 2]
-        hit = collisions(smp[:, :k], mate, np.broadcast_to(valid[:, :, None], (m, mates, p)))
+        hit = mate_collisions(smp[:, :k], idx, valid)
         out["col_pred"][rows] = np.asarray(hit)[:n].mean(axis=1)
         if types:
             cb = batch.take(rows)
