@@ -29,7 +29,7 @@ def _collide(path, other, mask, radius, parts):
     where ``mask``), take consecutive entries of that list as segments, and compare
     ``parts + 1`` evenly spaced points of the two segments pairwise in order.
 
-    One backward pass over the p frames (unrolled; p is static): ``f`` holds the offset at the
+    One backward pass over the p frames (unrolled; p is static): ``fx, fy`` hold the offset at the
     first common frame after t, so frame t starts a segment when it is common and such a frame
     exists. x and y are separate time-major arrays, not a minor axis of 2, so XLA vectorises
     over the pairs (12x faster on the CPU than a gather of the next common frame, same values).
