@@ -75,3 +75,24 @@ def map_chunks(fn, tree, chunk: int, workers: int | None = None):
         with ThreadPoolExecutor(min(workers, len(bounds))) as pool:
             outs = list(pool.map(run, bounds))
     return jax.tree.map(lambda *xs: np.concatenate(xs), *outs)
+
+
+def run_split(items: list, work, workers: int | None = None) -> list:
+    """``work`` over ``items`` (a list) cut into ``workers`` contiguous runs, one per thread.
+
+    ``work(run)`` takes a list of items and returns one result per item, in order (a
+    typical ``work`` dispatches a jitted call per item before reading any back, so a
+    thread keeps its own calls in flight). Returns every result in the order of ``items``.
+    Each result is computed exactly as on one thread; only which thread calls is chosen.
+    """
+    workers = default_workers() if workers is None else max(1, int(workers))
+    n = len(items)
+    if workers == 1 or n <= 1:
+        return list(work(items))
+    w = min(workers, n)
+    cuts = [round(i * n / w) for i in range(w + 1)]
+    runs = [items[a:b] for a, b in zip(cuts[:-1], cuts[1:])]
+    with ThreadPoolExecutor(w) as pool:
+        parts = list(pool.map(work, runs))
+    return [r for part in parts for r in part]
+

@@ -130,3 +130,28 @@ def test_exact_pruned_and_slabs_on_every_scene(scene, horizon):
     ex = matching.match(m, q, K, "exact")
     _assert_same(matching.match(m, q, K, "exact_pruned"), ex)
     _assert_same(matching.match(m, q, K, "fast"), matching.match(m, q, K, "fast", capacity=m.size))
+
+
+def test_threaded_chunks_give_the_one_thread_answer(hotel, monkeypatch):
+    """``index._run`` issues its query chunks from one thread per CPU; with one thread
+    (``run_split`` forced to workers=1) every mode returns the same arrays."""
+    from pfmap_jax import threads
+    from pfmap_jax.matching import index
+
+    m, q = hotel
+    q = q[:300]  # three chunks of 128 (the last padded)
+    calls = []
+
+    def counting(items, work, workers=None):
+        calls.append(len(items))
+        return threads.run_split(items, work, 2)
+
+    monkeypatch.setattr(index, "run_split", counting)
+    two = {mode: matching.match(m, q, K, mode) for mode in ("exact", "fast", "exact_pruned")}
+    assert calls and max(calls) == 3
+    monkeypatch.setattr(index, "run_split", lambda items, work, workers=None: threads.run_split(items, work, 1))
+    for mode, r in two.items():
+        one = matching.match(m, q, K, mode)
+        _assert_same(r, one)
+        np.testing.assert_array_equal(r.scored, one.scored)
+        np.testing.assert_array_equal(r.replayed, one.replayed)

@@ -74,3 +74,21 @@ def test_workers_option_parsing():
     for bad in ("0", "-2", "two", "1.5"):
         with pytest.raises(DataError, match="workers=.*expected integer in 1..1024"):
             workers_option({"workers": bad})
+
+
+@pytest.mark.parametrize("n,workers", [(0, 2), (1, 2), (5, 1), (5, 2), (5, 3), (7, 16)])
+def test_run_split_keeps_order_and_covers_every_item_once(n, workers):
+    import threading
+
+    from pfmap_jax.threads import run_split
+
+    seen, threads_used = [], set()
+
+    def work(run):
+        threads_used.add(threading.get_ident())
+        seen.extend(run)
+        return [10 * x for x in run]
+
+    assert run_split(list(range(n)), work, workers) == [10 * x for x in range(n)]
+    assert sorted(seen) == list(range(n))
+    assert len(threads_used) <= max(1, min(workers, n))

@@ -43,6 +43,7 @@ from pfmap_jax.matching import brute, pruned, ranges
 from pfmap_jax.matching.pruned import Blocks
 from pfmap_jax.matching.ranges import Slabs
 from pfmap_jax.matching.similarity import res_direct, res_matrix, sq_dist
+from pfmap_jax.threads import run_split
 
 MATCH_MODES = ("fast", "exact", "exact_pruned", "fast_slab")
 TILE = 128  # rows per slab tile of the fast path (ranges.slab_kernel)
@@ -203,11 +204,18 @@ def _chunks(q_sorted, query_chunk: int):
 def _run(kernel, q_sorted, query_chunk: int):
     """``kernel`` over fixed-shape chunks of q_sorted [B, D]: its outputs concatenated, cut to B.
 
-    Every chunk is dispatched before any result is read back, so the host's work (slicing,
-    transfers) overlaps the computation instead of waiting for each chunk in turn.
+    The chunks are cut into one contiguous run per CPU, each run issued from its own thread
+    (``threads.run_split``: on the CPU backend one call spends much of its time splitting
+    small fusions across the intra-op pool, and concurrent calls run side by side; measured
+    1.6x on the 2-core machine, results/bench.md). Within a run every chunk is dispatched
+    before any result is read back, so the host's work overlaps the computation. Each chunk
+    is the same compiled call as on one thread, so the answer does not depend on the threads.
     """
-    pending = [(nb, kernel(q)) for _, nb, q in _chunks(q_sorted, query_chunk)]
-    outs = [[np.asarray(x)[:nb] if np.ndim(x) else np.full(nb, np.asarray(x)) for x in o] for nb, o in pending]
+    def work(run):
+        pending = [(nb, kernel(q)) for nb, q in run]
+        return [[np.asarray(x)[:nb] if np.ndim(x) else np.full(nb, np.asarray(x)) for x in o] for nb, o in pending]
+
+    outs = run_split([(nb, q) for _, nb, q in _chunks(q_sorted, query_chunk)], work)
     return [np.concatenate(parts) for parts in zip(*outs)]
 
 
