@@ -36,6 +36,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from pfmap_jax.aot import cached_jit
 from pfmap_jax.errors import DataError, check_choice
 from pfmap_jax.maps.batch import batch_query_map
 from pfmap_jax.maps.feature_map import FeatureMap
@@ -147,10 +148,8 @@ def predict_one(params: MapParams, cfg: ModelConfig, q: Query, cand, cand_mask) 
 def _shortcut_path(params: MapParams, cfg: ModelConfig, fm: FeatureMap, start, dest):
     """The hard shortest path with any-angle shortcutting (same fallback when unreached)."""
     g, p = cfg.map.grid, cfg.map.horizon
-    cost, cells, length, reached, iters = solve_path(
-        fm.weights, fm.passable, start, dest, g, params.cost_scale,
-        temperature=cfg.cost_temperature, floor=cfg.cost_floor,
-    )
+    cost, cells, length, reached, iters = solve_path(fm.weights, fm.passable, start, dest, g, params.cost_scale,
+                                                     temperature=cfg.cost_temperature, floor=cfg.cost_floor)
     traj = shortcut_walk(cells, length, start, dest, cost, g, p)
     return traj, reached, iters
 
@@ -170,14 +169,14 @@ def predict_batch(params: MapParams, cfg: ModelConfig, q: Query, cand, cand_mask
     return Prediction(traj, dest, reached, fm.target_inside, iters), fm
 
 
-@functools.partial(jax.jit, static_argnames=("cfg",))
+@cached_jit(static_argnames=("cfg",))
 def predict_chunk(params: MapParams, cfg: ModelConfig, q: Query, cand, cand_mask) -> Prediction:
     """Batched ``predict_one`` (``predict_batch``): q fields [B, ...], cand [B, k, p, 2], cand_mask [B, k]."""
     pred, _ = predict_batch(params, cfg, q, cand, cand_mask)
     return pred
 
 
-@functools.partial(jax.jit, static_argnames=("cfg",))
+@cached_jit(static_argnames=("cfg",))
 def maps_chunk(params: MapParams, cfg: ModelConfig, q: Query, cand, cand_mask) -> tuple[Prediction, FeatureMap]:
     """Like ``predict_chunk`` but also returns every query's FeatureMap (for plots)."""
     return predict_batch(params, cfg, q, cand, cand_mask)
@@ -240,7 +239,7 @@ def sample_one(params: MapParams, cfg: ModelConfig, k: int, q: Query, cand, cand
     return jax.vmap(one)(jax.random.split(key, k))
 
 
-@functools.partial(jax.jit, static_argnames=("cfg", "k"))
+@cached_jit(static_argnames=("cfg", "k"))
 def sample_chunk(params: MapParams, cfg: ModelConfig, k: int, q: Query, cand, cand_mask, key_data,
                  sampler: SamplerConfig):
     """Batched ``sample_one``: key_data [B, 2] uint32 (``jax.random.key_data`` of the row keys).

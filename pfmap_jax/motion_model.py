@@ -31,7 +31,6 @@ without neighbours or map.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import json
 from pathlib import Path
 from typing import NamedTuple
@@ -40,6 +39,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from pfmap_jax.aot import cached_jit
 from pfmap_jax.errors import DataError, check_choice
 from pfmap_jax.grid import GridConfig
 from pfmap_jax.maps.feature_map import FeatureMap
@@ -273,19 +273,19 @@ def predict_one(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_ma
     return pred, field, verts
 
 
-@functools.partial(jax.jit, static_argnames=("cfg",))
+@cached_jit(static_argnames=("cfg",))
 def predict_chunk(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask) -> MotionPrediction:
     """Batched ``predict_one``: q fields [B, ...], cand [B, k, p, 2], cand_mask [B, k]."""
     return jax.vmap(lambda a, b, c: predict_one(params, cfg, a, b, c)[0])(q, cand, cand_mask)
 
 
-@functools.partial(jax.jit, static_argnames=("cfg",))
+@cached_jit(static_argnames=("cfg",))
 def fields_chunk(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask):
     """Batched ``predict_one`` with every field and path polyline (figures, samplers)."""
     return jax.vmap(lambda a, b, c: predict_one(params, cfg, a, b, c))(q, cand, cand_mask)
 
 
-@functools.partial(jax.jit, static_argnames=("cfg",))
+@cached_jit(static_argnames=("cfg",))
 def kinematic_chunk(params: MotionParams, cfg: MotionConfig, obs):
     """The kinematic baseline: the speed model without neighbours or map, walked straight.
     obs [B, f, 2] -> [B, p, 2] (only decel, kappa and ``straight_steps`` are read)."""

@@ -1,6 +1,6 @@
-"""The warm-start cache: JAX's persistent compilation cache in PFMAP_CACHE_DIR (a temporary
-folder here, never the user's), written by a first process, reused by the second, off with
---no-cache or PFMAP_NO_CACHE=1."""
+"""The warm-start caches: JAX's persistent compilation cache and the kernels' executables
+(``pfmap_jax.aot``) in PFMAP_CACHE_DIR (a temporary folder here, never the user's), written by
+a first process, reused by the second, off with --no-cache or PFMAP_NO_CACHE=1."""
 from __future__ import annotations
 
 import os
@@ -42,9 +42,14 @@ def test_second_process_reuses_the_first_ones_entries(tmp_path):
     assert first.returncode == 0, first.stderr
     entries = sorted(p.name for p in (tmp_path / "cache" / "jax").iterdir())
     assert any(name.startswith("jit_linear") for name in entries), entries
+    kernels = sorted(p.name for p in (tmp_path / "cache" / "aot").iterdir())  # pfmap_jax.aot's executables
+    assert any(name.startswith("linear-") for name in kernels), kernels
+    written = (tmp_path / "p.csv").read_bytes()
     second = _pfmap(args, env)
     assert second.returncode == 0, second.stderr
+    assert (tmp_path / "p.csv").read_bytes() == written
     assert sorted(p.name for p in (tmp_path / "cache" / "jax").iterdir()) == entries  # every program found
+    assert sorted(p.name for p in (tmp_path / "cache" / "aot").iterdir()) == kernels
     off = _pfmap(["--no-cache", *args], {**env, "PFMAP_CACHE_DIR": str(tmp_path / "off")})
     assert off.returncode == 0, off.stderr
     assert not (tmp_path / "off").exists()

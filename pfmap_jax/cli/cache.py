@@ -1,9 +1,16 @@
-"""Warm start: JAX's persistent compilation cache, in a user cache folder, enabled by ``pfmap``.
+"""Warm start: compiled code kept in a user cache folder across processes, enabled by ``pfmap``.
 
 Where: ``$PFMAP_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/pfmap_jax``, else
-``~/.cache/pfmap_jax``; compiled programs go to its ``jax/`` folder. Off with ``pfmap --no-cache``
-or ``PFMAP_NO_CACHE=1``. JAX keys every entry by the program, the compile options, the JAX
-version and the device, so a changed code path compiles afresh and never reuses a stale entry.
+``~/.cache/pfmap_jax``. Two caches live there, both off with ``pfmap --no-cache`` or
+``PFMAP_NO_CACHE=1``:
+
+* ``jax/``: JAX's persistent compilation cache. JAX keys every entry by the program, the
+  compile options, the JAX version and the device, so a changed code path compiles afresh
+  and never reuses a stale entry. It saves XLA's compilation, not the tracing and lowering
+  that come before it.
+* ``aot/``: the compiled executables of the package's kernels (``pfmap_jax.aot``), keyed by
+  the package's source, the JAX build, the machine and the call's signature; a hit skips
+  tracing, lowering and compilation.
 
 Measured on this CPU backend (JAX 0.10.2): a jitted function taking 35.6 s to compile cold is
 back in 2.6 s from the cache; entries are written for every compilation (thresholds 0: the
@@ -19,6 +26,8 @@ from pathlib import Path
 
 import jax
 
+from pfmap_jax import aot
+
 def cache_dir() -> Path:
     """The user cache folder of pfmap_jax (not created here)."""
     if os.environ.get("PFMAP_CACHE_DIR"):
@@ -33,8 +42,9 @@ def disabled_by_env() -> bool:
 
 
 def enable(path: Path | None = None) -> Path | None:
-    """Point JAX's persistent compilation cache at ``path`` (default ``cache_dir()/jax``); returns
-    the folder, or None when the cache is switched off by the environment or cannot be created."""
+    """Point JAX's persistent compilation cache at ``path`` (default ``cache_dir()/jax``) and the
+    kernels' executable cache at its sibling ``aot/``; returns the first folder, or None when
+    the caches are switched off by the environment or cannot be created."""
     if disabled_by_env():
         return None
     folder = Path(path) if path is not None else cache_dir() / "jax"
@@ -45,4 +55,5 @@ def enable(path: Path | None = None) -> Path | None:
     jax.config.update("jax_compilation_cache_dir", str(folder))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    aot.enable(folder.parent / "aot")
     return folder

@@ -7,18 +7,18 @@ jitted, batched over agents; bad shapes raise a one-line ``DataError``.
 from __future__ import annotations
 
 import math
-from functools import partial
 
 import jax
 import jax.numpy as jnp
 
+from pfmap_jax.aot import cached_jit
 from pfmap_jax.harness.checks import as_float, check_xy, need
 
 TYPE_NAMES = {1: "static", 2: "linear", 3: "interacting", 4: "non-linear"}
 """TrajNet++ Types I-IV, by the integer ``trajectory_type`` returns."""
 
 
-@partial(jax.jit, static_argnames=("stride",))
+@cached_jit(static_argnames=("stride",))
 def _type_flags(obs, fut, nbr_obs, nbr_obs_mask, nbr_fut, nbr_fut_mask, static_threshold,
                 linear_threshold, inter_dist, inter_range, grp_dist, grp_std, stride):
     f, p = obs.shape[1], fut.shape[1]

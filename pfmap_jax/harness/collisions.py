@@ -9,19 +9,18 @@ agents; bad shapes raise a one-line ``DataError``.
 """
 from __future__ import annotations
 
-from functools import partial
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from pfmap_jax.aot import cached_jit
 from pfmap_jax.harness.checks import as_float, check_xy, need
 
 PERSON_RADIUS = 0.1  # metres: TrajNet++ collision(person_radius=0.1)
 INTER_PARTS = 2  # TrajNet++ collision(inter_parts=2): 3 points per segment
 
 
-@partial(jax.jit, static_argnames=("parts",))
+@cached_jit(static_argnames=("parts",))
 def _collide(path, other, mask, radius, parts):
     """path, other [..., p, 2], mask [..., p] (same leading shape) -> [...] bool.
 
@@ -100,7 +99,7 @@ def collisions(pred, others, others_mask, *, person_radius: float = PERSON_RADIU
                        int(inter_parts))
 
 
-@partial(jax.jit, static_argnames=("parts",))
+@cached_jit(static_argnames=("parts",))
 def _collisions(pred, others, mask, radius, parts):
     """pred [B, k, p, 2], others [B, 1 or k, K, p, 2], mask [B, 1 or k, K, p] -> [B, k] bool.
     Broadcast inside the jit, so XLA fuses it rather than materialising [B, k, K, p, 2] copies."""
@@ -172,7 +171,7 @@ def mate_collisions(pred, idx, valid, *, person_radius: float = PERSON_RADIUS,
                             jnp.asarray(person_radius, pred.dtype), int(inter_parts))
 
 
-@partial(jax.jit, static_argnames=("parts",))
+@cached_jit(static_argnames=("parts",))
 def _mate_collisions(pred, idx, valid, radius, parts):
     b, k, p, _ = pred.shape
     others = jnp.swapaxes(pred[idx], 1, 2)  # [B, k, M, p, 2]

@@ -31,6 +31,7 @@ import math
 import jax
 import jax.numpy as jnp
 
+from pfmap_jax.aot import cached_jit
 from pfmap_jax.harness.checks import as_float, check_xy, need
 
 # --------------------------------------------------------------------------- best of k
@@ -50,7 +51,7 @@ SGAN_MIN_NOTE = (
 
 
 
-@jax.jit
+@cached_jit
 def _min_of_k(samples, truth):
     d = samples - truth[:, None]
     err = jnp.sqrt(jnp.sum(d * d, axis=-1))  # [B, k, p]
@@ -124,7 +125,7 @@ def _kde_logpdf(pts, x, lower, min_var):
     return jnp.maximum(logpdf, lower)
 
 
-@jax.jit
+@cached_jit
 def _kde_nll(samples, truth, lower, min_var):
     per_step = jax.vmap(  # agents
         jax.vmap(_kde_logpdf, in_axes=(1, 0, None, None)),  # steps: samples[b] is [S, p, 2]
@@ -158,7 +159,7 @@ def kde_nll(samples, truth, *, lower: float = LOG_PDF_LOWER, min_var: float = KD
 
 
 
-@jax.jit
+@cached_jit
 def _kde_density(samples, x, lower, min_var):
     logpdf = jax.vmap(  # steps
         jax.vmap(_kde_logpdf, in_axes=(None, 0, None, None)),  # points x

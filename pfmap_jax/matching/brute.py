@@ -11,11 +11,10 @@ stably. ``matching.pruned`` relies on exactly this rule.
 """
 from __future__ import annotations
 
-import functools
-
 import jax
 import jax.numpy as jnp
 
+from pfmap_jax.aot import cached_jit
 from pfmap_jax.matching.similarity import res_direct
 
 
@@ -35,10 +34,10 @@ def finish(q, desc, best_i, k):
     return jnp.take_along_axis(best_i, order, axis=1), jnp.take_along_axis(res, order, axis=1)
 
 
-finish_jit = jax.jit(finish, static_argnames="k")
+finish_jit = cached_jit(finish, static_argnames="k")
 
 
-@functools.partial(jax.jit, static_argnames=("k", "db_chunk"))
+@cached_jit(static_argnames=("k", "db_chunk"))
 def exact_kernel(q, desc, *, k: int, db_chunk: int):
     """Brute-force top-k of q [Bq, D] over desc [N, D], scanning chunks of db_chunk."""
     N, D = desc.shape

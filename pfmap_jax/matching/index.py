@@ -38,6 +38,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from pfmap_jax.aot import cached_jit
 from pfmap_jax.errors import DataError, check_choice
 from pfmap_jax.matching import brute, pruned, ranges
 from pfmap_jax.matching.pruned import Blocks
@@ -89,7 +90,7 @@ class MatchResult(NamedTuple):
 # ----------------------------------------------------------------------------- index
 
 
-@functools.partial(jax.jit, static_argnames="m")
+@cached_jit(static_argnames="m")
 def farthest_point_sampling(desc, *, m: int):
     """m mutually distant structures: desc [N, D] -> indices [m] (m <= N).
 
@@ -111,7 +112,7 @@ def farthest_point_sampling(desc, *, m: int):
     return idx
 
 
-@jax.jit
+@cached_jit
 def _assign(desc, rep_idx):
     """Nearest representative of every structure and the Res to it: [N], [N]."""
     rep_desc = desc[rep_idx]

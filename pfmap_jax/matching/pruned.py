@@ -36,6 +36,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from pfmap_jax.aot import cached_jit
 from pfmap_jax.matching.brute import merge
 from pfmap_jax.matching.similarity import res_direct
 
@@ -57,7 +58,7 @@ class Blocks(NamedTuple):
     amax: jax.Array  # [] float32  max |a|^2 over the database, rounded up
 
 
-@jax.jit
+@cached_jit
 def _pivot_chunk(desc, reps):
     return res_direct(desc[:, None, :], reps[None])  # [n, R]
 
@@ -149,7 +150,7 @@ def _lower(eta, qq, bmin, bmax, baamax):
     return lb * lb - C_BF * (qq[:, None] + baamax[None])
 
 
-@functools.partial(jax.jit, static_argnames=("k", "K2", "T", "S", "CB", "H"))
+@cached_jit(static_argnames=("k", "K2", "T", "S", "CB", "H"))
 def pruned_kernel(q, m, *, k: int, K2: int, T: int, S: int, CB: int, H: int):
     """Pruned top-K2 of a query chunk q [Bq, D] (m: a ``Matcher``): product-formula values
     [Bq, K2], database indices [Bq, K2], the final threshold [Bq] (every structure not scored

@@ -35,6 +35,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from pfmap_jax.aot import cached_jit
 from pfmap_jax.matching.brute import finish, merge
 from pfmap_jax.matching.similarity import res_direct
 
@@ -71,7 +72,7 @@ def _windows(q, rep_desc, keys, sizes, delta):
     return eta, lo, hi, mid
 
 
-@functools.partial(jax.jit, static_argnames=("k", "capacity", "slot_chunk"))
+@cached_jit(static_argnames=("k", "capacity", "slot_chunk"))
 def gather_kernel(q, m, delta, *, k: int, capacity: int, slot_chunk: int):
     """Range search with gathered slots for q [Bq, D] (m: a ``Matcher``)."""
     Bq = q.shape[0]
@@ -186,7 +187,7 @@ def bucket_update(state, d, ids):
     return jnp.minimum(v1, a1), jnp.where(a1 < v1, ai, i1), jnp.minimum(jnp.maximum(v1, a1), jnp.minimum(v2, a2))
 
 
-@functools.partial(jax.jit, static_argnames=("k", "K2", "TF", "CT", "W"))
+@cached_jit(static_argnames=("k", "K2", "TF", "CT", "W"))
 def slab_kernel(q, m, delta, *, k: int, K2: int, TF: int, CT: int, W: int):
     """Range search on contiguous slabs for q [Bq, D] (m: a ``Matcher``).
 

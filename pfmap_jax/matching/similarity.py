@@ -51,6 +51,7 @@ import functools
 import jax
 import jax.numpy as jnp
 
+from pfmap_jax.aot import cached_jit
 from pfmap_jax.errors import DataError
 from pfmap_jax.maps import influence
 
@@ -106,7 +107,7 @@ def _descriptor_one(obs, nbr, nbr_mask, cfg: DescriptorConfig):
     return jnp.concatenate([central, nb])
 
 
-@functools.partial(jax.jit, static_argnames="cfg")
+@cached_jit(static_argnames="cfg")
 def descriptors(obs, nbr, nbr_mask, *, cfg: DescriptorConfig = DescriptorConfig()):
     """Descriptors of a batch. obs [B, f, 2], nbr [B, K, f, 2], nbr_mask [B, K, f] -> [B, D]."""
     obs = jnp.asarray(obs, jnp.float32)
@@ -130,7 +131,7 @@ def sq_dist(q, a):
     return jnp.maximum(qq[:, None] + aa[None, :] - 2.0 * (q @ a.T), 0.0)
 
 
-@jax.jit
+@cached_jit
 def res_matrix(q, a):
     """Res for all pairs (metres): q [B, D], a [N, D] -> [B, N]."""
     return jnp.sqrt(sq_dist(q, a))

@@ -7,17 +7,15 @@ no noise model of its own, and a second noisy straight-line baseline would only 
 ``cvm``'s; ``evaluate --samples`` scores it with k = 1."""
 from __future__ import annotations
 
-import functools
-
-import jax
 import jax.numpy as jnp
 
+from pfmap_jax.aot import cached_jit
 from pfmap_jax.methods.base import Context, Predictor, local_predictor
 from pfmap_jax.methods.noisy_cv import cvm_noise, noisy_constant_velocity
 from pfmap_jax.methods.options import resolve
 
 
-@functools.partial(jax.jit, static_argnames="p")
+@cached_jit(static_argnames="p")
 def constant_velocity(obs, *, p: int):
     """Last observed displacement repeated. obs [B, f, 2] -> [B, p, 2]."""
     vel = obs[:, -1] - obs[:, -2]  # [B, 2]
@@ -25,7 +23,7 @@ def constant_velocity(obs, *, p: int):
     return obs[:, -1:, :] + vel[:, None, :] * steps[None, :, None]
 
 
-@functools.partial(jax.jit, static_argnames="p")
+@cached_jit(static_argnames="p")
 def linear(obs, *, p: int):
     """Least-squares line x(t) = a + b t (each coordinate) through the f observed points,
     extrapolated to t = f .. f + p - 1. obs [B, f, 2] -> [B, p, 2]."""

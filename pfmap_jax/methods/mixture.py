@@ -37,12 +37,10 @@ is absent from its database); ``tests/test_samplers.py`` checks the table agains
 """
 from __future__ import annotations
 
-import functools
-
-import jax
 import jax.numpy as jnp
 import numpy as np
 
+from pfmap_jax.aot import cached_jit
 from pfmap_jax.errors import DataError
 from pfmap_jax.methods.base import LocalFn, SampleFn
 from pfmap_jax.methods.noisy_steps import step_note, step_sampler
@@ -68,7 +66,7 @@ def mix_count(mix: float, k: int) -> int:
     return min(int(np.floor(float(mix) * int(k) + 0.5)), int(k))
 
 
-@functools.partial(jax.jit, static_argnames=("m",))
+@cached_jit(static_argnames=("m",))
 def mix_samples(steps, cand, cand_mask, *, m: int):
     """steps [B, k, p, 2], cand [B, >= m, p, 2], cand_mask [B, >= m] -> [B, k, p, 2]: slot j < m is
     candidate j where it is valid (else step sample j), slots m.. the step samples."""

@@ -20,11 +20,10 @@ validation file for ``pfmap predict`` (``Context.scene`` None): ``CVM_NOISE`` be
 """
 from __future__ import annotations
 
-import functools
-
 import jax
 import jax.numpy as jnp
 
+from pfmap_jax.aot import cached_jit
 from pfmap_jax.errors import DataError, check_choice
 
 VARIANTS = ("constant", "walk")
@@ -43,7 +42,7 @@ CVM_NOISE = {
 }
 
 
-@functools.partial(jax.jit, static_argnames=("k", "p", "walk"))
+@cached_jit(static_argnames=("k", "p", "walk"))
 def noisy_constant_velocity(obs, keys, sigma_heading, sigma_speed, *, k: int, p: int, walk: bool):
     """k noisy constant-velocity futures per agent.
 

@@ -29,12 +29,11 @@ results/calibration.csv; tests/test_samplers.py checks the table against the csv
 """
 from __future__ import annotations
 
-import functools
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from pfmap_jax.aot import cached_jit
 from pfmap_jax.errors import DataError, check_choice
 from pfmap_jax.methods.base import LocalFn, SampleFn
 from pfmap_jax.methods.noisy_cv import VARIANTS
@@ -55,7 +54,7 @@ STEP_NOISE = {
 }
 
 
-@functools.partial(jax.jit, static_argnames=("k", "walk"))
+@cached_jit(static_argnames=("k", "walk"))
 def noisy_steps(mean, start, keys, sigma_heading, sigma_speed, *, k: int, walk: bool):
     """k noisy versions of each prediction, step by step.
 

@@ -1,0 +1,213 @@
+"""Compiled executables kept on disk across processes (warm start of the CLI).
+
+JAX's persistent compilation cache (``cli.cache``) saves XLA's compile step, but every new
+process still traces and lowers every jitted function for every signature it meets: in a
+second ``pfmap evaluate`` process that was about half of its run beyond the in-process time
+(``experiments/warm_start.py``). ``cached_jit`` is ``jax.jit`` that, once ``enable(folder)``
+is called, keeps the compiled executable of each signature in ``folder``
+(``jax.experimental.serialize_executable``), so a later process loads it instead of
+tracing, lowering and compiling.
+
+Key of an entry (a SHA-256): the function (module and name); a hash of the package's own
+source (editing any module retires every entry); the JAX and jaxlib versions, the backend,
+its device kind and count, the x64 flag and ``XLA_FLAGS``; the machine and its CPU flags
+(XLA compiles for the host CPU); the static arguments' ``repr``; the pytree structure,
+shapes, dtypes and weak types of the array arguments. A loaded executable is the one a
+fresh compilation of that key produces, so results are the same arrays.
+
+Plain ``jax.jit`` is used (nothing read or written) while disabled (the default: the library
+API never touches the disk), under a trace (called inside another ``jit``/``vmap``), for
+arrays on a device other than the default one (``sharding``), and for a static argument
+whose ``repr`` is not stable across processes (an object address). An entry that cannot be
+read is compiled again and rewritten; a folder that cannot be written is used read-only.
+Entries are pickles: point the folder only at a cache of your own.
+"""
+from __future__ import annotations
+
+import dataclasses
+import functools
+import hashlib
+import inspect
+import os
+import pickle
+import platform
+import tempfile
+import threading
+from pathlib import Path
+
+import jax
+from jax import api_util
+from jax.experimental import serialize_executable
+
+_STATE: dict = {"dir": None}
+_LOCKS: dict = {}
+_GUARD = threading.Lock()
+_PACKAGE = Path(__file__).resolve().parent
+
+
+def enable(folder) -> Path | None:
+    """Keep executables in ``folder`` (created); returns it, or None if it cannot be created."""
+    folder = Path(folder)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return None
+    _STATE["dir"] = folder
+    return folder
+
+
+def disable() -> None:
+    """Back to plain ``jax.jit`` (executables already loaded in this process stay in use)."""
+    _STATE["dir"] = None
+
+
+def folder() -> Path | None:
+    """The folder in use, or None while disabled."""
+    return _STATE["dir"]
+
+
+@functools.lru_cache(maxsize=1)
+def _environment() -> str:
+    """Everything outside the call that decides what XLA compiles (see the module docstring)."""
+    h = hashlib.sha256()
+    for f in sorted(_PACKAGE.rglob("*.py")):
+        h.update(str(f.relative_to(_PACKAGE)).encode())
+        h.update(f.read_bytes())
+    cpu = ""
+    try:
+        with open("/proc/cpuinfo") as fh:
+            cpu = next((line for line in fh if line.startswith(("flags", "Features"))), "")
+    except OSError:
+        pass
+    import jaxlib
+
+    dev = jax.devices()[0]
+    parts = [h.hexdigest(), jax.__version__, jaxlib.__version__, jax.default_backend(), dev.device_kind,
+             str(jax.device_count()), os.environ.get("XLA_FLAGS", ""),
+             platform.machine(), hashlib.sha256(cpu.encode()).hexdigest()]
+    return "\n".join(parts)
+
+
+def stable_repr(x) -> str:
+    """``repr`` that is the same in every process: sets and dict keys sorted (a set's own
+    ``repr`` follows string hashing, which changes per process), dataclasses and named tuples
+    field by field, anything else by its ``repr``."""
+    if isinstance(x, (set, frozenset)):
+        return f"{type(x).__name__}({{{', '.join(sorted(map(stable_repr, x)))}}})"
+    if isinstance(x, dict):
+        items = sorted((stable_repr(k), stable_repr(v)) for k, v in x.items())
+        return "{" + ", ".join(f"{k}: {v}" for k, v in items) + "}"
+    if dataclasses.is_dataclass(x) and not isinstance(x, type):
+        fields = ", ".join(f"{f.name}={stable_repr(getattr(x, f.name))}" for f in dataclasses.fields(x))
+        return f"{type(x).__qualname__}({fields})"
+    if isinstance(x, tuple) and hasattr(x, "_fields"):
+        return f"{type(x).__qualname__}({', '.join(f'{n}={stable_repr(v)}' for n, v in zip(x._fields, x))})"
+    if isinstance(x, (tuple, list)):
+        return f"{type(x).__name__}({', '.join(map(stable_repr, x))})"
+    return repr(x)
+
+
+def _plain_leaf(x) -> bool:
+    """An argument leaf an executable compiled here can take (no tracer, default device)."""
+    if isinstance(x, jax.core.Tracer):
+        return False
+    if isinstance(x, jax.Array):
+        try:
+            return x.devices() == {jax.devices()[0]}
+        except Exception:  # deleted or not addressable: let jax.jit say what is wrong
+            return False
+    return True
+
+
+class CachedJit:
+    """``jax.jit(fn, static_argnames=...)`` with the disk cache of the module docstring."""
+
+    def __init__(self, fn, static_argnames=()):
+        self._fn = fn
+        self._static = tuple((static_argnames,) if isinstance(static_argnames, str) else static_argnames)
+        self._jit = jax.jit(fn, static_argnames=self._static)
+        self._sig = inspect.signature(fn)
+        if any(p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD) for p in self._sig.parameters.values()):
+            raise TypeError(f"cached_jit: {fn.__qualname__} takes *args or **kwargs")
+        self._mem: dict = {}
+        self._name = f"{fn.__module__}.{fn.__qualname__}"
+        functools.update_wrapper(self, fn)
+
+    # what tests and callers use of a jitted function
+    def _cache_size(self) -> int:
+        return self._jit._cache_size() + len(self._mem)
+
+    def lower(self, *args, **kwargs):
+        return self._jit.lower(*args, **kwargs)
+
+    def __call__(self, *args, **kwargs):
+        if _STATE["dir"] is None:
+            return self._jit(*args, **kwargs)
+        bound = self._sig.bind(*args, **kwargs)
+        bound.apply_defaults()
+        static = {n: bound.arguments[n] for n in self._static if n in bound.arguments}
+        names = [n for n in bound.arguments if n not in static]
+        dyn = tuple(bound.arguments[n] for n in names)
+        leaves, tree = jax.tree.flatten(dyn)
+        if not all(_plain_leaf(x) for x in leaves):
+            return self._jit(*args, **kwargs)
+        static_repr = stable_repr(static)
+        if " at 0x" in static_repr:
+            return self._jit(*args, **kwargs)
+        avals = tuple((a.shape, str(a.dtype), a.weak_type) for a in map(api_util.shaped_abstractify, leaves))
+        key = (tuple(names), static_repr, str(tree), avals, bool(jax.config.jax_enable_x64))
+        exe = self._mem.get(key)
+        if exe is None:
+            exe = self._load_or_compile(key, static, names, dyn)
+        return exe(*dyn)
+
+    def _load_or_compile(self, key, static, names, dyn):
+        with _GUARD:
+            lock = _LOCKS.setdefault((self._name, key), threading.Lock())
+        with lock:  # one compilation per signature, whichever thread asks first
+            exe = self._mem.get(key)
+            if exe is not None:
+                return exe
+            digest = hashlib.sha256(repr((_environment(), self._name, key)).encode()).hexdigest()[:40]
+            path = _STATE["dir"] / f"{self._fn.__name__}-{digest}.exe"
+            exe = _read(path)
+            if exe is None:
+                fn = self._fn
+
+                def call(*values):
+                    return fn(**static, **dict(zip(names, values)))
+
+                call.__name__ = call.__qualname__ = fn.__name__  # the persistent cache's entry name
+                exe = jax.jit(call).lower(*dyn).compile()
+                _write(path, exe)
+            self._mem[key] = exe
+            return exe
+
+
+def _read(path: Path):
+    try:
+        with open(path, "rb") as fh:
+            payload, in_tree, out_tree = pickle.load(fh)
+        return serialize_executable.deserialize_and_load(payload, in_tree, out_tree)
+    except Exception:  # absent, truncated, from another build: compile afresh
+        return None
+
+
+def _write(path: Path, exe) -> None:
+    tmp = None
+    try:
+        blob = pickle.dumps(serialize_executable.serialize(exe))
+        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(blob)
+        os.replace(tmp, path)
+    except Exception:  # a read-only or full folder: run on without the entry
+        if tmp is not None and os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def cached_jit(fn=None, *, static_argnames=()):
+    """Decorator: ``@cached_jit`` or ``@cached_jit(static_argnames=("cfg",))``."""
+    if fn is None:
+        return functools.partial(cached_jit, static_argnames=static_argnames)
+    return CachedJit(fn, static_argnames)
