@@ -1,9 +1,10 @@
-"""Warm start: the first `pfmap evaluate` process (cold compilation cache), a second process (warm
-cache), and the warm in-process time of a second `evaluate()` call, default methods, p = 12.
+"""Warm start: the first `pfmap evaluate` process (cold caches), a second process (warm caches), a
+second process with JAX's compilation cache alone (``PFMAP_NO_AOT=1``: no kernel executables),
+and the warm in-process time of a second `evaluate()` call, default methods, p = 12.
 
     python experiments/warm_start.py [--out results]
 
-All three in one run, against a fresh cache folder (``PFMAP_CACHE_DIR`` set to a temporary
+All four in one run, against a fresh cache folder (``PFMAP_CACHE_DIR`` set to a temporary
 folder: the user's own cache is never touched). The third process also times what a disk cache
 of databases and matchers could save: building the five leave-one-out databases and their
 matchers (with warm compilation). Writes results/warm_start.json and the ``warm_start`` section of
@@ -72,6 +73,7 @@ def child(args: list[str], env: dict) -> dict:
 
 def to_markdown(res: dict) -> str:
     p1, p2, ip = res["first_process"], res["second_process"], res["in_process"]
+    p3 = res["second_process_no_aot"]
     ratio, ratio_cpu = p2["wall_s"] / ip["second_s"], p2["cpu_s"] / ip["second_cpu_s"]
     ok = "meets" if ratio <= TARGET else "misses"
     dbm = ip["databases_s"] + ip["matchers_s"]
@@ -79,20 +81,24 @@ def to_markdown(res: dict) -> str:
         "## Warm start (`experiments/warm_start.py`)",
         "",
         "`pfmap evaluate` with the default methods on the five scenes at p = 12, each a fresh process, "
-        "against a fresh compilation cache folder. The machine is shared (load average "
-        f"{p1['load_before']:.1f} / {p2['load_before']:.1f} / {res['in_process_run']['load_before']:.1f} at the "
-        "start of the three runs on "
+        "against a fresh cache folder. The machine is shared (load average "
+        f"{p1['load_before']:.1f} / {p2['load_before']:.1f} / {p3['load_before']:.1f} / "
+        f"{res['in_process_run']['load_before']:.1f} at the start of the four runs on "
         f"{res['cpus']} CPUs), so wall times are noisy; CPU seconds (user + system) beside them.",
         "",
         "| run | wall s | CPU s |",
         "|---|---|---|",
         f"| first process (cold cache) | {p1['wall_s']:.1f} | {p1['cpu_s']:.1f} |",
         f"| second process (warm cache) | {p2['wall_s']:.1f} | {p2['cpu_s']:.1f} |",
+        f"| second process, JAX's compilation cache only (`PFMAP_NO_AOT=1`) | {p3['wall_s']:.1f} | {p3['cpu_s']:.1f} |",
         f"| second `evaluate()` call in one process (warm) | {ip['second_s']:.1f} | {ip['second_cpu_s']:.1f} |",
         "",
         f"- second process / warm in-process = {ratio:.2f} wall, {ratio_cpu:.2f} CPU (target <= {TARGET:g}: {ok}).",
         f"- first process / second process = {p1['wall_s'] / p2['wall_s']:.2f} wall, "
-        f"{p1['cpu_s'] / p2['cpu_s']:.2f} CPU: what the compilation cache saves.",
+        f"{p1['cpu_s'] / p2['cpu_s']:.2f} CPU: what the two caches save.",
+        f"- second process without / with the kernels' executables (`aot/`, `pfmap_jax.aot`) = "
+        f"{p3['wall_s'] / p2['wall_s']:.2f} wall, {p3['cpu_s'] / p2['cpu_s']:.2f} CPU: what skipping tracing and "
+        "lowering saves beyond JAX's cache.",
         f"- a disk cache of databases and matchers could save at most their build time in a warm process: "
         f"{ip['databases_s']:.1f} s databases + {ip['matchers_s']:.1f} s matchers = {dbm:.1f} s wall "
         f"({ip['databases_cpu_s'] + ip['matchers_cpu_s']:.1f} CPU s), {dbm / p2['wall_s']:.0%} of the second "
@@ -112,8 +118,8 @@ def main(argv=None):
                "PFMAP_NO_CACHE": ""}
         cli = ["-c", "from pfmap_jax.cli import main; main()", "evaluate", "--quiet", "--out", str(Path(tmp) / "o")]
         runs = {}
-        for name in ("first_process", "second_process"):
-            runs[name] = child(cli, env)
+        for name in ("first_process", "second_process", "second_process_no_aot"):
+            runs[name] = child(cli, {**env, "PFMAP_NO_AOT": "1"} if name.endswith("no_aot") else env)
             print(f"{name}: {runs[name]['wall_s']:.1f} s", file=sys.stderr, flush=True)
         ip = child(["-c", IN_PROCESS], env)
         runs["in_process"] = json.loads(ip.pop("stdout").strip().splitlines()[-1])

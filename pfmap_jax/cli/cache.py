@@ -10,7 +10,8 @@ Where: ``$PFMAP_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/pfmap_jax``, else
   that come before it.
 * ``aot/``: the compiled executables of the package's kernels (``pfmap_jax.aot``), keyed by
   the package's source, the JAX build, the machine and the call's signature; a hit skips
-  tracing, lowering and compilation.
+  tracing, lowering and compilation. ``PFMAP_NO_AOT=1`` keeps ``jax/`` alone (what
+  ``experiments/warm_start.py`` uses to measure what ``aot/`` saves).
 
 Measured on this CPU backend (JAX 0.10.2): a jitted function taking 35.6 s to compile cold is
 back in 2.6 s from the cache; entries are written for every compilation (thresholds 0: the
@@ -55,5 +56,6 @@ def enable(path: Path | None = None) -> Path | None:
     jax.config.update("jax_compilation_cache_dir", str(folder))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
-    aot.enable(folder.parent / "aot")
+    if os.environ.get("PFMAP_NO_AOT", "").strip().lower() in ("", "0", "false", "no"):
+        aot.enable(folder.parent / "aot")
     return folder
