@@ -53,3 +53,13 @@ def test_second_process_reuses_the_first_ones_entries(tmp_path):
     off = _pfmap(["--no-cache", *args], {**env, "PFMAP_CACHE_DIR": str(tmp_path / "off")})
     assert off.returncode == 0, off.stderr
     assert not (tmp_path / "off").exists()
+
+
+def test_no_aot_keeps_jax_cache_alone(tmp_path):
+    code = "from pfmap_jax.cli import cache; from pfmap_jax import aot; print(cache.enable(), aot.folder())"
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "PFMAP_CACHE_DIR": str(tmp_path), "PFMAP_NO_CACHE": ""}
+    both = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    assert both.stdout.split() == [str(tmp_path / "jax"), str(tmp_path / "aot")]
+    alone = subprocess.run([sys.executable, "-c", code], env={**env, "PFMAP_NO_AOT": "1"}, capture_output=True,
+                           text=True, check=True)
+    assert alone.stdout.split() == [str(tmp_path / "jax"), "None"]
