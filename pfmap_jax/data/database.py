@@ -32,7 +32,7 @@ import functools
 import numpy as np
 
 from pfmap_jax.data.readers import data_root, file_stem, split_files
-from pfmap_jax.data.windows import WindowConfig, concat, empty_batch, load_file
+from pfmap_jax.data.windows import WindowConfig, empty_batch, load_file
 from pfmap_jax.errors import DataError
 from pfmap_jax.matching import similarity
 from pfmap_jax.types import Database
@@ -62,20 +62,29 @@ def _windows(path: str, window: WindowConfig):
 
 def from_batch(batch, desc_cfg: similarity.DescriptorConfig = similarity.DescriptorConfig()) -> Database:
     """Database of the samples of a ``Batch`` (host-side; futures must be known)."""
-    if batch.size and not np.all(batch.fut_known):
+    return _from_fields(desc_cfg, **{f: getattr(batch, f) for f in _FIELDS})
+
+
+# the Batch fields a database keeps (or checks): joining only these skips copying every training
+# window's neighbour futures, history and obstacles (seconds of page faults per database)
+_FIELDS = ("obs", "fut", "fut_known", "nbr", "nbr_mask", "scene", "start_frame", "agent_id")
+
+
+def _from_fields(desc_cfg, *, obs, fut, fut_known, nbr, nbr_mask, scene, start_frame, agent_id) -> Database:
+    if len(obs) and not np.all(fut_known):
         raise DataError("database structures need their true futures")
-    desc = np.asarray(similarity.batch_descriptors(batch, desc_cfg), np.float32) if batch.size else np.zeros(
-        (0, similarity.descriptor_dim(batch.obs.shape[1], desc_cfg)), np.float32
+    desc = np.asarray(similarity.descriptors(obs, nbr, nbr_mask, cfg=desc_cfg), np.float32) if len(obs) else np.zeros(
+        (0, similarity.descriptor_dim(obs.shape[1], desc_cfg)), np.float32
     )
     return Database(
         descriptor=desc,
-        obs=np.asarray(batch.obs, np.float32),
-        nbr=np.asarray(batch.nbr, np.float32),
-        nbr_mask=np.asarray(batch.nbr_mask, bool),
-        fut=np.asarray(batch.fut, np.float32),
-        scene=np.asarray(batch.scene, dtype=object),
-        start_frame=np.asarray(batch.start_frame, np.int64),
-        agent_id=np.asarray(batch.agent_id),
+        obs=np.asarray(obs, np.float32),
+        nbr=np.asarray(nbr, np.float32),
+        nbr_mask=np.asarray(nbr_mask, bool),
+        fut=np.asarray(fut, np.float32),
+        scene=np.asarray(scene, dtype=object),
+        start_frame=np.asarray(start_frame, np.int64),
+        agent_id=np.asarray(agent_id),
     )
 
 
@@ -112,6 +121,7 @@ def build_database(
 @functools.lru_cache(maxsize=32)
 def _build(files: tuple, window: WindowConfig, desc_cfg: similarity.DescriptorConfig) -> Database:
     """``build_database`` for an sgan ``window``, cached on its positional arguments."""
-    batches = [_windows(p, window) for p in files]
-    batch = concat(batches) if batches else empty_batch(window)
-    return from_batch(batch, desc_cfg)
+    batches = [b for b in (_windows(p, window) for p in files) if b.size]
+    if len(batches) <= 1:
+        return from_batch(batches[0] if batches else empty_batch(window), desc_cfg)
+    return _from_fields(desc_cfg, **{f: np.concatenate([getattr(b, f) for b in batches]) for f in _FIELDS})
