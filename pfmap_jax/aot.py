@@ -159,7 +159,14 @@ class CachedJit:
         exe = self._mem.get(key)
         if exe is None:
             exe = self._load_or_compile(key, static, names, dyn)
-        return exe(*dyn)
+        try:
+            return exe(*dyn)
+        except jax.errors.JaxRuntimeError:
+            if not isinstance(exe, _Checked) or exe.ok:
+                raise
+            exe.path.unlink(missing_ok=True)  # a loaded entry that does not run: compile afresh
+            self._mem[key] = fresh = self._compile(static, names, dyn, exe.name, exe.path)
+            return fresh(*dyn)
 
     def _load_or_compile(self, key, static, names, dyn):
         with _GUARD:
@@ -170,18 +177,58 @@ class CachedJit:
                 return exe
             digest = hashlib.sha256(repr((_environment(), self._name, key)).encode()).hexdigest()[:40]
             path = _STATE["dir"] / f"{self._fn.__name__}-{digest}.exe"
+            name = f"{self._fn.__name__}__{digest[:12]}"
             exe = _read(path)
-            if exe is None:
-                fn = self._fn
-
-                def call(*values):
-                    return fn(**static, **dict(zip(names, values)))
-
-                call.__name__ = call.__qualname__ = fn.__name__  # the persistent cache's entry name
-                exe = jax.jit(call).lower(*dyn).compile()
-                _write(path, exe)
+            exe = self._compile(static, names, dyn, name, path) if exe is None else _Checked(exe, path, name)
             self._mem[key] = exe
             return exe
+
+    def _compile(self, static, names, dyn, name: str, path: Path):
+        """Compile (named after the entry, so JAX's own cache never hands back an executable of
+        another entry) and write the executable, unless it came from JAX's cache: XLA:CPU cannot
+        serialize an executable it deserialized (its kernels are left out), so such an entry
+        would fail to run."""
+        fn = self._fn
+
+        def call(*values):
+            return fn(**static, **dict(zip(names, values)))
+
+        call.__name__ = call.__qualname__ = name
+        _TLS.hit = False
+        _TLS.compiling = True
+        try:
+            exe = jax.jit(call).lower(*dyn).compile()
+        finally:
+            _TLS.compiling = False
+        if not _TLS.hit:
+            _write(path, exe)
+        return exe
+
+
+_TLS = threading.local()
+
+
+def _on_event(event: str, **_):
+    if event == "/jax/compilation_cache/cache_hits" and getattr(_TLS, "compiling", False):
+        _TLS.hit = True
+
+
+jax.monitoring.register_event_listener(_on_event)
+
+
+class _Checked:
+    """A loaded executable whose first call is waited for (``CachedJit.__call__`` replaces an
+    entry that does not run: written by another build, or broken)."""
+
+    def __init__(self, exe, path: Path, name: str):
+        self.exe, self.path, self.name, self.ok = exe, path, name, False
+
+    def __call__(self, *dyn):
+        if self.ok:
+            return self.exe(*dyn)
+        out = jax.block_until_ready(self.exe(*dyn))
+        self.ok = True
+        return out
 
 
 def _read(path: Path):

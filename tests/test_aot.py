@@ -132,3 +132,52 @@ def test_static_keys_are_the_same_in_every_process():
 def test_no_star_arguments():
     with pytest.raises(TypeError, match="args or"):
         aot.CachedJit(lambda *a: a[0])
+
+
+_SCRIPT = r"""
+import pickle, sys
+from pathlib import Path
+import jax, jax.numpy as jnp, numpy as np
+from jax.experimental import serialize_executable
+from pfmap_jax import aot
+mode, root = sys.argv[1], Path(sys.argv[2])
+jax.config.update("jax_compilation_cache_dir", str(root / "jax"))
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+aot.enable(root / "aot")
+
+def f(x):
+    return {"y": jnp.tanh(x) / (1.0 + jnp.sum(x * x))}
+
+x = np.linspace(-1, 1, 12, dtype=np.float32).reshape(3, 4)
+want = np.tanh(x) / (1.0 + np.sum(x * x))
+got = aot.CachedJit(f)(x)["y"]
+np.testing.assert_allclose(np.asarray(got), want, rtol=1e-6)
+entries = sorted(p.name for p in (root / "aot").iterdir())
+if mode == "spoil":  # an executable JAX's cache handed back, serialized: it loads but cannot run
+    (entry,) = entries
+    name = "f__" + entry.split("-")[1][:12]
+    g = lambda x: f(x)
+    g.__name__ = g.__qualname__ = name
+    exe = jax.jit(g).lower(x).compile()  # a hit in JAX's cache (same module name)
+    (root / "aot" / entry).write_bytes(pickle.dumps(serialize_executable.serialize(exe)))
+print(" ".join(entries))
+"""
+
+
+def test_entries_from_jax_cache_are_not_kept_and_a_spoilt_entry_is_replaced(tmp_path):
+    """XLA:CPU cannot serialize an executable it loaded from JAX's cache: the entry loads, but
+    does not run in the next process. The real failure, across processes: a first process writes
+    an entry (and JAX's cache its program); a second spoils the entry with such an executable; a
+    third loads it, finds it does not run, deletes it and returns the right numbers from JAX's
+    cache without writing it back; so does a fourth."""
+    def run(mode):
+        r = subprocess.run([sys.executable, "-c", _SCRIPT, mode, str(tmp_path)], capture_output=True, text=True,
+                           env={**os.environ, "PYTHONPATH": str(ROOT)}, timeout=300)
+        assert r.returncode == 0, r.stderr[-3000:]
+        return r.stdout.split()
+
+    (first,) = run("plain")
+    assert run("spoil") == [first]
+    assert run("plain") == []  # the spoilt entry did not run: deleted, the numbers right (asserted inside)
+    assert run("plain") == []  # compiled from JAX's cache: never written

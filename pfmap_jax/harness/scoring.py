@@ -91,6 +91,24 @@ def _world(local, origin, rotation):
     return to_world(local.reshape(b, n * p, 2), origin, rotation).reshape(local.shape)
 
 
+_FRAMES: dict = {}  # ids of (fut, nbr_fut, origin, rotation) -> (those arrays, truth, neighbours' futures)
+
+
+def _world_futures(batch: Batch):
+    """(truth [B, p, 2], neighbours' futures [B, K, p, 2]) in world coordinates. They do not depend
+    on the method, so the last few batches' are kept (by the identity of the four arrays they
+    come from): every method scored on a batch reuses them."""
+    src = (batch.fut, batch.nbr_fut, batch.origin, batch.rotation)
+    key = tuple(map(id, src))
+    hit = _FRAMES.get(key)
+    if hit is None or any(a is not b for a, b in zip(hit[0], src)):
+        if len(_FRAMES) >= 4:
+            _FRAMES.pop(next(iter(_FRAMES)))
+        hit = (src, to_world(batch.fut, batch.origin, batch.rotation), _world(batch.nbr_fut, batch.origin, batch.rotation))
+        _FRAMES[key] = hit
+    return hit[1], hit[2]
+
+
 def _pad(a, n: int, fill=0):
     """a [b, ...] -> [n, ...]: extra rows ``fill`` (n >= b)."""
     a = np.asarray(a)
@@ -105,7 +123,7 @@ def score_rows(batch: Batch, world, samples, *, k: int, s: int, types: bool = Fa
     metrics compile once per (k, s, neighbours, p)."""
     world, samples = np.asarray(world, np.float64), np.asarray(samples, np.float64)
     B, p = world.shape[:2]
-    truth = to_world(batch.fut, batch.origin, batch.rotation)
+    truth, nbr_world = _world_futures(batch)
     d = np.linalg.norm(world - truth, axis=-1)  # [B, p]
     out = {n: np.zeros(B) for n in ("min_ade_k", "min_fde_k", "nll_kde", "col_gt", "col_pred")}
     typ = np.zeros(B, np.int32)
@@ -125,8 +143,7 @@ def score_rows(batch: Batch, world, samples, *, k: int, s: int, types: bool = Fa
         err = np.linalg.norm(samples[rows, :k] - truth[rows, None], axis=-1)  # [n, k, p]
         out["min_ade_k"][rows], out["min_fde_k"][rows] = err.mean(axis=2).min(axis=1), err[:, :, -1].min(axis=1)
         out["nll_kde"][rows] = np.asarray(kde_nll(smp[:, :s], tru))[:n] if s > 1 else np.nan
-        origin, rot = batch.origin[rows], batch.rotation[rows]
-        others = _pad(_world(batch.nbr_fut[rows], origin, rot), m)  # [m, K, p, 2]
+        others = _pad(nbr_world[rows], m)  # [m, K, p, 2]
         hit = collisions(smp[:, :k], others, _pad(batch.nbr_fut_mask[rows], m, False))
         out["col_gt"][rows] = np.asarray(hit)[:n].mean(axis=1)
         # Col-I: sample j against sample j of the window mates (idx, valid padded to ``mates``)
