@@ -1,10 +1,12 @@
 """Warm start: the first `pfmap evaluate` process (cold caches), a second process (warm caches), a
-second process with JAX's compilation cache alone (``PFMAP_NO_AOT=1``: no kernel executables),
+second process with JAX's compilation cache alone (``PFMAP_NO_AOT=1``: no kernel executables;
+after a process of its own has warmed that cache, since the kernels compile under other module
+names with and without ``aot/``),
 and the warm in-process time of a second `evaluate()` call, default methods, p = 12.
 
     python experiments/warm_start.py [--out results]
 
-All four in one run, against a fresh cache folder (``PFMAP_CACHE_DIR`` set to a temporary
+All in one run, against a fresh cache folder (``PFMAP_CACHE_DIR`` set to a temporary
 folder: the user's own cache is never touched). The third process also times what a disk cache
 of databases and matchers could save: building the five leave-one-out databases and their
 matchers (with warm compilation). Writes results/warm_start.json and the ``warm_start`` section of
@@ -83,14 +85,15 @@ def to_markdown(res: dict) -> str:
         "`pfmap evaluate` with the default methods on the five scenes at p = 12, each a fresh process, "
         "against a fresh cache folder. The machine is shared (load average "
         f"{p1['load_before']:.1f} / {p2['load_before']:.1f} / {p3['load_before']:.1f} / "
-        f"{res['in_process_run']['load_before']:.1f} at the start of the four runs on "
+        f"{res['in_process_run']['load_before']:.1f} at the start of the four reported runs on "
         f"{res['cpus']} CPUs), so wall times are noisy; CPU seconds (user + system) beside them.",
         "",
         "| run | wall s | CPU s |",
         "|---|---|---|",
         f"| first process (cold cache) | {p1['wall_s']:.1f} | {p1['cpu_s']:.1f} |",
         f"| second process (warm cache) | {p2['wall_s']:.1f} | {p2['cpu_s']:.1f} |",
-        f"| second process, JAX's compilation cache only (`PFMAP_NO_AOT=1`) | {p3['wall_s']:.1f} | {p3['cpu_s']:.1f} |",
+        f"| second process, JAX's compilation cache only (`PFMAP_NO_AOT=1`, after one such process warmed it) "
+        f"| {p3['wall_s']:.1f} | {p3['cpu_s']:.1f} |",
         f"| second `evaluate()` call in one process (warm) | {ip['second_s']:.1f} | {ip['second_cpu_s']:.1f} |",
         "",
         f"- second process / warm in-process = {ratio:.2f} wall, {ratio_cpu:.2f} CPU (target <= {TARGET:g}: {ok}).",
@@ -118,7 +121,9 @@ def main(argv=None):
                "PFMAP_NO_CACHE": ""}
         cli = ["-c", "from pfmap_jax.cli import main; main()", "evaluate", "--quiet", "--out", str(Path(tmp) / "o")]
         runs = {}
-        for name in ("first_process", "second_process", "second_process_no_aot"):
+        # the kernels compile under other module names with and without aot/, so JAX's cache is
+        # warmed for the run without it by a process of its own first (not reported)
+        for name in ("first_process", "second_process", "first_process_no_aot", "second_process_no_aot"):
             runs[name] = child(cli, {**env, "PFMAP_NO_AOT": "1"} if name.endswith("no_aot") else env)
             print(f"{name}: {runs[name]['wall_s']:.1f} s", file=sys.stderr, flush=True)
         ip = child(["-c", IN_PROCESS], env)
