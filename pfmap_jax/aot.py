@@ -107,13 +107,18 @@ def stable_repr(x) -> str:
     return repr(x)
 
 
+@functools.lru_cache(maxsize=1)
+def _default_devices() -> frozenset:
+    return frozenset(jax.devices()[:1])
+
+
 def _plain_leaf(x) -> bool:
     """An argument leaf an executable compiled here can take (no tracer, default device)."""
     if isinstance(x, jax.core.Tracer):
         return False
     if isinstance(x, jax.Array):
         try:
-            return x.devices() == {jax.devices()[0]}
+            return x.devices() == _default_devices()
         except Exception:  # deleted or not addressable: let jax.jit say what is wrong
             return False
     return True

@@ -29,6 +29,7 @@ import jax
 
 from pfmap_jax import aot
 
+
 def cache_dir() -> Path:
     """The user cache folder of pfmap_jax (not created here)."""
     if os.environ.get("PFMAP_CACHE_DIR"):
@@ -37,9 +38,14 @@ def cache_dir() -> Path:
     return Path(base) / "pfmap_jax"
 
 
+def _set(name: str) -> bool:
+    """Environment variable ``name`` set to anything but '', '0', 'false' or 'no'."""
+    return os.environ.get(name, "").strip().lower() not in ("", "0", "false", "no")
+
+
 def disabled_by_env() -> bool:
-    """``PFMAP_NO_CACHE`` set to anything but '', '0', 'false' or 'no'."""
-    return os.environ.get("PFMAP_NO_CACHE", "").strip().lower() not in ("", "0", "false", "no")
+    """``PFMAP_NO_CACHE`` set (``_set``)."""
+    return _set("PFMAP_NO_CACHE")
 
 
 def enable(path: Path | None = None) -> Path | None:
@@ -56,6 +62,6 @@ def enable(path: Path | None = None) -> Path | None:
     jax.config.update("jax_compilation_cache_dir", str(folder))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
-    if os.environ.get("PFMAP_NO_AOT", "").strip().lower() in ("", "0", "false", "no"):
+    if not _set("PFMAP_NO_AOT"):
         aot.enable(folder.parent / "aot")
     return folder

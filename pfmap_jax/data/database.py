@@ -60,14 +60,14 @@ def _windows(path: str, window: WindowConfig):
     return load_file(path, window)
 
 
+# the Batch fields a database keeps (or checks): joining only these skips copying every training
+# window's neighbour futures, history and obstacles (about three quarters of a batch's bytes)
+_FIELDS = ("obs", "fut", "fut_known", "nbr", "nbr_mask", "scene", "start_frame", "agent_id")
+
+
 def from_batch(batch, desc_cfg: similarity.DescriptorConfig = similarity.DescriptorConfig()) -> Database:
     """Database of the samples of a ``Batch`` (host-side; futures must be known)."""
     return _from_fields(desc_cfg, **{f: getattr(batch, f) for f in _FIELDS})
-
-
-# the Batch fields a database keeps (or checks): joining only these skips copying every training
-# window's neighbour futures, history and obstacles (seconds of page faults per database)
-_FIELDS = ("obs", "fut", "fut_known", "nbr", "nbr_mask", "scene", "start_frame", "agent_id")
 
 
 def _from_fields(desc_cfg, *, obs, fut, fut_known, nbr, nbr_mask, scene, start_frame, agent_id) -> Database:

@@ -118,7 +118,7 @@ def empty_batch(cfg: WindowConfig) -> Batch:
 def concat(batches: list[Batch]) -> Batch:
     """Concatenate batches along B, padding S and C to the largest."""
     batches = [b for b in batches if b.size] or batches[:1]
-    if len(batches) == 1:  # nothing to join: a copy of a large batch costs seconds of page faults
+    if len(batches) == 1:  # nothing to join (a copy of a large batch is hundreds of MB)
         return batches[0]
     S = max(b.seg.shape[1] for b in batches)
     C = max(b.circ.shape[1] for b in batches)
