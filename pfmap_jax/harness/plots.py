@@ -90,16 +90,20 @@ def _pfmap_outputs(one: Batch, model) -> dict:
         "pfmap": np.asarray(traj[0], np.float64),
         "dest": np.asarray(pred.dest[0]),
         "reached": bool(pred.reached[0]),
-        "weights": np.asarray(fm.weights[0]),
-        "passable": np.asarray(fm.passable[0]),
-        "target_ij": np.asarray(fm.target_ij[0]),
-        "terms": {name: np.asarray(getattr(fm.terms, name)[0]) for name in fm.terms._fields},
+        **_map_fields(fm),
         "cand": np.asarray(cand[0]),
         "cand_mask": np.asarray(cand_mask[0]),
         "baselines": {},
         "method": "pfmap",
     }
     return out
+
+
+def _map_fields(fm) -> dict:
+    """The first query's map of a batched ``FeatureMap`` (both models' plots draw these)."""
+    return {"weights": np.asarray(fm.weights[0]), "passable": np.asarray(fm.passable[0]),
+            "target_ij": np.asarray(fm.target_ij[0]),
+            "terms": {name: np.asarray(getattr(fm.terms, name)[0]) for name in fm.terms._fields}}
 
 
 def scaled_grid(grid: GridConfig, scale: float) -> GridConfig:
@@ -123,10 +127,7 @@ def _motion_outputs(one: Batch, model) -> dict:
         "pfmap": traj[0],
         "dest": np.asarray(field.dest[0]),
         "reached": bool(pred.goal_reached[0]),
-        "weights": np.asarray(fm.weights[0]),
-        "passable": np.asarray(fm.passable[0]),
-        "target_ij": np.asarray(fm.target_ij[0]),
-        "terms": {name: np.asarray(getattr(fm.terms, name)[0]) for name in fm.terms._fields},
+        **_map_fields(fm),
         "goal": np.asarray(field.terminal[0]),
         "path": verts[keep],
         "cand": np.zeros((0,) + traj.shape[1:]),
