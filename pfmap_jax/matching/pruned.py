@@ -244,7 +244,15 @@ def pruned_kernel(q, m, *, k: int, K2: int, T: int, S: int, CB: int, H: int):
 # ----------------------------------------------------------------------------- certificate
 
 
-def certify(desc, rep_idx, q, bd, bi, thr, amax_scored, res, k: int) -> np.ndarray:
+def certify(desc, rep_idx, q, bd, bi, thr, amax_scored, res, k: int, chunk: int = 2048) -> np.ndarray:
+    """``certify_chunk`` over chunks of ``chunk`` queries (its float64 temporaries stay small
+    enough to be reused from the heap rather than mapped afresh for every call)."""
+    parts = [certify_chunk(desc, rep_idx, *(x[s : s + chunk] for x in (q, bd, bi, thr, amax_scored, res)), k)
+             for s in range(0, len(q), chunk)]
+    return np.concatenate(parts) if parts else np.zeros(0, bool)
+
+
+def certify_chunk(desc, rep_idx, q, bd, bi, thr, amax_scored, res, k: int) -> np.ndarray:
     """[B] bool: brute force's k-set, and the order it hands its re-scoring where that order
     shows (equal re-scored values), are provably the found ones, whatever its float32
     rounding (host, float64).
@@ -270,7 +278,12 @@ def certify(desc, rep_idx, q, bd, bi, thr, amax_scored, res, k: int) -> np.ndarr
     rest = bi[:, k:] >= 0  # scored, listed, not in the top-k
     ok &= np.all(~rest | (lo[:, k:] > UT[:, None]), axis=1)
     # the representatives (scored by eta, not by the product): each checked
-    rlo, _ = bounds(np.broadcast_to(rep_idx, (len(q), len(rep_idx))))
+    # (by the float64 product formula, one matrix product: its own error is below
+    # 1e-13 (|q|^2 + |a|^2) for D <= 40 terms, covered with slack by the 1e-12 term)
+    r64 = desc[rep_idx].astype(np.float64)  # [R, D]
+    RA = (r64 * r64).sum(axis=1)[None]  # [1, R]
+    RD = Q + RA - 2.0 * (q64 @ r64.T)  # [B, R]
+    rlo = RD - (C_BF + 1e-12) * (Q + RA) - 1e-9 * (1.0 + np.abs(RD))
     in_top = (rep_idx[None, :, None] == top[:, None, :]).any(axis=2)
     ok &= np.all(in_top | (rlo > UT[:, None]), axis=1)
     # scored members not listed: at least the last listed value (when the list is full)
