@@ -49,14 +49,19 @@ def central_motion(obs, *, dt: float = 0.4):
     return step / dt, heading
 
 
-def neighbour_influence(obs, nbr, nbr_mask, *, dt: float = 0.4, v_floor: float = 1e-3):
+def neighbour_influence(obs, nbr, nbr_mask, *, dt: float = 0.4, v_floor: float = 1e-3, step: int | None = None):
     """Imp(m, n, t) for every neighbour and observed step of one agent.
 
-    obs [f, 2] central track, nbr [K, f, 2], nbr_mask [K, f] -> [K, f] (0 where masked).
+    obs [f, 2] central track, nbr [K, f, 2], nbr_mask [K, f] -> [K, f] (0 where masked);
+    with ``step`` (an observed step, e.g. -1) only that step: -> [K], the same values as
+    ``[:, step]`` of the whole (the same arithmetic on the sliced inputs; the descriptors
+    need the last step alone, and XLA does not slice the exponentials through).
     All positions in one frame (the agent frame). Use ``jax.vmap`` for a batch.
     """
     speed, heading = central_motion(obs, dt=dt)  # [f], [f, 2]
-    rel = nbr - obs[None]  # [K, f, 2]
+    if step is not None:
+        speed, heading, obs, nbr, nbr_mask = speed[step], heading[step], obs[step], nbr[:, step], nbr_mask[:, step]
+    rel = nbr - obs[None]  # [K, f, 2] ([K, 2] at one step)
     sq = jnp.sum(rel * rel, axis=-1)
     d = jnp.where(sq > 0, jnp.sqrt(jnp.where(sq > 0, sq, 1.0)), 0.0)  # [K, f]
     in_front = jnp.sum(rel * heading[None], axis=-1) > 0  # [K, f]

@@ -49,6 +49,11 @@ from pfmap_jax.threads import run_split
 MATCH_MODES = ("fast", "exact", "exact_pruned", "fast_slab")
 TILE = 128  # rows per slab tile of the fast path (ranges.slab_kernel)
 REPLAY_TILES = 4  # tiles per step of the second try, one bucket per row of a step
+# queries per call of the second try and of the last resort (the gathered kernel over whole
+# windows): each loops to the largest window of its chunk, and the few queries that reach
+# them (about 2% and 0.4% at univ) fill small chunks better than ones of query_chunk rows
+# (measured at batch 4096: the two took a third of the matching time with 128 rows)
+REPLAY_CHUNK = (32, 16)
 # exact_pruned: best values kept per query (the certificate needs more than k), blocks per
 # product, candidate blocks bounded per step, distinct home blocks of a query chunk
 PRUNED = dict(list_len=8, blocks_per_step=8, bound_batch=32, home_blocks=8)
@@ -226,6 +231,21 @@ def _gather(matcher, q, k, delta, cap, query_chunk, slot_chunk):
                                                 slot_chunk=min(slot_chunk, max(cap, 1))), q, query_chunk)
 
 
+def _finish(matcher, q, top, k, query_chunk):
+    """Brute force's re-scoring (``brute.finish``) of the k-sets top [n, k] of queries q [n, D]
+    on chunks of query_chunk rows, the shape every kernel re-scores on (the float rounding of
+    the re-scored Res depends on it; -1: none, re-scored inf): -> idx, res [n, k]."""
+    top = np.asarray(top, np.int32)
+    n = q.shape[0]
+    idx, res = np.empty((n, k), np.int32), np.empty((n, k), np.float32)
+    for s0, nb, qc in _chunks(q, query_chunk):
+        t = top[s0 : s0 + nb]
+        t = np.concatenate([t, np.repeat(t[-1:], query_chunk - nb, axis=0)])
+        i, r = brute.finish_jit(qc, matcher.desc, jnp.asarray(t), k=k)
+        idx[s0 : s0 + nb], res[s0 : s0 + nb] = np.asarray(i)[:nb], np.asarray(r)[:nb]
+    return idx, res
+
+
 def _pruned(matcher, q_all, order, k, query_chunk, db_chunk, cfg):
     """``pruned.pruned_kernel`` over q_all[order] (chunks of similar queries); then, in the
     queries' own order and on chunks of brute force's shape, brute force's re-scoring of
@@ -237,14 +257,7 @@ def _pruned(matcher, q_all, order, k, query_chunk, db_chunk, cfg):
     inv = np.empty_like(order)
     inv[order] = np.arange(len(order))
     bd, bi, thr, am, nsc = (x[inv] for x in _run(kern, q_all[order], query_chunk))  # the queries' own order
-    top = np.maximum(bi[:, :k], 0).astype(np.int32)
-    B = q_all.shape[0]
-    idx, res = np.empty((B, k), np.int32), np.empty((B, k), np.float32)
-    for s0, nb, qc in _chunks(q_all, query_chunk):
-        t = top[s0 : s0 + nb]
-        t = np.concatenate([t, np.repeat(t[-1:], query_chunk - nb, axis=0)])
-        i, r = brute.finish_jit(qc, matcher.desc, jnp.asarray(t), k=k)
-        idx[s0 : s0 + nb], res[s0 : s0 + nb] = np.asarray(i)[:nb], np.asarray(r)[:nb]
+    idx, res = _finish(matcher, q_all, bi[:, :k], k, query_chunk)
     ok = pruned.certify(np.asarray(matcher.desc), np.asarray(matcher.rep_idx), q_all, bd, bi, thr, am, res, k)
     bad = np.flatnonzero(~ok)
     if bad.size:
@@ -327,7 +340,7 @@ def match(
         for t, (W, K2, CT) in enumerate(tiers):
             K2 = min(max(K2, k), W)
             o = _run(lambda qc: ranges.slab_kernel(qc, matcher, delta, k=k, K2=K2, TF=TILE, CT=CT, W=W),
-                     q_sorted[todo], query_chunk)
+                     q_sorted[todo], query_chunk if t == 0 else min(query_chunk, REPLAY_CHUNK[0]))
             if t == 0:
                 idx, res, scored, _, computed = o
                 computed = computed + matcher.n_reps
@@ -340,9 +353,12 @@ def match(
                 break
         if todo.size:  # still not covered: today's kernel decides
             replayed[todo] = True
-            r = _gather(matcher, q_sorted[todo], k, delta, N, query_chunk, slot_chunk)
+            r = _gather(matcher, q_sorted[todo], k, delta, N, min(query_chunk, REPLAY_CHUNK[1]), slot_chunk)
             idx[todo], res[todo] = r[0], r[1]
             computed[todo] += r[2]
+        if replayed.any():  # replays ran on smaller chunks: re-score on query_chunk rows, as the first try
+            rp = np.flatnonzero(replayed)
+            idx[rp], res[rp] = _finish(matcher, q_sorted[rp], idx[rp], k, query_chunk)
         over, inw = np.zeros(B, bool), scored
     inv = np.empty(B, np.int64)
     inv[order] = np.arange(B)

@@ -91,7 +91,7 @@ def _descriptor_one(obs, nbr, nbr_mask, cfg: DescriptorConfig):
     K = nbr.shape[0]
     if K == 0 or J == 0:
         return jnp.concatenate([central, jnp.zeros(4 * J, obs.dtype)])
-    imp = influence.neighbour_influence(obs, nbr, nbr_mask, dt=cfg.dt)[:, -1]  # [K]
+    imp = influence.neighbour_influence(obs, nbr, nbr_mask, dt=cfg.dt, step=-1)  # [K]
     seen = nbr_mask[:, -1]
     rel = nbr[:, -1] - obs[-1]  # [K, 2]
     has_vel = seen & nbr_mask[:, -2] if f >= 2 else seen
