@@ -115,6 +115,19 @@ def test_neighbour_influence_front_behind_and_masking():
     assert np.all(out[2, :4] == 0)
 
 
+
+def test_neighbour_influence_at_one_step_is_that_column_bit_for_bit():
+    rng = np.random.default_rng(3)
+    obs = np.cumsum(rng.normal(0.4, 0.3, (F, 2)), axis=0).astype(np.float32)
+    nbr = (obs[None] + rng.normal(0, 2.0, (5, F, 2))).astype(np.float32)
+    mask = rng.random((5, F)) > 0.3
+    whole = np.asarray(jax.jit(neighbour_influence)(obs, nbr, mask))
+    for t in (-1, 0, 3):
+        one = np.asarray(jax.jit(lambda o, n, m, t=t: neighbour_influence(o, n, m, step=t))(obs, nbr, mask))
+        assert one.shape == (5,)
+        np.testing.assert_array_equal(one, whole[:, t])
+    assert np.any(whole[:, -1] > 0) and np.any(whole[:, -1] == 0)
+
 def test_imp_stationary_agent_is_finite():
     obs = np.zeros((F, 2), np.float32)
     nbr = np.array([[[1.0, 0.0]] * F, [[-1.0, 0.0]] * F, [[0.0, 0.0]] * F], np.float32)
