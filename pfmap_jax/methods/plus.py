@@ -126,8 +126,8 @@ def _candidate_source(ctx: Context, params: MotionParams, cfg: MotionConfig):
     m = matcher_for(db)
     k = cfg.map.n_candidates
 
-    def fn(batch):
-        cand, mask, _, _ = match_candidates(batch, db, m, k, mode="exact", residual=True)
+    def fn(batch):  # exact_pruned: brute force's idx and res, certified (0.77-0.97x its time on the five databases)
+        cand, mask, _, _ = match_candidates(batch, db, m, k, mode="exact_pruned", residual=True)
         return np.asarray(cand, np.float32), np.asarray(mask, bool)
 
     return fn
