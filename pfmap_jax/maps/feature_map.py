@@ -93,7 +93,12 @@ def _scatter(cfg: MapConfig, xy, vals):
 
 
 def _norm(x):
-    sq = jnp.sum(x * x, axis=-1)
+    """|x| over the last axis (0 at 0, with a finite gradient there). For 2-vectors the two
+    squares are added explicitly: XLA:CPU hands a reduction over a trailing axis of 2 to a
+    library kernel that measured 4 ns per element on the [H, W, K] cell-to-neighbour
+    distances of a vmapped map, against a loop fusion for the plain sum (same value: a sum
+    of two terms does not depend on the order)."""
+    sq = x[..., 0] * x[..., 0] + x[..., 1] * x[..., 1] if x.shape[-1] == 2 else jnp.sum(x * x, axis=-1)
     return jnp.where(sq > 0, jnp.sqrt(jnp.where(sq > 0, sq, 1.0)), 0.0)
 
 
@@ -219,8 +224,11 @@ def build_map(
     if cfg.on("min_distance"):
         if cfg.dmin_reference == "neighbours":
             pos, seen = _last_seen(nbr, nbr_mask)  # [K, 2], [K]
-            dist = _norm(centres[:, :, None, :] - pos[None, None])  # [H, W, K]
-            near = jnp.any((dist <= d) & seen, axis=-1)
+            # any seen neighbour within d: the nearest one's distance (sqrt is monotone, so
+            # the root of the least square is the least root: the same test, one root per cell)
+            rel = centres[:, :, None, :] - pos[None, None]  # [H, W, K, 2]
+            sq = jnp.min(jnp.where(seen, rel[..., 0] * rel[..., 0] + rel[..., 1] * rel[..., 1], jnp.inf), axis=-1)
+            near = jnp.sqrt(sq) <= d  # [H, W]
         else:
             near = _norm(centres - start) <= d
         phi_dm = jnp.where(near & (d > 0), params.eta, 0.0)
