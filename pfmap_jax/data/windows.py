@@ -149,9 +149,24 @@ def scene_batch(scene: str, part: str, window: WindowConfig) -> Batch:
     return concat([load_file(p, window) for p in split_files(scene, part)])
 
 
+_PRINTS: dict = {}  # ids of (scene, start_frame, agent_id) and the protocol -> (those arrays, hash)
+
+
 def fingerprint(batch: Batch, cfg: WindowConfig) -> str:
-    """Short hash of the protocol and the (scene, first frame, agent) of every sample."""
+    """Short hash of the protocol and the (scene, first frame, agent) of every sample.
+
+    A Python loop over the samples (the published hashes fix its byte format), so the last
+    few batches' hashes are kept, by the identity of the three arrays: an evaluation hashes
+    each scene's batch once per method."""
+    src = (batch.scene, batch.start_frame, batch.agent_id)
+    key = (tuple(map(id, src)), cfg.protocol, cfg.obs_len, cfg.pred_len)
+    hit = _PRINTS.get(key)
+    if hit is not None and all(a is b for a, b in zip(hit[0], src)):
+        return hit[1]
     h = hashlib.sha1(f"{cfg.protocol}|{cfg.obs_len}|{cfg.pred_len}|".encode())
-    for s, fr, a in zip(batch.scene, batch.start_frame, batch.agent_id):
+    for s, fr, a in zip(*src):
         h.update(f"{s}:{int(fr)}:{float(a):g};".encode())
-    return h.hexdigest()[:12]
+    if len(_PRINTS) >= 16:
+        _PRINTS.pop(next(iter(_PRINTS)))
+    _PRINTS[key] = (src, h.hexdigest()[:12])
+    return _PRINTS[key][1]

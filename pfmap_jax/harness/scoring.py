@@ -28,9 +28,12 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
 from pfmap_jax.harness.categories import trajectory_type
+from pfmap_jax.harness.checks import as_float
 from pfmap_jax.harness.collisions import collisions, mate_collisions, window_neighbours
 from pfmap_jax.harness.distribution import MIN_OF_K_RULE, SGAN_MIN_NOTE, kde_nll
 from pfmap_jax.types import Batch, to_world
@@ -115,6 +118,50 @@ def _pad(a, n: int, fill=0):
     return np.concatenate([a, np.full((n - a.shape[0],) + a.shape[1:], fill, a.dtype)]) if n > a.shape[0] else a
 
 
+class _Chunk(NamedTuple):
+    """The method-independent inputs of one chunk of rows, padded to m rows, on the device."""
+
+    rows: np.ndarray  # [n] row indices of the batch
+    m: int  # padded rows
+    truth: jax.Array  # [m, p, 2] world
+    others: jax.Array  # [m, K, p, 2] the neighbours' true futures, world
+    others_mask: jax.Array  # [m, K, p] bool
+    mate_idx: jax.Array  # [m, mates] int32 window mates (rows of the chunk)
+    mate_valid: jax.Array  # [m, mates] bool
+
+
+_CHUNKS: dict = {}  # ids of the batch arrays the chunks come from -> (those arrays, {(cap, mates, x64): chunks})
+
+
+def _chunks(batch: Batch, wid, cap: int, mates: int, truth, nbr_world):
+    """Every chunk's method-independent inputs (``_Chunk``), kept for the last few batches: the
+    methods scored on one batch share them (the same arrays, so the same numbers), and each
+    is padded and sent to the device once rather than once per method."""
+    src = (batch.fut, batch.nbr_fut, batch.nbr_fut_mask, batch.origin, batch.rotation, batch.scene, batch.start_frame)
+    key = tuple(map(id, src))
+    hit = _CHUNKS.get(key)
+    if hit is None or any(a is not b for a, b in zip(hit[0], src)):
+        if len(_CHUNKS) >= 4:
+            _CHUNKS.pop(next(iter(_CHUNKS)))
+        hit = (src, {})
+        _CHUNKS[key] = hit
+    sub = (cap, mates, bool(jax.config.jax_enable_x64))
+    if sub not in hit[1]:
+        out = []
+        for rows in window_chunks(wid, cap):
+            m = max(len(rows), cap)
+            idx, valid = window_neighbours(wid[rows])
+            idx = _pad(np.pad(idx, ((0, 0), (0, mates - idx.shape[1]))), m)
+            valid = _pad(np.pad(valid, ((0, 0), (0, mates - valid.shape[1]))), m, False)
+            out.append(_Chunk(rows, m, as_float(_pad(truth[rows], m)), as_float(_pad(nbr_world[rows], m)),
+                              jnp.asarray(_pad(batch.nbr_fut_mask[rows], m, False)), jnp.asarray(idx, jnp.int32),
+                              jnp.asarray(valid)))
+        if len(hit[1]) >= 2:  # deterministic methods (k = 1) and sampled ones (k = K) alternate
+            hit[1].pop(next(iter(hit[1])))
+        hit[1][sub] = out
+    return hit[1][sub]
+
+
 def score_rows(batch: Batch, world, samples, *, k: int, s: int, types: bool = False) -> RowScores:
     """Scores of every row. world [B, p, 2] the single prediction, samples [B, k', p, 2] with
     k' >= max(k, s) (a deterministic method passes world[:, None] and k = s = 1).
@@ -133,24 +180,18 @@ def score_rows(batch: Batch, world, samples, *, k: int, s: int, types: bool = Fa
     nk = batch.nbr_fut.shape[1]
     mates = -(-max(int(np.bincount(wid).max()) - 1, 1) // 8) * 8  # window mates, padded to a multiple of 8
     cap = max(1, min(B, _BUDGET // (k * max(nk, mates) * p)))
-    for rows in window_chunks(wid, cap):
-        n = len(rows)
-        m = max(n, cap)
+    for c in _chunks(batch, wid, cap, mates, truth, nbr_world):
+        rows, n, m = c.rows, len(c.rows), c.m
         smp = _pad(samples[rows], m)  # [m, k', p, 2]
-        tru = _pad(truth[rows], m)
         # best-of-k on the host in float64 (distribution.min_of_k's rule; JAX's float32 of world
         # coordinates would put k = 1 a few 1e-7 m off the ade column)
         err = np.linalg.norm(samples[rows, :k] - truth[rows, None], axis=-1)  # [n, k, p]
         out["min_ade_k"][rows], out["min_fde_k"][rows] = err.mean(axis=2).min(axis=1), err[:, :, -1].min(axis=1)
-        out["nll_kde"][rows] = np.asarray(kde_nll(smp[:, :s], tru))[:n] if s > 1 else np.nan
-        others = _pad(nbr_world[rows], m)  # [m, K, p, 2]
-        hit = collisions(smp[:, :k], others, _pad(batch.nbr_fut_mask[rows], m, False))
+        out["nll_kde"][rows] = np.asarray(kde_nll(smp[:, :s], c.truth))[:n] if s > 1 else np.nan
+        hit = collisions(smp[:, :k], c.others, c.others_mask)
         out["col_gt"][rows] = np.asarray(hit)[:n].mean(axis=1)
         # Col-I: sample j against sample j of the window mates (idx, valid padded to ``mates``)
-        idx, valid = window_neighbours(wid[rows])
-        idx = _pad(np.pad(idx, ((0, 0), (0, mates - idx.shape[1]))), m)
-        valid = _pad(np.pad(valid, ((0, 0), (0, mates - valid.shape[1]))), m, False)
-        hit = mate_collisions(smp[:, :k], idx, valid)
+        hit = mate_collisions(smp[:, :k], c.mate_idx, c.mate_valid)
         out["col_pred"][rows] = np.asarray(hit)[:n].mean(axis=1)
         if types:
             cb = batch.take(rows)
