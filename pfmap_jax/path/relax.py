@@ -115,18 +115,24 @@ def _chebyshev_radius(target_ij, h: int, w: int):
 
 def _checked_sweeps(sweep, x, active, count, n, stop):
     """Sweep while any ``active`` grid changes and ``n < stop``; per grid, ``count`` becomes the
-    (1-based) index of its first sweep that changed nothing. x [H, W, b], active/count [b]."""
+    (1-based) index of its first sweep that changed nothing. x [H, W, b], active/count [b].
 
-    def cond(c):
-        return jnp.any(c[1]) & (c[3] < stop)
+    Two sweeps per iteration, each checked (the counts are those of one sweep per
+    iteration): half the loop's per-iteration overhead and carry copies on this backend. A
+    grid that converged at the first of the two sees a second sweep that changes nothing (a
+    sweep's fixed point is its fixed point); a last odd sweep before ``stop`` runs alone."""
 
-    def body(c):
+    def step(c):
         x, active, count, n = c
         nx = sweep(x)
         changed = jnp.any(nx != x, axis=(0, 1))  # [b]
         return nx, active & changed, jnp.where(active, n + 1, count), n + 1
 
-    return lax.while_loop(cond, body, (x, active, count, n))
+    def cond(c):
+        return jnp.any(c[1]) & (c[3] + 1 < stop)
+
+    c = lax.while_loop(cond, lambda c: step(step(c)), (x, active, count, n))
+    return lax.cond(jnp.any(c[1]) & (c[3] < stop), step, lambda c: c, c)
 
 
 def _relax_block(cost, target_ij, cell: float):
