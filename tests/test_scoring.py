@@ -62,6 +62,24 @@ def test_scores_do_not_depend_on_the_chunking(monkeypatch):
         np.testing.assert_allclose(a, b, rtol=1e-5)
 
 
+
+def test_kept_chunk_inputs_equal_streamed_ones_and_are_shared_by_methods(monkeypatch):
+    window = WindowConfig(pred_len=12)
+    batch = scene_batch("eth", "test", window)
+    ctx = methods.Context(window=window, scene="eth")
+    preds = {n: methods.make(n, ctx)(batch) for n in ("cvm", "linear")}
+    scoring._CHUNKS.clear()
+    kept = {n: scoring.score_rows(batch, w, w[:, None], k=1, s=1) for n, w in preds.items()}
+    assert len(scoring._CHUNKS) == 1  # one batch, its chunks made once for both methods
+    monkeypatch.setattr(scoring, "_KEEP", 0)  # stream every chunk, as for a large batch
+    scoring._CHUNKS.clear()
+    for n, w in preds.items():
+        streamed = scoring.score_rows(batch, w, w[:, None], k=1, s=1)
+        for a, b in zip(kept[n], streamed):
+            np.testing.assert_array_equal(a, b)
+    assert not scoring._CHUNKS
+    assert kept["cvm"].col_gt.mean() != kept["linear"].col_gt.mean()
+
 def test_deterministic_collisions_through_evaluate_equal_a_direct_computation():
     ev = evaluate(["cvm", "linear"], ["eth"], [12], progress=False, per_sample=True, by_type=True)
     window = WindowConfig(pred_len=12)

@@ -39,6 +39,7 @@ from pfmap_jax.harness.distribution import MIN_OF_K_RULE, SGAN_MIN_NOTE, kde_nll
 from pfmap_jax.types import Batch, to_world
 
 _BUDGET = 1 << 23  # elements of one [rows, k, neighbours, p] collision array per chunk
+_KEEP = 1 << 25  # neighbours' future coordinates of a batch whose chunks are kept (univ's test split: 7e6)
 
 RULES = (
     MIN_OF_K_RULE,
@@ -136,7 +137,11 @@ _CHUNKS: dict = {}  # ids of the batch arrays the chunks come from -> (those arr
 def _chunks(batch: Batch, wid, cap: int, mates: int, truth, nbr_world):
     """Every chunk's method-independent inputs (``_Chunk``), kept for the last few batches: the
     methods scored on one batch share them (the same arrays, so the same numbers), and each
-    is padded and sent to the device once rather than once per method."""
+    is padded and sent to the device once rather than once per method. A batch whose
+    neighbours' futures exceed ``_KEEP`` elements is streamed instead (memory bounded by the
+    chunk, as before)."""
+    if nbr_world.size > _KEEP:
+        return (_chunk(batch, wid, rows, cap, mates, truth, nbr_world) for rows in window_chunks(wid, cap))
     src = (batch.fut, batch.nbr_fut, batch.nbr_fut_mask, batch.origin, batch.rotation, batch.scene, batch.start_frame)
     key = tuple(map(id, src))
     hit = _CHUNKS.get(key)
@@ -147,19 +152,20 @@ def _chunks(batch: Batch, wid, cap: int, mates: int, truth, nbr_world):
         _CHUNKS[key] = hit
     sub = (cap, mates, bool(jax.config.jax_enable_x64))
     if sub not in hit[1]:
-        out = []
-        for rows in window_chunks(wid, cap):
-            m = max(len(rows), cap)
-            idx, valid = window_neighbours(wid[rows])
-            idx = _pad(np.pad(idx, ((0, 0), (0, mates - idx.shape[1]))), m)
-            valid = _pad(np.pad(valid, ((0, 0), (0, mates - valid.shape[1]))), m, False)
-            out.append(_Chunk(rows, m, as_float(_pad(truth[rows], m)), as_float(_pad(nbr_world[rows], m)),
-                              jnp.asarray(_pad(batch.nbr_fut_mask[rows], m, False)), jnp.asarray(idx, jnp.int32),
-                              jnp.asarray(valid)))
+        out = [_chunk(batch, wid, rows, cap, mates, truth, nbr_world) for rows in window_chunks(wid, cap)]
         if len(hit[1]) >= 2:  # deterministic methods (k = 1) and sampled ones (k = K) alternate
             hit[1].pop(next(iter(hit[1])))
         hit[1][sub] = out
     return hit[1][sub]
+
+
+def _chunk(batch: Batch, wid, rows, cap: int, mates: int, truth, nbr_world) -> _Chunk:
+    m = max(len(rows), cap)
+    idx, valid = window_neighbours(wid[rows])
+    idx = _pad(np.pad(idx, ((0, 0), (0, mates - idx.shape[1]))), m)
+    valid = _pad(np.pad(valid, ((0, 0), (0, mates - valid.shape[1]))), m, False)
+    return _Chunk(rows, m, as_float(_pad(truth[rows], m)), as_float(_pad(nbr_world[rows], m)),
+                  jnp.asarray(_pad(batch.nbr_fut_mask[rows], m, False)), jnp.asarray(idx, jnp.int32), jnp.asarray(valid))
 
 
 def score_rows(batch: Batch, world, samples, *, k: int, s: int, types: bool = False) -> RowScores:
