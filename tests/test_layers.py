@@ -19,6 +19,7 @@ STAGES = {
     "pfmap_jax.params": ("base", 0),
     "pfmap_jax.threads": ("base", 0),
     "pfmap_jax.aot": ("base", 0),
+    "pfmap_jax.memo": ("base", 0),
     "pfmap_jax.maps": ("maps", 1),
     "pfmap_jax.path": ("path", 1),
     "pfmap_jax.matching": ("matching", 1),

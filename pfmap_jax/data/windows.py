@@ -28,6 +28,7 @@ import pandas as pd
 from pfmap_jax.data.window_index import build_index, window_batch
 from pfmap_jax.data.readers import bundled_obstacles, file_stem, read_trajectories, split_files
 from pfmap_jax.errors import DataError, check_choice
+from pfmap_jax.memo import IdentityCache
 from pfmap_jax.types import Batch
 
 PROTOCOLS = {"sgan": 2, "single": 1}  # name -> fewest fully present agents a window needs
@@ -149,7 +150,7 @@ def scene_batch(scene: str, part: str, window: WindowConfig) -> Batch:
     return concat([load_file(p, window) for p in split_files(scene, part)])
 
 
-_PRINTS: dict = {}  # ids of (scene, start_frame, agent_id) and the protocol -> (those arrays, hash)
+_PRINTS = IdentityCache(16)  # (scene, start_frame, agent_id) and the protocol -> hash
 
 
 def fingerprint(batch: Batch, cfg: WindowConfig) -> str:
@@ -159,14 +160,11 @@ def fingerprint(batch: Batch, cfg: WindowConfig) -> str:
     few batches' hashes are kept, by the identity of the three arrays: an evaluation hashes
     each scene's batch once per method."""
     src = (batch.scene, batch.start_frame, batch.agent_id)
-    key = (tuple(map(id, src)), cfg.protocol, cfg.obs_len, cfg.pred_len)
-    hit = _PRINTS.get(key)
-    if hit is not None and all(a is b for a, b in zip(hit[0], src)):
-        return hit[1]
-    h = hashlib.sha1(f"{cfg.protocol}|{cfg.obs_len}|{cfg.pred_len}|".encode())
-    for s, fr, a in zip(*src):
-        h.update(f"{s}:{int(fr)}:{float(a):g};".encode())
-    if len(_PRINTS) >= 16:
-        _PRINTS.pop(next(iter(_PRINTS)))
-    _PRINTS[key] = (src, h.hexdigest()[:12])
-    return _PRINTS[key][1]
+
+    def make():
+        h = hashlib.sha1(f"{cfg.protocol}|{cfg.obs_len}|{cfg.pred_len}|".encode())
+        for s, fr, a in zip(*src):
+            h.update(f"{s}:{int(fr)}:{float(a):g};".encode())
+        return h.hexdigest()[:12]
+
+    return _PRINTS.get(src, make, extra=(cfg.protocol, cfg.obs_len, cfg.pred_len))

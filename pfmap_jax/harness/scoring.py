@@ -36,6 +36,7 @@ from pfmap_jax.harness.categories import trajectory_type
 from pfmap_jax.harness.checks import as_float
 from pfmap_jax.harness.collisions import collisions, mate_collisions, window_neighbours
 from pfmap_jax.harness.distribution import MIN_OF_K_RULE, SGAN_MIN_NOTE, kde_nll
+from pfmap_jax.memo import IdentityCache
 from pfmap_jax.types import Batch, to_world
 
 _BUDGET = 1 << 23  # elements of one [rows, k, neighbours, p] collision array per chunk
@@ -95,7 +96,7 @@ def _world(local, origin, rotation):
     return to_world(local.reshape(b, n * p, 2), origin, rotation).reshape(local.shape)
 
 
-_FRAMES: dict = {}  # ids of (fut, nbr_fut, origin, rotation) -> (those arrays, truth, neighbours' futures)
+_FRAMES = IdentityCache(4)  # (fut, nbr_fut, origin, rotation) -> (truth, neighbours' futures)
 
 
 def _world_futures(batch: Batch):
@@ -103,14 +104,8 @@ def _world_futures(batch: Batch):
     on the method, so the last few batches' are kept (by the identity of the four arrays they
     come from): every method scored on a batch reuses them."""
     src = (batch.fut, batch.nbr_fut, batch.origin, batch.rotation)
-    key = tuple(map(id, src))
-    hit = _FRAMES.get(key)
-    if hit is None or any(a is not b for a, b in zip(hit[0], src)):
-        if len(_FRAMES) >= 4:
-            _FRAMES.pop(next(iter(_FRAMES)))
-        hit = (src, to_world(batch.fut, batch.origin, batch.rotation), _world(batch.nbr_fut, batch.origin, batch.rotation))
-        _FRAMES[key] = hit
-    return hit[1], hit[2]
+    return _FRAMES.get(src, lambda: (to_world(batch.fut, batch.origin, batch.rotation),
+                                     _world(batch.nbr_fut, batch.origin, batch.rotation)))
 
 
 def _pad(a, n: int, fill=0):
@@ -131,7 +126,9 @@ class _Chunk(NamedTuple):
     mate_valid: jax.Array  # [m, mates] bool
 
 
-_CHUNKS: dict = {}  # ids of the batch arrays the chunks come from -> (those arrays, {(cap, mates, x64): chunks})
+# the batch arrays the chunks come from, and (cap, mates, x64) -> chunks: 4 batches, each scored
+# with k = 1 (deterministic methods) and k = K (sampled ones)
+_CHUNKS = IdentityCache(8)
 
 
 def _chunks(batch: Batch, wid, cap: int, mates: int, truth, nbr_world):
@@ -143,20 +140,9 @@ def _chunks(batch: Batch, wid, cap: int, mates: int, truth, nbr_world):
     if nbr_world.size > _KEEP:
         return (_chunk(batch, wid, rows, cap, mates, truth, nbr_world) for rows in window_chunks(wid, cap))
     src = (batch.fut, batch.nbr_fut, batch.nbr_fut_mask, batch.origin, batch.rotation, batch.scene, batch.start_frame)
-    key = tuple(map(id, src))
-    hit = _CHUNKS.get(key)
-    if hit is None or any(a is not b for a, b in zip(hit[0], src)):
-        if len(_CHUNKS) >= 4:
-            _CHUNKS.pop(next(iter(_CHUNKS)))
-        hit = (src, {})
-        _CHUNKS[key] = hit
-    sub = (cap, mates, bool(jax.config.jax_enable_x64))
-    if sub not in hit[1]:
-        out = [_chunk(batch, wid, rows, cap, mates, truth, nbr_world) for rows in window_chunks(wid, cap)]
-        if len(hit[1]) >= 2:  # deterministic methods (k = 1) and sampled ones (k = K) alternate
-            hit[1].pop(next(iter(hit[1])))
-        hit[1][sub] = out
-    return hit[1][sub]
+    return _CHUNKS.get(src, lambda: [_chunk(batch, wid, rows, cap, mates, truth, nbr_world)
+                                     for rows in window_chunks(wid, cap)],
+                       extra=(cap, mates, bool(jax.config.jax_enable_x64)))
 
 
 def _chunk(batch: Batch, wid, rows, cap: int, mates: int, truth, nbr_world) -> _Chunk:

@@ -1,0 +1,35 @@
+"""A few-entry cache keyed by the identity of objects (host-side, no JAX).
+
+Batches, databases and their arrays are never changed in place once built, so a value
+computed from them (world-frame futures, padded scoring inputs, a fingerprint) can be kept
+by their identity. The entry holds references to the objects themselves, so an ``id`` is
+never reused while its entry lives, and a hit is checked object by object.
+"""
+from __future__ import annotations
+
+
+class IdentityCache:
+    """``get(objs, make, extra)``: ``make()``'s value for the objects ``objs`` (by identity) and
+    the hashable ``extra``, kept for the last ``size`` keys (the oldest entry goes first)."""
+
+    def __init__(self, size: int):
+        if size < 1:
+            raise ValueError(f"size must be >= 1, got {size}")
+        self.size = int(size)
+        self._entries: dict = {}
+
+    def get(self, objs: tuple, make, extra=()):
+        key = (tuple(map(id, objs)), extra)
+        hit = self._entries.get(key)
+        if hit is not None and all(a is b for a, b in zip(hit[0], objs)):
+            return hit[1]
+        if key not in self._entries and len(self._entries) >= self.size:
+            self._entries.pop(next(iter(self._entries)))
+        self._entries[key] = (tuple(objs), make())
+        return self._entries[key][1]
+
+    def clear(self) -> None:
+        self._entries.clear()
+
+    def __len__(self) -> int:
+        return len(self._entries)
