@@ -163,11 +163,11 @@ def mate_collisions(pred, idx, valid, *, person_radius: float = PERSON_RADIUS,
     valid idx row. The gather happens inside the jit (no [B, k, M, p, 2] copy on the host)."""
     pred = as_float(pred)
     check_xy(pred, 4, "mate_collisions pred", "[B, k, p, 2]")
-    idx, valid = np.asarray(idx), np.asarray(valid, bool)
+    idx, valid = jnp.asarray(idx, jnp.int32), jnp.asarray(valid, bool)  # scoring passes device arrays
     need(idx.ndim == 2 and idx.shape == valid.shape and idx.shape[0] == pred.shape[0],
          f"mate_collisions: idx {idx.shape} and valid {valid.shape} must be [B, M] with B = {pred.shape[0]}")
     need(int(inter_parts) >= 1, f"collisions: inter_parts must be >= 1, got {inter_parts}")
-    return _mate_collisions(pred, jnp.asarray(idx, jnp.int32), jnp.asarray(valid),
+    return _mate_collisions(pred, idx, valid,
                             jnp.asarray(person_radius, pred.dtype), int(inter_parts))
 
 
