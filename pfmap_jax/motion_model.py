@@ -20,7 +20,9 @@ Per query (one agent, agent frame), every piece a named kernel of a lower stage:
    walk stops (``extend="stop"``) or continues (``"path"``, ``"kinematic"``).
 
 ``motion_field`` returns the value function and everything the path stage reads (for
-samplers); ``predict_one`` finishes the path. Fallbacks, all counted in ``MotionDiagnostics``:
+samplers); ``predict_one`` finishes the path (the definition, one query); ``predict_batch``
+(the jitted chunks) is its batched form bit for bit, with the shortcut laid out for the batch
+(``path.batch_shortcut``). Fallbacks, all counted in ``MotionDiagnostics``:
 a start cell that cannot be entered, or a start with no finite cost-to-go (a pinned D behind
 a wall), walks the speed model's straight line; a non-finite trajectory becomes constant
 velocity (``model.cvm_fallback``, never seen on validation). In region mode a D behind a wall
@@ -51,6 +53,7 @@ from pfmap_jax.motion.goal import GOAL_MODES, grid_scale, pinned_cost, terminal_
 from pfmap_jax.motion.kinematics import blended_velocity, kinematic_profile
 from pfmap_jax.motion.walk import EXTEND_RULES, walk_at_profile
 from pfmap_jax.params import ALL_TERMS, MapConfig, MapParams, default_params
+from pfmap_jax.path.batch_shortcut import batch_shortcut
 from pfmap_jax.path.cost import DEFAULT_FLOOR, DEFAULT_TEMPERATURE, cell_cost
 from pfmap_jax.path.smoothing import shortcut
 from pfmap_jax.path.terminal import descend, relax_from
@@ -235,9 +238,10 @@ class MotionPrediction(NamedTuple):
     iterations: jax.Array  # []
 
 
-def path_polyline(cfg: MotionConfig, field: MotionField, cells, length, start_xy):
-    """The descended path in metres: exact start, inner cell centres, D exact when the path
-    ends in D's cell (else that cell's centre); shortcut when ``smoothing``. -> [n_path, 2]."""
+def raw_polyline(cfg: MotionConfig, field: MotionField, cells, length, start_xy):
+    """The descended path in metres before any shortcut: exact start, inner cell centres, D
+    exact when the path ends in D's cell (else that cell's centre). -> (verts [n_path, 2],
+    n [] real vertices, at_d [] bool)."""
     g, scale = cfg.map.grid, field.scale
     k = jnp.arange(cells.shape[0])
     centres = g.centre_of(cells[:, 0], cells[:, 1]).astype(start_xy.dtype) * scale
@@ -247,20 +251,23 @@ def path_polyline(cfg: MotionConfig, field: MotionField, cells, length, start_xy
     verts = jnp.where((k == 0)[:, None], start_xy, centres)
     verts = jnp.where((k >= n - 1)[:, None], end, verts)
     verts = jnp.where((length == 1) & ~at_d, jnp.broadcast_to(start_xy, verts.shape), verts)
-    if cfg.smoothing == "shortcut":  # in scaled-grid units (a shortcut compares costs: scale-free)
-        verts = shortcut(verts / scale, n, field.cost, g, window=cfg.sc_window,
-                         samples=cfg.sc_samples, passes=cfg.sc_passes) * scale
-    return verts, at_d
+    return verts, n, at_d
 
 
-def predict_one(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask):
-    """One query -> (MotionPrediction, MotionField, verts [n_path, 2])."""
+def _descended(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask):
+    """The field, its descent and the raw polyline of one query (``predict_one`` up to the shortcut)."""
     field = motion_field(params, cfg, q, cand, cand_mask)
+    des = descend(field.value, field.step_cost, field.terminal, field.start_ij, cell=cfg.map.grid.cell,
+                  n_max=cfg.n_path)
+    verts, n, at_d = raw_polyline(cfg, field, des.cells, des.length, q.obs[-1])
+    return field, des, verts, n, at_d
+
+
+def _finish(cfg: MotionConfig, q: Query, field: MotionField, des, verts, at_d) -> MotionPrediction:
+    """The walk of the (shortcut) polyline and the diagnostics of one query."""
     g = cfg.map.grid
     si, sj = field.start_ij[0], field.start_ij[1]
-    des = descend(field.value, field.step_cost, field.terminal, field.start_ij, cell=g.cell, n_max=cfg.n_path)
     start = q.obs[-1]
-    verts, at_d = path_polyline(cfg, field, des.cells, des.length, start)
     traj = walk_at_profile(verts, field.s, field.heading, cfg.extend)
     kin = start + field.s[:, None] * field.heading
     ok = jnp.isfinite(field.value[si, sj]) & jnp.isfinite(field.step_cost[si, sj])
@@ -268,15 +275,37 @@ def predict_one(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_ma
     _, _, fits1 = g.cell_of(field.dest)
     _, _, fits = g.cell_of(field.dest / field.scale)
     near = jnp.max(jnp.abs(des.cells[des.length - 1] - field.fmap.target_ij)) <= 1
-    pred = MotionPrediction(traj, field.dest, field.scale, ok, ok & near & fits, fits1, fits, des.truncated,
+    return MotionPrediction(traj, field.dest, field.scale, ok, ok & near & fits, fits1, fits, des.truncated,
                             field.iterations)
-    return pred, field, verts
+
+
+def predict_one(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask):
+    """One query -> (MotionPrediction, MotionField, verts [n_path, 2]) (the definition;
+    ``predict_batch`` is its batched form, bit for bit)."""
+    field, des, verts, n, at_d = _descended(params, cfg, q, cand, cand_mask)
+    if cfg.smoothing == "shortcut":
+        verts = shortcut(verts / field.scale, n, field.cost, cfg.map.grid, window=cfg.sc_window,
+                         samples=cfg.sc_samples, passes=cfg.sc_passes) * field.scale
+    return _finish(cfg, q, field, des, verts, at_d), field, verts
+
+
+def predict_batch(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask) -> MotionPrediction:
+    """``jax.vmap(predict_one)``'s prediction bit for bit (tested), with the shortcut laid out for
+    the batch (``path.batch_shortcut``: it prices only the look-aheads of the vertex each row
+    stands on, where the per-query pass prices every vertex's). q fields [B, ...],
+    cand [B, k, p, 2], cand_mask [B, k] -> MotionPrediction [B, ...]."""
+    field, des, verts, n, at_d = jax.vmap(lambda a, b, c: _descended(params, cfg, a, b, c))(q, cand, cand_mask)
+    if cfg.smoothing == "shortcut":
+        sc = field.scale[:, None, None]
+        verts = batch_shortcut(verts / sc, n, field.cost, cfg.map.grid, window=cfg.sc_window,
+                               samples=cfg.sc_samples, passes=cfg.sc_passes) * sc
+    return jax.vmap(lambda a, f, d, v, t: _finish(cfg, a, f, d, v, t))(q, field, des, verts, at_d)
 
 
 @cached_jit(static_argnames=("cfg",))
 def predict_chunk(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask) -> MotionPrediction:
-    """Batched ``predict_one``: q fields [B, ...], cand [B, k, p, 2], cand_mask [B, k]."""
-    return jax.vmap(lambda a, b, c: predict_one(params, cfg, a, b, c)[0])(q, cand, cand_mask)
+    """Batched ``predict_one`` (``predict_batch``): q fields [B, ...], cand [B, k, p, 2], cand_mask [B, k]."""
+    return predict_batch(params, cfg, q, cand, cand_mask)
 
 
 @cached_jit(static_argnames=("cfg",))

@@ -4,6 +4,8 @@ for bit at scale 1, far obstacles reach it), a flat map walking exactly the spee
 batch independence, and the edge cases under debug_nans."""
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -191,6 +193,27 @@ def test_edge_cases_never_nan(val_batch):
     assert not bool(pred.started[3]) and bool(pred.started[:3].all())
     np.testing.assert_allclose(f.traj[3], mm.kinematic_local(PARAMS, CFG16, b)[3], atol=1e-6)
     assert f.diagnostics.blocked_start == int((~np.asarray(pred.started)).sum()) >= 1
+
+
+def test_batch_prediction_is_the_per_query_definition_bit_for_bit(val_batch):
+    """``predict_batch`` (the batch shortcut of ``path.batch_shortcut``) against ``jax.vmap`` of
+    ``predict_one`` (the per-query ``smoothing.shortcut``), on the edge cases and real queries,
+    goal bowl and pinned end; the shortcut must matter on these rows (else the check is empty)."""
+    from pfmap_jax.data.windows import concat
+
+    wall = _lone()
+    seg = np.zeros_like(wall.seg)
+    seg[0, 0] = [2.0, -5.0, 2.0, 5.0]
+    wall = wall._replace(seg=seg, seg_mask=np.zeros_like(wall.seg_mask) | (np.arange(seg.shape[1]) == 0))
+    b = concat([_lone(0.0), _lone(), wall, val_batch.take(np.arange(45))])
+    for cfg in (CFG16, mm.MotionConfig(map=mm.motion_map_config(P12), goal="pinned", chunk=16)):
+        args = mm.MotionModel(PARAMS, cfg)._inputs(b)
+        ref = jax.jit(lambda q, c, m, cfg=cfg: jax.vmap(lambda a, bb, cc: mm.predict_one(PARAMS, cfg, a, bb, cc)[0])(q, c, m))(*args)
+        got = mm.predict_chunk(PARAMS, cfg, *args)
+        for f in ref._fields:
+            np.testing.assert_array_equal(np.asarray(getattr(got, f)), np.asarray(getattr(ref, f)), err_msg=f)
+        raw = mm.predict_chunk(PARAMS, dataclasses.replace(cfg, smoothing="none"), *args)
+        assert np.any(np.asarray(raw.traj) != np.asarray(got.traj))
 
 
 def test_config_is_checked():
