@@ -7,6 +7,10 @@ never reused while its entry lives, and a hit is checked object by object.
 """
 from __future__ import annotations
 
+import weakref
+
+_ALL: "weakref.WeakSet[IdentityCache]" = weakref.WeakSet()
+
 
 class IdentityCache:
     """``get(objs, make, extra)``: ``make()``'s value for the objects ``objs`` (by identity) and
@@ -17,6 +21,7 @@ class IdentityCache:
             raise ValueError(f"size must be >= 1, got {size}")
         self.size = int(size)
         self._entries: dict = {}
+        _ALL.add(self)
 
     def get(self, objs: tuple, make, extra=()):
         key = (tuple(map(id, objs)), extra)
@@ -33,3 +38,10 @@ class IdentityCache:
 
     def __len__(self) -> int:
         return len(self._entries)
+
+
+def clear_all() -> None:
+    """Empty every ``IdentityCache`` of the process (a benchmark's second run then computes every
+    per-batch value again instead of reading the first run's)."""
+    for cache in list(_ALL):
+        cache.clear()

@@ -250,6 +250,31 @@ def test_candidates_of_database_members_are_their_own_futures(real):
     assert np.all(w[:, 0] >= w[:, 1])
 
 
+def test_a_batch_is_matched_once_per_match_asked_and_equals_a_fresh_match(real, monkeypatch):
+    from pfmap_jax.matching import candidates as cmod
+    from pfmap_jax.matching.index import match
+
+    cfg, _, b = real
+    db = database.from_batch(b.take(np.arange(0, b.size, 2)))
+    m = matcher_for(db)
+    q = b.take(np.arange(1, b.size, 2))
+    runs = []
+    monkeypatch.setattr(cmod, "match", lambda *a, **kw: runs.append(a[2:]) or match(*a, **kw))
+    first = candidates(q, db, m, K3, residual=True)  # pfmap's call (residual futures)
+    again = candidates(q, db, m, K3)  # Sim-k's: the same match
+    assert len(runs) == 1
+    one = candidates(q, db, m, 1)  # another k: another match
+    assert len(runs) == 2 and one[0].shape[1] == 1
+    twin = q.take(np.arange(q.size))  # equal arrays, other objects: never a hit
+    fresh = candidates(twin, db, m, K3)
+    assert len(runs) == 3
+    for x, y in zip(again, fresh):
+        np.testing.assert_array_equal(x, y)
+    np.testing.assert_array_equal(first[1], fresh[1])
+    r = match(m, similarity.batch_descriptors(q), K3, "fast")
+    np.testing.assert_array_equal(again[2], r.res)
+
+
 def test_build_database_uses_training_split_only():
     files = database.database_files("zara1")
     names = [f.name for f in files]

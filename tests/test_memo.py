@@ -33,3 +33,15 @@ def test_an_equal_new_array_is_never_a_hit():
     for _ in range(50):
         x = np.arange(4)
         assert c.get((x,), lambda: "fresh") == "fresh"
+
+
+def test_clear_all_empties_every_cache():
+    from pfmap_jax.memo import clear_all
+
+    one, two = IdentityCache(2), IdentityCache(3)
+    a = np.zeros(2)
+    one.get((a,), lambda: 1)
+    two.get((a,), lambda: 2)
+    clear_all()
+    assert len(one) == 0 and len(two) == 0
+    assert two.get((a,), lambda: "made again") == "made again"

@@ -56,6 +56,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from pfmap_jax import memo
 from pfmap_jax.data.windows import WindowConfig, scene_batch
 from pfmap_jax.grid import GridConfig
 from pfmap_jax.harness.evaluate import evaluate
@@ -352,10 +353,12 @@ def machine_info() -> dict:
 
 def time_evaluation(methods=("linear", "cvm", "kinematic", "sim1", "simk", "pfmap", "pfmap_plus"),
                     horizon: int = 12) -> dict:
-    """The whole five-scene evaluation of every method, twice in this process: cold (compiles)
-    and warm."""
+    """The whole five-scene evaluation of every method, twice in this process: cold (compiles,
+    builds the databases and indices) and warm (reuses them and the cached windows; every
+    per-batch cache, ``memo.IdentityCache``, is emptied before each run)."""
     out = {"methods": list(methods), "horizon": horizon}
     for name in ("first_s", "second_s"):
+        memo.clear_all()  # no run reads another's per-batch results (matches, scoring inputs)
         t0 = time.perf_counter()
         ev = evaluate(list(methods), horizons=[horizon], progress=False)
         out[name] = time.perf_counter() - t0

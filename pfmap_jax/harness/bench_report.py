@@ -91,8 +91,10 @@ def to_markdown(res: dict, gpu_note: str | None = None) -> str:
             "",
             f"## Whole evaluation (five scenes, horizon {ev['horizon']}, methods {', '.join(ev['methods'])})",
             "",
-            "`evaluate(...)` timed twice in one process: the first run compiles and builds the databases, the "
-            "second is after compilation.",
+            "`evaluate(...)` timed twice in one process: the first run compiles and builds the databases and "
+            "their indices, the second reuses them, the compiled code and the cached windows. Every per-batch "
+            "cache (`memo.IdentityCache`: descriptors, matches, scoring inputs, fingerprints) is emptied before "
+            "each run, so the second computes every prediction and score again.",
             "",
             f"- first run: {ev['first_s']:.1f} s; **second run: {ev['second_s']:.1f} s** "
             f"({ev['samples']} test samples)",

@@ -14,13 +14,19 @@ import numpy as np
 
 from pfmap_jax.errors import DataError
 from pfmap_jax.matching import similarity
-from pfmap_jax.matching.index import Matcher, build_matcher, match
+from pfmap_jax.matching.index import Matcher, MatchResult, build_matcher, match
+from pfmap_jax.memo import IdentityCache
 from pfmap_jax.types import Database
 
 SIM_WEIGHTS = ("inverse", "softmax", "uniform")
 DEFAULT_REPS = 28  # representatives (the paper's m)
 
 _MATCHERS: dict = {}
+# the descriptors of a batch and its matches, by the identity of the arrays they are read
+# from: Sim-1, Sim-k and pfmap match the same batch of an evaluation against the same index
+# (Sim-k and pfmap with the same k and mode: one match between them)
+_DESCRIPTORS = IdentityCache(8)
+_MATCHES = IdentityCache(16)
 
 
 def matcher_for(db: Database, n_reps: int = DEFAULT_REPS, *, without: str | None = None) -> Matcher:
@@ -78,8 +84,7 @@ def candidates(
         raise DataError(f"database horizon {db.fut.shape[1]} differs from the queries' {p}")
     if batch.size == 0:
         return np.zeros((0, k, p, 2)), np.zeros((0, k), bool), np.zeros((0, k)), np.zeros(0, np.int64)
-    q = similarity.batch_descriptors(batch, desc_cfg)
-    r = match(matcher, q, k, mode, delta=delta, capacity=capacity)
+    r = matched(batch, matcher, k, mode, delta=delta, capacity=capacity, desc_cfg=desc_cfg)
     ok = r.idx >= 0
     idx = np.maximum(r.idx, 0)
     fut = db.fut[idx]  # [B, k, p, 2]
@@ -90,6 +95,17 @@ def candidates(
         fut = fut + t * (v_q[:, None, None, :] - v_c[:, :, None, :])
     fut = np.where(ok[..., None, None], fut, 0.0)
     return fut, ok, r.res, r.scored
+
+
+def matched(batch, matcher: Matcher, k: int, mode: str, *, delta: float = 2.0, capacity: int | None = None,
+            desc_cfg: similarity.DescriptorConfig = similarity.DescriptorConfig()) -> MatchResult:
+    """``match`` of the batch's descriptors, kept by the identity of the batch's arrays and of
+    the index (neither is changed in place once built) for the last few (k, mode, delta,
+    capacity): a second method asking for the same match of the same batch reads the first's."""
+    src = (batch.obs, batch.nbr, batch.nbr_mask)
+    q = _DESCRIPTORS.get(src, lambda: similarity.batch_descriptors(batch, desc_cfg), extra=desc_cfg)
+    return _MATCHES.get(src + (matcher,), lambda: match(matcher, q, k, mode, delta=delta, capacity=capacity),
+                        extra=(desc_cfg, int(k), mode, float(delta), capacity))
 
 
 def sim_weights(res, mask, scheme: str = "inverse", *, eps: float = 1.0, temperature: float = 2.0):
