@@ -44,10 +44,11 @@ import numpy as np
 from pfmap_jax.aot import cached_jit
 from pfmap_jax.errors import DataError, check_choice
 from pfmap_jax.grid import GridConfig
+from pfmap_jax.maps.batch import batch_personality
 from pfmap_jax.maps.feature_map import FeatureMap
 from pfmap_jax.maps.personality import personality
 from pfmap_jax.maps.region import region_distance, region_mask
-from pfmap_jax.maps.scaled import scaled_map
+from pfmap_jax.maps.scaled import batch_scaled_map, scaled_map
 from pfmap_jax.model import cvm_fallback
 from pfmap_jax.motion.goal import GOAL_MODES, grid_scale, pinned_cost, terminal_cost
 from pfmap_jax.motion.kinematics import blended_velocity, kinematic_profile
@@ -197,19 +198,22 @@ class MotionField(NamedTuple):
     start_ij: jax.Array  # [2] int32 start cell on the scaled grid
 
 
-def motion_field(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask) -> MotionField:
-    """Speed model, scaled map, goal and value function of one query. q: one ``Query``
-    (fields without B), cand [k, p, 2] (residual candidates; masked off when unused), cand_mask [k]."""
+def _goal_setup(params: MotionParams, cfg: MotionConfig, q: Query, person):
+    """METHOD.md s.2's region, the speed model, D and the grid scale of one query:
+    -> (q with the region's neighbour mask, person with its d, s [p], heading [2], D [2], scale [])."""
     mcfg, g = cfg.map, cfg.map.grid
-    person = personality(q.hist, q.hist_mask, q.hist_nn, f=q.obs.shape[0])
     if mcfg.neighbour_region != "all":
         person = person._replace(d=region_distance(q.obs, q.nbr, q.nbr_mask, mcfg.neighbour_region))
         q = q._replace(nbr_mask=region_mask(q.obs, q.nbr, q.nbr_mask, mcfg.neighbour_region))
     s, head = speed_model(params, cfg, q)
     dest = q.obs[-1] + s[-1] * head
     scale = grid_scale(g, dest, s[-1], cfg.scale_margin) if cfg.scale_grid else jnp.asarray(1.0, dest.dtype)
-    mconf = mcfg.replace(neighbour_region="all")  # the region is applied above, once
-    fm = scaled_map(params.map, mconf, q, person, cand, cand_mask, dest, scale)
+    return q, person, s, head, dest, scale
+
+
+def _solve(params: MotionParams, cfg: MotionConfig, q: Query, fm: FeatureMap, s, head, dest, scale) -> MotionField:
+    """Costs, goal term and value function of one query's scaled map."""
+    mcfg, g = cfg.map, cfg.map.grid
     per_m = cell_cost(fm.weights, fm.passable, params.map.cost_scale, temperature=cfg.cost_temperature,
                       floor=cfg.cost_floor)
     cost = per_m * scale
@@ -222,6 +226,27 @@ def motion_field(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_m
     value, iters = relax_from(cost, init, cell=g.cell)
     si, sj, _ = g.cell_of(q.obs[-1] / scale)
     return MotionField(fm, per_m, cost, init, value, iters, s, head, dest, scale, jnp.stack([si, sj]))
+
+
+def motion_field(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask) -> MotionField:
+    """Speed model, scaled map, goal and value function of one query. q: one ``Query``
+    (fields without B), cand [k, p, 2] (residual candidates; masked off when unused), cand_mask [k]."""
+    person = personality(q.hist, q.hist_mask, q.hist_nn, f=q.obs.shape[0])
+    q, person, s, head, dest, scale = _goal_setup(params, cfg, q, person)
+    mconf = cfg.map.replace(neighbour_region="all")  # the region is applied above, once
+    fm = scaled_map(params.map, mconf, q, person, cand, cand_mask, dest, scale)
+    return _solve(params, cfg, q, fm, s, head, dest, scale)
+
+
+def batch_motion_field(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask) -> MotionField:
+    """``jax.vmap(motion_field)`` bit for bit, with the personality and the map laid out for the
+    batch (``maps.batch.batch_personality``, ``maps.scaled.batch_scaled_map``): q fields
+    [B, ...], cand [B, k, p, 2], cand_mask [B, k] -> MotionField [B, ...]."""
+    person = batch_personality(q.hist, q.hist_mask, q.hist_nn, f=q.obs.shape[1])
+    q, person, s, head, dest, scale = jax.vmap(lambda a, pr: _goal_setup(params, cfg, a, pr))(q, person)
+    mconf = cfg.map.replace(neighbour_region="all")
+    fm = batch_scaled_map(params.map, mconf, q, person, cand, cand_mask, dest, scale)
+    return jax.vmap(lambda a, f, ss, h, d, sc: _solve(params, cfg, a, f, ss, h, d, sc))(q, fm, s, head, dest, scale)
 
 
 class MotionPrediction(NamedTuple):
@@ -254,9 +279,10 @@ def raw_polyline(cfg: MotionConfig, field: MotionField, cells, length, start_xy)
     return verts, n, at_d
 
 
-def _descended(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask):
-    """The field, its descent and the raw polyline of one query (``predict_one`` up to the shortcut)."""
-    field = motion_field(params, cfg, q, cand, cand_mask)
+def _descended(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask, field=None):
+    """The field (unless given), its descent and the raw polyline of one query (``predict_one``
+    up to the shortcut)."""
+    field = motion_field(params, cfg, q, cand, cand_mask) if field is None else field
     des = descend(field.value, field.step_cost, field.terminal, field.start_ij, cell=cfg.map.grid.cell,
                   n_max=cfg.n_path)
     verts, n, at_d = raw_polyline(cfg, field, des.cells, des.length, q.obs[-1])
@@ -294,7 +320,8 @@ def predict_batch(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_
     the batch (``path.batch_shortcut``: it prices only the look-aheads of the vertex each row
     stands on, where the per-query pass prices every vertex's). q fields [B, ...],
     cand [B, k, p, 2], cand_mask [B, k] -> MotionPrediction [B, ...]."""
-    field, des, verts, n, at_d = jax.vmap(lambda a, b, c: _descended(params, cfg, a, b, c))(q, cand, cand_mask)
+    field = batch_motion_field(params, cfg, q, cand, cand_mask)
+    field, des, verts, n, at_d = jax.vmap(lambda a, f: _descended(params, cfg, a, None, None, f))(q, field)
     if cfg.smoothing == "shortcut":
         sc = field.scale[:, None, None]
         verts = batch_shortcut(verts / sc, n, field.cost, cfg.map.grid, window=cfg.sc_window,
