@@ -21,6 +21,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from pfmap_jax import memo
 import pandas as pd
 
 from matching_report import md_table  # experiments/ is on sys.path when run as a script
@@ -40,6 +42,7 @@ def _steady(fn, repeats=3):
     fn()  # compile / warm
     ts = []
     for _ in range(repeats):
+        memo.clear_all()  # no call reads an earlier one's matches
         t0 = time.perf_counter()
         fn()
         ts.append(time.perf_counter() - t0)

@@ -37,6 +37,7 @@ from pfmap_jax.data.database import build_database
 from pfmap_jax.data.readers import SCENES
 from pfmap_jax.data.windows import WindowConfig
 from pfmap_jax.harness.evaluate import evaluate
+from pfmap_jax import memo
 from pfmap_jax.matching.candidates import matcher_for
 cache.enable()
 out = {"import_s": time.perf_counter() - t0}
@@ -49,6 +50,7 @@ for d in dbs:
     matcher_for(d)
 out["matchers_s"], out["matchers_cpu_s"] = time.perf_counter() - t, time.process_time() - c
 for call in ("first", "second"):
+    memo.clear_all()  # the second call computes every prediction again (no per-batch cache)
     t, c = time.perf_counter(), time.process_time()
     ev = evaluate(["linear", "cvm", "sim1", "simk", "pfmap", "pfmap_plus"], list(SCENES), [12], progress=False)
     out[call + "_s"], out[call + "_cpu_s"] = time.perf_counter() - t, time.process_time() - c

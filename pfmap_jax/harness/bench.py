@@ -107,12 +107,16 @@ def time_jitted(fn, args, repeats: int = 3) -> dict:
 
 
 def time_host(fn, repeats: int = 2) -> dict:
-    """First call (includes any compilation) and the best of ``repeats`` later calls."""
+    """First call (includes any compilation) and the best of ``repeats`` later calls. Every call
+    starts with the per-batch caches emptied (``memo.clear_all``), so none reads an earlier
+    call's descriptors or matches."""
+    memo.clear_all()
     t0 = time.perf_counter()
     out = _block(fn())
     first = time.perf_counter() - t0
     runs, cpus = [], []
     for _ in range(max(1, repeats)):
+        memo.clear_all()
         t0, c0 = time.perf_counter(), time.process_time()
         out = _block(fn())
         runs.append(time.perf_counter() - t0)
