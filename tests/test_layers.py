@@ -26,6 +26,7 @@ STAGES = {
     "pfmap_jax.motion": ("motion", 1),
     "pfmap_jax.model": ("model", 2),
     "pfmap_jax.motion_model": ("motion_model", 2),
+    "pfmap_jax.motion_params": ("motion_model", 2),
     "pfmap_jax.data": ("data", 2),
     "pfmap_jax.sharding": ("sharding", 3),
     "pfmap_jax.methods": ("methods", 3),
