@@ -98,7 +98,11 @@ def shortcut_pass(verts, n, cost, grid: GridConfig, window: int = 24, samples: i
     B, V, _ = verts.shape
     hw = grid.rows * grid.cols
     verts = _materialise(verts)
-    flat_cost = cost.reshape(-1)  # [B * H * W]
+    live = jnp.any(n > 0)  # always (n >= 2), unknown to XLA
+    # the cost map as a buffer of its own (behind the cond): XLA otherwise fuses its producers
+    # (the map, softplus, selects) into the edge gathers below and recomputes them for every
+    # sample point (9 ms of a pfmap_plus chunk of 512)
+    flat_cost = lax.cond(live, lambda c: c, jnp.zeros_like, cost.reshape(-1))  # [B * H * W]
     base = jnp.arange(B, dtype=jnp.int32) * hw
 
     def lookup_for(b0):
@@ -106,7 +110,6 @@ def shortcut_pass(verts, n, cost, grid: GridConfig, window: int = 24, samples: i
         return lambda i, j: flat_cost.at[_materialise(b0 + i * grid.cols + j)].get(mode="promise_in_bounds")
 
     prefix = jax.vmap(lambda v, nn, b0: _edge_prefix(v, nn, lookup_for(b0), grid, samples))(verts, n, base)
-    live = jnp.any(n > 0)  # always (n >= 2), unknown to XLA
 
     def far(cur):
         a, b, j = jax.vmap(lambda cu, v: _lookahead(cu, v, window))(cur, verts)
