@@ -181,6 +181,12 @@ def batch_motion_field(params: MotionParams, cfg: MotionConfig, q: Query, cand, 
     q, person, s, head, dest, scale = jax.vmap(lambda a, pr: _goal_setup(params, cfg, a, pr))(q, person)
     mconf = cfg.map.replace(neighbour_region="all")
     fm = batch_scaled_map(params.map, mconf, q, person, cand, cand_mask, dest, scale)
+    # the map's weights and passability as buffers of their own (behind a cond on a predicate
+    # XLA cannot fold: every scale is >= 1): XLA otherwise fuses the whole map into each of
+    # its consumers (costs, goal term, the shortcut's cost map) and computes it several times
+    w, ok = jax.lax.cond(jnp.all(scale > 0), lambda a: a, lambda a: jax.tree.map(jnp.zeros_like, a),
+                         (fm.weights, fm.passable))
+    fm = fm._replace(weights=w, passable=ok)
     return jax.vmap(lambda a, f, ss, h, d, sc: _solve(params, cfg, a, f, ss, h, d, sc))(q, fm, s, head, dest, scale)
 
 
