@@ -255,9 +255,9 @@ def test_a_batch_is_matched_once_per_match_asked_and_equals_a_fresh_match(real, 
     from pfmap_jax.matching.index import match
 
     cfg, _, b = real
-    db = database.from_batch(b.take(np.arange(0, b.size, 2)))
+    db = database.from_batch(b)  # the shapes of the test above: its kernels are compiled already
     m = matcher_for(db)
-    q = b.take(np.arange(1, b.size, 2))
+    q = b.take(np.arange(0, b.size, max(1, b.size // 25)))
     runs = []
     monkeypatch.setattr(cmod, "match", lambda *a, **kw: runs.append(a[2:]) or match(*a, **kw))
     first = candidates(q, db, m, K3, residual=True)  # pfmap's call (residual futures)

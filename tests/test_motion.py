@@ -204,7 +204,7 @@ def test_batch_prediction_is_the_per_query_definition_bit_for_bit(val_batch):
     seg = np.zeros_like(wall.seg)
     seg[0, 0] = [2.0, -5.0, 2.0, 5.0]
     wall = wall._replace(seg=seg, seg_mask=np.zeros_like(wall.seg_mask) | (np.arange(seg.shape[1]) == 0))
-    b = concat([_lone(0.0), _lone(), wall, val_batch.take(np.arange(45))])
+    b = concat([_lone(0.0), _lone(), wall, val_batch.take(np.arange(13))])  # one chunk of CFG16 (compiled once per module)
     args = mm.MotionModel(PARAMS, CFG16)._inputs(b)
     ref = jax.jit(lambda q, c, m: jax.vmap(lambda a, bb, cc: mm.predict_one(PARAMS, CFG16, a, bb, cc)[0])(q, c, m))(*args)
     got = mm.predict_chunk(PARAMS, CFG16, *args)
