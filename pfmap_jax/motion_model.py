@@ -21,8 +21,8 @@ Per query (one agent, agent frame), every piece a named kernel of a lower stage:
 
 ``motion_field`` returns the value function and everything the path stage reads (for
 samplers); ``predict_one`` finishes the path (the definition, one query); ``predict_batch``
-(the jitted chunks) is its batched form bit for bit, with the shortcut laid out for the batch
-(``path.batch_shortcut``). Fallbacks, all counted in ``MotionDiagnostics``:
+(the jitted chunks) is its batched form bit for bit, with the map and the shortcut laid out
+for the batch (``batch_motion_field``, ``path.batch_shortcut``). Fallbacks, all counted in ``MotionDiagnostics``:
 a start cell that cannot be entered, or a start with no finite cost-to-go (a pinned D behind
 a wall), walks the speed model's straight line; a non-finite trajectory becomes constant
 velocity (``model.cvm_fallback``, never seen on validation). In region mode a D behind a wall
@@ -257,10 +257,11 @@ def predict_one(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_ma
 
 
 def predict_batch(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask) -> MotionPrediction:
-    """``jax.vmap(predict_one)``'s prediction bit for bit (tested), with the shortcut laid out for
-    the batch (``path.batch_shortcut``: it prices only the look-aheads of the vertex each row
-    stands on, where the per-query pass prices every vertex's). q fields [B, ...],
-    cand [B, k, p, 2], cand_mask [B, k] -> MotionPrediction [B, ...]."""
+    """``jax.vmap(predict_one)``'s prediction bit for bit (tested), with the map
+    (``batch_motion_field``) and the shortcut laid out for the batch (``path.batch_shortcut``:
+    it prices only the look-aheads of the vertex each row stands on, where the per-query pass
+    prices every vertex's). q fields [B, ...], cand [B, k, p, 2], cand_mask [B, k] ->
+    MotionPrediction [B, ...]."""
     field = batch_motion_field(params, cfg, q, cand, cand_mask)
     field, des, verts, n, at_d = jax.vmap(lambda a, f: _descended(params, cfg, a, None, None, f))(q, field)
     if cfg.smoothing == "shortcut":
