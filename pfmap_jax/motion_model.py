@@ -54,7 +54,7 @@ from pfmap_jax.motion.goal import GOAL_MODES, grid_scale, pinned_cost, terminal_
 from pfmap_jax.motion.kinematics import blended_velocity, kinematic_profile
 from pfmap_jax.motion.walk import EXTEND_RULES, walk_at_profile
 from pfmap_jax.params import ALL_TERMS, MapConfig
-from pfmap_jax.path.batch_shortcut import batch_shortcut
+from pfmap_jax.path.batch_shortcut import batch_shortcut, own_buffer
 from pfmap_jax.path.cost import DEFAULT_FLOOR, DEFAULT_TEMPERATURE, cell_cost
 from pfmap_jax.path.smoothing import shortcut
 from pfmap_jax.path.terminal import descend, relax_from
@@ -184,8 +184,7 @@ def batch_motion_field(params: MotionParams, cfg: MotionConfig, q: Query, cand, 
     # the map's weights and passability as buffers of their own (behind a cond on a predicate
     # XLA cannot fold: every scale is >= 1): XLA otherwise fuses the whole map into each of
     # its consumers (costs, goal term, the shortcut's cost map) and computes it several times
-    w, ok = jax.lax.cond(jnp.all(scale > 0), lambda a: a, lambda a: jax.tree.map(jnp.zeros_like, a),
-                         (fm.weights, fm.passable))
+    w, ok = own_buffer((fm.weights, fm.passable), jnp.all(scale > 0))
     fm = fm._replace(weights=w, passable=ok)
     return jax.vmap(lambda a, f, ss, h, d, sc: _solve(params, cfg, a, f, ss, h, d, sc))(q, fm, s, head, dest, scale)
 
@@ -220,14 +219,13 @@ def raw_polyline(cfg: MotionConfig, field: MotionField, cells, length, start_xy)
     return verts, n, at_d
 
 
-def _descended(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask, field=None):
-    """The field (unless given), its descent and the raw polyline of one query (``predict_one``
-    up to the shortcut)."""
-    field = motion_field(params, cfg, q, cand, cand_mask) if field is None else field
+def _descended(cfg: MotionConfig, q: Query, field: MotionField):
+    """The descent on one query's field and its raw polyline: -> (Descent, verts [n_path, 2],
+    n [], at_d [])."""
     des = descend(field.value, field.step_cost, field.terminal, field.start_ij, cell=cfg.map.grid.cell,
                   n_max=cfg.n_path)
     verts, n, at_d = raw_polyline(cfg, field, des.cells, des.length, q.obs[-1])
-    return field, des, verts, n, at_d
+    return des, verts, n, at_d
 
 
 def _finish(cfg: MotionConfig, q: Query, field: MotionField, des, verts, at_d) -> MotionPrediction:
@@ -249,7 +247,8 @@ def _finish(cfg: MotionConfig, q: Query, field: MotionField, des, verts, at_d) -
 def predict_one(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask):
     """One query -> (MotionPrediction, MotionField, verts [n_path, 2]) (the definition;
     ``predict_batch`` is its batched form, bit for bit)."""
-    field, des, verts, n, at_d = _descended(params, cfg, q, cand, cand_mask)
+    field = motion_field(params, cfg, q, cand, cand_mask)
+    des, verts, n, at_d = _descended(cfg, q, field)
     if cfg.smoothing == "shortcut":
         verts = shortcut(verts / field.scale, n, field.cost, cfg.map.grid, window=cfg.sc_window,
                          samples=cfg.sc_samples, passes=cfg.sc_passes) * field.scale
@@ -263,7 +262,7 @@ def predict_batch(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_
     prices every vertex's). q fields [B, ...], cand [B, k, p, 2], cand_mask [B, k] ->
     MotionPrediction [B, ...]."""
     field = batch_motion_field(params, cfg, q, cand, cand_mask)
-    field, des, verts, n, at_d = jax.vmap(lambda a, f: _descended(params, cfg, a, None, None, f))(q, field)
+    des, verts, n, at_d = jax.vmap(lambda a, f: _descended(cfg, a, f))(q, field)
     if cfg.smoothing == "shortcut":
         sc = field.scale[:, None, None]
         verts = batch_shortcut(verts / sc, n, field.cost, cfg.map.grid, window=cfg.sc_window,

@@ -78,6 +78,14 @@ def _far_from_costs(cur, a, b, j, c, prefix, n, window: int):
     return jnp.minimum(cur + jnp.max(jnp.where(ok, o, 1)), n - 1)
 
 
+def own_buffer(x, live):
+    """``x`` (a pytree of arrays) itself, as buffers of their own: behind a ``lax.cond`` on
+    ``live``, a predicate that is always True but that XLA cannot fold, so XLA computes x once
+    instead of fusing its producers into each consumer. (``lax.optimization_barrier`` does not
+    do this on XLA:CPU: it is expanded before fusion.)"""
+    return lax.cond(live, lambda a: a, lambda a: jax.tree.map(jnp.zeros_like, a), x)
+
+
 def _gather_apart(flat, idx, live):
     """``flat[idx]`` in a kernel of its own: behind a ``lax.cond`` on a predicate XLA cannot
     fold (``live``, always True here), so the index arithmetic stays a vectorised loop of its
@@ -99,10 +107,10 @@ def shortcut_pass(verts, n, cost, grid: GridConfig, window: int = 24, samples: i
     hw = grid.rows * grid.cols
     verts = _materialise(verts)
     live = jnp.any(n > 0)  # always (n >= 2), unknown to XLA
-    # the cost map as a buffer of its own (behind the cond): XLA otherwise fuses its producers
-    # (the map, softplus, selects) into the edge gathers below and recomputes them for every
-    # sample point (9 ms of a pfmap_plus chunk of 512)
-    flat_cost = lax.cond(live, lambda c: c, jnp.zeros_like, cost.reshape(-1))  # [B * H * W]
+    # the cost map as a buffer of its own: XLA otherwise fuses its producers (the map, softplus,
+    # selects) into the edge gathers below and recomputes them at every sample point (9 ms of a
+    # pfmap_plus chunk of 512)
+    flat_cost = own_buffer(cost.reshape(-1), live)  # [B * H * W]
     base = jnp.arange(B, dtype=jnp.int32) * hw
 
     def lookup_for(b0):
