@@ -344,8 +344,11 @@ class MotionModel:
         B, p = batch.size, self.cfg.map.horizon
         if B == 0:
             return MotionForecast(np.zeros((0, p, 2)), MotionDiagnostics(0, 0, 0, 0, 0, 0, 0, 0, 0))
-        chunk = min(self.cfg.chunk, B)
-        pred = map_chunks(lambda a: predict_chunk(self.params, self.cfg, *a), self._inputs(batch), chunk, self.workers)
+        # always cfg.chunk rows per call (a smaller batch is padded): XLA compiles other shapes
+        # with other fusions, whose float rounding can move a path (up to 0.38 m seen at univ
+        # between chunks of 256 and 512), so a query's forecast must not depend on its batch
+        pred = map_chunks(lambda a: predict_chunk(self.params, self.cfg, *a), self._inputs(batch), self.cfg.chunk,
+                          self.workers)
         traj, bad = cvm_fallback(batch.obs, np.asarray(pred.traj))
         diag = MotionDiagnostics(
             n=B, blocked_start=int((~pred.started).sum()), goal_unreached=int((~pred.goal_reached).sum()),
@@ -355,7 +358,9 @@ class MotionModel:
         return MotionForecast(traj, diag)
 
     def fields_local(self, batch: Batch):
-        """(MotionPrediction, MotionField, verts) of a (small) batch, NumPy leaves, for figures."""
+        """(MotionPrediction, MotionField, verts) of a (small) batch, NumPy leaves, for figures
+        (compiled at the batch's own size: its path agrees with ``forecast_local``'s to float
+        rounding, not bit for bit)."""
         chunk = min(self.cfg.chunk, batch.size)
         return map_chunks(lambda a: fields_chunk(self.params, self.cfg, *a), self._inputs(batch), chunk, 1)
 

@@ -160,6 +160,12 @@ def test_rows_are_independent_of_the_batch(val_batch):
     full = model.forecast_local(val_batch.take(np.arange(32))).traj  # two chunks of 16
     part = model.forecast_local(val_batch.take(np.arange(9, 25))).traj  # one, other neighbours
     np.testing.assert_array_equal(part, full[9:25])
+    # a batch smaller than the chunk is padded, not compiled at its own shape (whose fusions
+    # round otherwise): the same function, the same rows
+    compiled = mm.predict_chunk._cache_size()
+    few = model.forecast_local(val_batch.take(np.arange(3, 8))).traj
+    assert mm.predict_chunk._cache_size() == compiled
+    np.testing.assert_array_equal(few, full[3:8])
 
 
 def _lone(vx=0.4):
