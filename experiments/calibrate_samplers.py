@@ -322,8 +322,9 @@ def main():
         if m in want:
             rows += calibrate_steps(m, batches, window)
     df = pd.DataFrame(rows, columns=COLUMNS)
-    if prev is not None:  # keep the rows of methods not rerun
-        df = pd.concat([prev[~prev["method"].isin(want)].reindex(columns=COLUMNS), df], ignore_index=True)
+    if prev is not None:  # keep the rows of methods not rerun (the step methods' run rewrites SAME)
+        rerun = set(want) | ({SAME} if set(want) & set(STEP_METHODS) else set())
+        df = pd.concat([prev[~prev["method"].isin(rerun)].reindex(columns=COLUMNS), df], ignore_index=True)
     OUT.mkdir(exist_ok=True)
     df.to_csv(OUT / "calibration.csv", index=False, float_format="%.5g")
     (OUT / "calibration.md").write_text(report(df, time.perf_counter() - t0, load))
