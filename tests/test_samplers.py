@@ -121,6 +121,25 @@ def test_simk_samples_are_its_top_matches_best_first(made):
     np.testing.assert_allclose(modes[:, 0], best, atol=1e-9)  # the first mode is Sim-1's match
 
 
+def test_sim1_and_simk_share_one_match_and_sim1_is_the_best_match(made, monkeypatch):
+    from pfmap_jax.data.database import build_database
+    from pfmap_jax.matching import candidates as cmod
+    from pfmap_jax.matching.index import match
+    from pfmap_jax.types import to_world
+
+    window, batch = _hotel()
+    batch = batch.take(np.arange(batch.size))  # arrays of its own: no other test's match is reused
+    runs = []
+    monkeypatch.setattr(cmod, "match", lambda *a, **kw: runs.append(a[2:]) or match(*a, **kw))
+    one = made("sim1")(batch)
+    made("simk")(batch)
+    assert len(runs) == 1  # simk read sim1's match
+    db = build_database("hotel", window)
+    fut, ok, _, _ = cmod.candidates(batch, db, cmod.matcher_for(db), 1)  # a k = 1 match of its own
+    assert len(runs) == 2 and ok.all()
+    np.testing.assert_array_equal(one, to_world(fut[:, 0], batch.origin, batch.rotation))
+
+
 def test_top_modes_repeat_the_valid_matches_in_order():
     fut = np.arange(4, dtype=float)[None, :, None, None] * np.ones((2, 4, 3, 2))
     mask = np.array([[True, False, True, False], [False, False, False, False]])

@@ -20,7 +20,7 @@ from pfmap_jax.data.windows import WindowConfig, fingerprint, scene_batch
 from pfmap_jax.errors import DataError
 from pfmap_jax.harness.categories import TYPE_NAMES
 from pfmap_jax.harness.metrics import summarize
-from pfmap_jax.harness.scoring import RULES, score_rows
+from pfmap_jax.harness.scoring import RULES, score_rows, true_future
 from pfmap_jax.methods import Context, make as make_method
 from pfmap_jax.methods.base import check_count
 from pfmap_jax.methods.options import split as split_options
@@ -159,7 +159,7 @@ def evaluate(
         drawn = forecast.samples if sampled else forecast.world[:, None]
         kk, ss = (k, s) if sampled else (1, 1)
         scores = score_rows(batch, forecast.world, drawn, k=kk, s=ss, types=by_type)
-        truth = world_future(batch)
+        truth = true_future(batch)
         everyone = np.arange(batch.size)
         rows.append({"scene": scene, "method": method, "horizon": h,
                      **_summary(scores, everyone, forecast.world, truth, kk if k else 0)})

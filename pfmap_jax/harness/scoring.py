@@ -108,6 +108,19 @@ def _world_futures(batch: Batch):
                                      _world(batch.nbr_fut, batch.origin, batch.rotation)))
 
 
+def true_future(batch: Batch) -> np.ndarray:
+    """The true futures in world coordinates [B, p, 2] (``evaluate.world_future``'s values), from
+    the same kept entry as the scores: an evaluation converts them once per batch."""
+    return _world_futures(batch)[0]
+
+
+_WIDS = IdentityCache(4)  # (scene, start_frame) -> window ids: every method scored on a batch
+
+
+def _window_ids(batch: Batch) -> np.ndarray:
+    return _WIDS.get((batch.scene, batch.start_frame), lambda: window_ids(batch))
+
+
 def _pad(a, n: int, fill=0):
     """a [b, ...] -> [n, ...]: extra rows ``fill`` (n >= b)."""
     a = np.asarray(a)
@@ -168,7 +181,7 @@ def score_rows(batch: Batch, world, samples, *, k: int, s: int, types: bool = Fa
     typ = np.zeros(B, np.int32)
     if B == 0:
         return RowScores(d.mean(axis=1), d[:, -1], *out.values(), typ)
-    wid = window_ids(batch)
+    wid = _window_ids(batch)
     nk = batch.nbr_fut.shape[1]
     mates = -(-max(int(np.bincount(wid).max()) - 1, 1) // 8) * 8  # window mates, padded to a multiple of 8
     cap = max(1, min(B, _BUDGET // (k * max(nk, mates) * p)))

@@ -16,6 +16,13 @@ of samples asked for (best first; the seed is not used: the matches are determin
 Where the database holds fewer than k matches within the search window, the valid
 matches are repeated in order (a query with none stands still, as its Sim-k mean does).
 ``sim1`` is deterministic (its one match; the same modes would be ``simk``'s).
+
+``sim1`` reads its match off the top-``SHORTLIST`` match (``simk``'s default k, under the same
+matching options), so an evaluation of both matches each batch once (``candidates.matched``
+keeps it): its answer is the best by the explicitly re-scored Res among that shortlist. A
+k = 1 match returns the best by the matrix-product score instead; the two differ only where
+the product's rounding swaps a near-tie, and on all twenty bundled splits (five scenes,
+validation and test, p = 8 and 12) they pick the same structure for every query.
 """
 from __future__ import annotations
 
@@ -34,12 +41,15 @@ def _setup(ctx: Context, method: str):
     return o, db, m, dict(mode=o["match"], delta=o["delta"])
 
 
+SHORTLIST = 3  # matches that sim1 takes its best from: simk's default k (module docstring)
+
+
 def make_sim1(ctx: Context) -> Predictor:
     """``sim1``: the future of the most similar database structure."""
     _, db, m, kw = _setup(ctx, "sim1")
 
     def fn(batch):
-        fut, _, _, _ = candidates(batch, db, m, 1, **kw)
+        fut, _, _, _ = candidates(batch, db, m, SHORTLIST, **kw)
         return fut[:, 0]
 
     return local_predictor(fn, sampler_note="deterministic: the single best match")
