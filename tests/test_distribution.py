@@ -316,13 +316,23 @@ def test_col_pred_pairs_match_the_reimplementation_and_pair_sample_j_with_j():
     np.testing.assert_array_equal(np.asarray(col.col_pred_pairs(np.array([7, 7]), two)), [[False, True], [False, True]])
 
 
-def test_window_neighbours_lists_the_other_rows_of_each_window():
-    idx, valid = col.window_neighbours(np.array([5, 2, 5, 5, 9]))
-    got = [sorted(idx[i][valid[i]].tolist()) for i in range(5)]
-    assert got == [[2, 3], [], [0, 3], [0, 2], []]
-    assert idx.shape == (5, 2)
-    idx, valid = col.window_neighbours(np.array([1, 2, 3]))
-    assert idx.shape == (3, 0)
+def test_window_pairs_lists_every_pair_of_a_window_once():
+    a, b = col.window_pairs(np.array([5, 2, 5, 5, 9, 2]))
+    assert sorted(zip(a.tolist(), b.tolist())) == [(0, 2), (0, 3), (1, 5), (2, 3)]
+    a, b = col.window_pairs(np.array([1, 2, 3]))
+    assert a.shape == b.shape == (0,)
+    wid = np.random.default_rng(RNG_SEED).integers(0, 6, 40)
+    a, b = col.window_pairs(wid)
+    want = {(i, j) for i in range(40) for j in range(i + 1, 40) if wid[i] == wid[j]}
+    assert len(a) == len(want) and {tuple(sorted(x)) for x in zip(a.tolist(), b.tolist())} == want
+    # the padded-pair path of scoring equals the reference: extra pairs (0, 0) marked invalid
+    pred = np.cumsum(np.random.default_rng(RNG_SEED + 5).normal(0, 0.15, (40, 2, 6, 2)), axis=2)
+    pad = 256 - len(a)
+    got = col.pair_collisions(pred, np.r_[a, np.zeros(pad, int)], np.r_[b, np.zeros(pad, int)],
+                              np.r_[np.ones(len(a), bool), np.zeros(pad, bool)])
+    want = ref_col_pred(wid, pred)
+    assert 0.05 < want.mean() < 0.95
+    np.testing.assert_array_equal(np.asarray(got), want)
 
 
 # --------------------------------------------------------------------------- types

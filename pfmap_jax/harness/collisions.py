@@ -1,6 +1,6 @@
 """TrajNet++ collision rates of sampled predictions (issue 12): Col-II against the
 ground-truth neighbours (``collisions``), Col-I among the predictions of one window
-(``col_pred_pairs``, rows paired by ``window_neighbours``).
+(``col_pred_pairs``, rows paired by ``window_pairs``).
 
 Follows TrajNet++ ``collision()`` (trajnetplusplustools metrics.py): radius 0.1 m, 3
 points per segment, over the frames two paths have in common. Shapes as in
@@ -111,31 +111,22 @@ def _collisions(pred, others, mask, radius, parts):
     return jnp.any(hit, axis=-1)
 
 
-def window_neighbours(window_id) -> tuple[np.ndarray, np.ndarray]:
-    """The other rows of each row's window. window_id [B] int -> (idx [B, M] int, valid [B, M]
-    bool), M = largest window size - 1 (0 when every window has one agent); idx is a row
-    index where valid and 0 elsewhere. Host-side NumPy, no Python loop over agents."""
+def window_pairs(window_id) -> tuple[np.ndarray, np.ndarray]:
+    """Every unordered pair of rows that share a window, once. window_id [B] int -> (a [P],
+    b [P]) int64 rows with a < b in sorted-window order, P = sum over windows of n (n - 1) / 2
+    (0 when every window has one agent). Host-side NumPy, no Python loop over agents."""
     wid = np.asarray(window_id)
     need(wid.ndim == 1, f"window_id: expected shape [B], got {wid.shape}")
     need(wid.size == 0 or np.issubdtype(wid.dtype, np.integer), f"window_id: expected integers, got {wid.dtype}")
-    b = wid.shape[0]
-    if b == 0:
-        return np.zeros((0, 0), np.int64), np.zeros((0, 0), bool)
+    if wid.size == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
     order = np.argsort(wid, kind="stable")
     _, start, inverse, count = np.unique(wid[order], return_index=True, return_inverse=True, return_counts=True)
-    m = int(count.max()) - 1
-    pos = np.empty(b, np.int64)
-    pos[order] = np.arange(b)  # row -> position in sorted order
-    g0 = np.empty(b, np.int64)
-    g0[order] = start[inverse]
-    n = np.empty(b, np.int64)
-    n[order] = count[inverse]
-    rank = pos - g0  # position of the row inside its window
-    slot = np.arange(m)[None, :]
-    valid = slot < (n - 1)[:, None]
-    sorted_pos = g0[:, None] + slot + (slot >= rank[:, None])
-    idx = np.where(valid, order[np.minimum(sorted_pos, b - 1)], 0)
-    return idx, valid
+    pos = np.arange(wid.size)  # position in sorted order
+    later = start[inverse] + count[inverse] - 1 - pos  # partners after this position in its window
+    first = np.repeat(pos, later)
+    step = np.arange(first.size) - np.repeat(np.cumsum(later) - later, later) + 1
+    return order[first], order[first + step]
 
 
 def col_pred_pairs(window_id, pred, *, person_radius: float = PERSON_RADIUS,
@@ -146,35 +137,38 @@ def col_pred_pairs(window_id, pred, *, person_radius: float = PERSON_RADIUS,
     -> [B, k] bool. The others of agent b are the other rows with the same window id; sample
     j of b is paired with sample j of each of them (TrajNet++: prediction_number j of all
     agents forms one predicted scene). Predictions exist at every future frame, so every
-    frame is common. Memory: B * M * k * p * 2 floats, M = largest window size - 1; chunk the
+    frame is common. Memory: P * k * p * 2 floats for P pairs (``window_pairs``); chunk the
     rows by window when that is too large.
     """
     pred = as_float(pred)
     check_xy(pred, 4, "col_pred_pairs pred", "[B, k, p, 2]")
-    idx, valid = window_neighbours(window_id)
-    need(idx.shape[0] == pred.shape[0], f"col_pred_pairs: window_id has {idx.shape[0]} rows, pred {pred.shape[0]}")
-    return mate_collisions(pred, idx, valid, person_radius=person_radius, inter_parts=inter_parts)
+    need(np.shape(window_id)[:1] == pred.shape[:1],
+         f"col_pred_pairs: window_id has {np.shape(window_id)[0] if np.ndim(window_id) else 0} rows, pred {pred.shape[0]}")
+    a, b = window_pairs(window_id)
+    return pair_collisions(pred, a, b, np.ones(a.shape, bool), person_radius=person_radius, inter_parts=inter_parts)
 
 
-def mate_collisions(pred, idx, valid, *, person_radius: float = PERSON_RADIUS,
+def pair_collisions(pred, a, b, valid, *, person_radius: float = PERSON_RADIUS,
                     inter_parts: int = INTER_PARTS) -> jax.Array:
-    """Col-I with the pairing given: pred [B, k, p, 2], idx [B, M] int rows of pred and valid
-    [B, M] bool (``window_neighbours``) -> [B, k] bool, sample j of b against sample j of each
-    valid idx row. The gather happens inside the jit (no [B, k, M, p, 2] copy on the host)."""
+    """Col-I with the pairs given: pred [B, k, p, 2]; a, b [P] int rows of pred and valid [P]
+    bool (``window_pairs``, padded) -> [B, k] bool: sample j of a row collides with sample j
+    of some row it is validly paired with, on either side. Each unordered pair is tested once:
+    the test is symmetric bit for bit (swapping the two paths negates every offset, exactly).
+    The gathers happen inside the jit (no [P, k, p, 2] copies on the host)."""
     pred = as_float(pred)
-    check_xy(pred, 4, "mate_collisions pred", "[B, k, p, 2]")
-    idx, valid = jnp.asarray(idx, jnp.int32), jnp.asarray(valid, bool)  # scoring passes device arrays
-    need(idx.ndim == 2 and idx.shape == valid.shape and idx.shape[0] == pred.shape[0],
-         f"mate_collisions: idx {idx.shape} and valid {valid.shape} must be [B, M] with B = {pred.shape[0]}")
+    check_xy(pred, 4, "pair_collisions pred", "[B, k, p, 2]")
+    a, b, valid = jnp.asarray(a, jnp.int32), jnp.asarray(b, jnp.int32), jnp.asarray(valid, bool)
+    need(a.ndim == 1 and a.shape == b.shape == valid.shape,
+         f"pair_collisions: a {a.shape}, b {b.shape} and valid {valid.shape} must be [P]")
     need(int(inter_parts) >= 1, f"collisions: inter_parts must be >= 1, got {inter_parts}")
-    return _mate_collisions(pred, idx, valid,
-                            jnp.asarray(person_radius, pred.dtype), int(inter_parts))
+    return _pair_collisions(pred, a, b, valid, jnp.asarray(person_radius, pred.dtype), int(inter_parts))
 
 
 @cached_jit(static_argnames=("parts",))
-def _mate_collisions(pred, idx, valid, radius, parts):
-    b, k, p, _ = pred.shape
-    others = jnp.swapaxes(pred[idx], 1, 2)  # [B, k, M, p, 2]
-    mask = jnp.broadcast_to(valid[:, None, :, None], (b, 1, idx.shape[1], p))
-    return _collisions(pred, others, mask, radius, parts)
-
+def _pair_collisions(pred, a, b, valid, radius, parts):
+    n, k, p, _ = pred.shape
+    mask = jnp.ones((a.shape[0], k, p), bool)  # predictions exist at every future frame
+    hit = _collide(pred[a], pred[b], mask, radius, parts) & valid[:, None]  # [P, k]
+    hit = hit.astype(jnp.int32)
+    count = jnp.zeros((n, k), jnp.int32).at[a].add(hit).at[b].add(hit)
+    return count > 0

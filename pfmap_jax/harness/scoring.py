@@ -21,8 +21,9 @@ Conventions (printed with every sampled run, ``RULES``):
   out by a subsample) never collides;
 * ``type``: TrajNet++ Types I-IV from the truth and the same K neighbours.
 
-Memory: the collision tests hold [rows, k, neighbours, p] arrays; the rows are cut into
-chunks of whole windows so that this stays under ``_BUDGET`` elements.
+Memory: the collision tests hold [rows, k, neighbours, p] arrays (Col-I: [pairs, k, p], at
+most rows x largest window / 2 pairs); the rows are cut into chunks of whole windows so that
+this stays under ``_BUDGET`` elements.
 """
 from __future__ import annotations
 
@@ -34,7 +35,7 @@ import numpy as np
 
 from pfmap_jax.harness.categories import trajectory_type
 from pfmap_jax.harness.checks import as_float
-from pfmap_jax.harness.collisions import collisions, mate_collisions, window_neighbours
+from pfmap_jax.harness.collisions import collisions, pair_collisions, window_pairs
 from pfmap_jax.harness.distribution import MIN_OF_K_RULE, SGAN_MIN_NOTE, kde_nll
 from pfmap_jax.memo import IdentityCache
 from pfmap_jax.types import Batch, to_world
@@ -135,44 +136,46 @@ class _Chunk(NamedTuple):
     truth: jax.Array  # [m, p, 2] world
     others: jax.Array  # [m, K, p, 2] the neighbours' true futures, world
     others_mask: jax.Array  # [m, K, p] bool
-    mate_idx: jax.Array  # [m, mates] int32 window mates (rows of the chunk)
-    mate_valid: jax.Array  # [m, mates] bool
+    pair_a: jax.Array  # [P] int32 rows of the chunk that share a window with pair_b (a < b once)
+    pair_b: jax.Array  # [P] int32
+    pair_valid: jax.Array  # [P] bool (P padded to a power of two: few compiled shapes)
 
 
-# the batch arrays the chunks come from, and (cap, mates, x64) -> chunks: 4 batches, each scored
+# the batch arrays the chunks come from, and (cap, x64) -> chunks: 4 batches, each scored
 # with k = 1 (deterministic methods) and k = K (sampled ones)
 _CHUNKS = IdentityCache(8)
 
 
-def _chunks(batch: Batch, wid, cap: int, mates: int, truth, nbr_world):
+def _chunks(batch: Batch, wid, cap: int, truth, nbr_world):
     """Every chunk's method-independent inputs (``_Chunk``), kept for the last few batches: the
     methods scored on one batch share them (the same arrays, so the same numbers), and each
     is padded and sent to the device once rather than once per method. A batch whose
     neighbours' futures exceed ``_KEEP`` elements is streamed instead (memory bounded by the
     chunk, as before)."""
     if nbr_world.size > _KEEP:
-        return (_chunk(batch, wid, rows, cap, mates, truth, nbr_world) for rows in window_chunks(wid, cap))
+        return (_chunk(batch, wid, rows, cap, truth, nbr_world) for rows in window_chunks(wid, cap))
     src = (batch.fut, batch.nbr_fut, batch.nbr_fut_mask, batch.origin, batch.rotation, batch.scene, batch.start_frame)
-    return _CHUNKS.get(src, lambda: [_chunk(batch, wid, rows, cap, mates, truth, nbr_world)
+    return _CHUNKS.get(src, lambda: [_chunk(batch, wid, rows, cap, truth, nbr_world)
                                      for rows in window_chunks(wid, cap)],
-                       extra=(cap, mates, bool(jax.config.jax_enable_x64)))
+                       extra=(cap, bool(jax.config.jax_enable_x64)))
 
 
-def _chunk(batch: Batch, wid, rows, cap: int, mates: int, truth, nbr_world) -> _Chunk:
+def _chunk(batch: Batch, wid, rows, cap: int, truth, nbr_world) -> _Chunk:
     m = max(len(rows), cap)
-    idx, valid = window_neighbours(wid[rows])
-    idx = _pad(np.pad(idx, ((0, 0), (0, mates - idx.shape[1]))), m)
-    valid = _pad(np.pad(valid, ((0, 0), (0, mates - valid.shape[1]))), m, False)
+    a, b = window_pairs(wid[rows])
+    n = max(256, 1 << (len(a) - 1).bit_length()) if len(a) else 256
+    valid = _pad(np.ones(len(a), bool), n, False)
     return _Chunk(rows, m, as_float(_pad(truth[rows], m)), as_float(_pad(nbr_world[rows], m)),
-                  jnp.asarray(_pad(batch.nbr_fut_mask[rows], m, False)), jnp.asarray(idx, jnp.int32), jnp.asarray(valid))
+                  jnp.asarray(_pad(batch.nbr_fut_mask[rows], m, False)), jnp.asarray(_pad(a, n), jnp.int32),
+                  jnp.asarray(_pad(b, n), jnp.int32), jnp.asarray(valid))
 
 
 def score_rows(batch: Batch, world, samples, *, k: int, s: int, types: bool = False) -> RowScores:
     """Scores of every row. world [B, p, 2] the single prediction, samples [B, k', p, 2] with
     k' >= max(k, s) (a deterministic method passes world[:, None] and k = s = 1).
 
-    Every chunk is padded to the same number of rows and of window mates, so the jitted
-    metrics compile once per (k, s, neighbours, p)."""
+    Every chunk is padded to the same number of rows, and its list of window pairs to a power
+    of two, so the jitted metrics compile once per (k, s, neighbours, p) and a few pair counts."""
     world, samples = np.asarray(world, np.float64), np.asarray(samples, np.float64)
     B, p = world.shape[:2]
     truth, nbr_world = _world_futures(batch)
@@ -183,9 +186,9 @@ def score_rows(batch: Batch, world, samples, *, k: int, s: int, types: bool = Fa
         return RowScores(d.mean(axis=1), d[:, -1], *out.values(), typ)
     wid = _window_ids(batch)
     nk = batch.nbr_fut.shape[1]
-    mates = -(-max(int(np.bincount(wid).max()) - 1, 1) // 8) * 8  # window mates, padded to a multiple of 8
+    mates = max(int(np.bincount(wid).max()) - 1, 1)  # a row's pairs (window mates) are at most this many
     cap = max(1, min(B, _BUDGET // (k * max(nk, mates) * p)))
-    for c in _chunks(batch, wid, cap, mates, truth, nbr_world):
+    for c in _chunks(batch, wid, cap, truth, nbr_world):
         rows, n, m = c.rows, len(c.rows), c.m
         smp = _pad(samples[rows], m)  # [m, k', p, 2]
         # best-of-k on the host in float64 (distribution.min_of_k's rule; JAX's float32 of world
@@ -195,8 +198,8 @@ def score_rows(batch: Batch, world, samples, *, k: int, s: int, types: bool = Fa
         out["nll_kde"][rows] = np.asarray(kde_nll(smp[:, :s], c.truth))[:n] if s > 1 else np.nan
         hit = collisions(smp[:, :k], c.others, c.others_mask)
         out["col_gt"][rows] = np.asarray(hit)[:n].mean(axis=1)
-        # Col-I: sample j against sample j of the window mates (idx, valid padded to ``mates``)
-        hit = mate_collisions(smp[:, :k], c.mate_idx, c.mate_valid)
+        # Col-I: sample j against sample j of the window mates, each pair of the chunk once
+        hit = pair_collisions(smp[:, :k], c.pair_a, c.pair_b, c.pair_valid)
         out["col_pred"][rows] = np.asarray(hit)[:n].mean(axis=1)
         if types:
             cb = batch.take(rows)
