@@ -126,7 +126,8 @@ def _candidate_source(ctx: Context, params: MotionParams, cfg: MotionConfig):
     m = matcher_for(db)
     k = cfg.map.n_candidates
 
-    def fn(batch):  # exact_pruned: brute force's idx and res, certified (0.77-0.97x its time on the five databases)
+    def fn(batch):  # exact_pruned: brute force's idx and res, certified (median of 5 side by side, whole test
+        # splits: 0.78-0.91x its time on univ, zara1, zara2; 1.0x on hotel; 1.4x on eth's 181 queries)
         cand, mask, _, _ = match_candidates(batch, db, m, k, mode="exact_pruned", residual=True)
         return np.asarray(cand, np.float32), np.asarray(mask, bool)
 
