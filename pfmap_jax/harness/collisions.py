@@ -113,8 +113,8 @@ def _collisions(pred, others, mask, radius, parts):
 
 def window_pairs(window_id) -> tuple[np.ndarray, np.ndarray]:
     """Every unordered pair of rows that share a window, once. window_id [B] int -> (a [P],
-    b [P]) int64 rows with a < b in sorted-window order, P = sum over windows of n (n - 1) / 2
-    (0 when every window has one agent). Host-side NumPy, no Python loop over agents."""
+    b [P]) int64 rows, a < b, P = sum over windows of n (n - 1) / 2 (0 when every window has one
+    agent). Host-side NumPy, no Python loop over agents."""
     wid = np.asarray(window_id)
     need(wid.ndim == 1, f"window_id: expected shape [B], got {wid.shape}")
     need(wid.size == 0 or np.issubdtype(wid.dtype, np.integer), f"window_id: expected integers, got {wid.dtype}")
@@ -142,9 +142,9 @@ def col_pred_pairs(window_id, pred, *, person_radius: float = PERSON_RADIUS,
     """
     pred = as_float(pred)
     check_xy(pred, 4, "col_pred_pairs pred", "[B, k, p, 2]")
-    need(np.shape(window_id)[:1] == pred.shape[:1],
-         f"col_pred_pairs: window_id has {np.shape(window_id)[0] if np.ndim(window_id) else 0} rows, pred {pred.shape[0]}")
     a, b = window_pairs(window_id)
+    rows = np.shape(window_id)[0]
+    need(rows == pred.shape[0], f"col_pred_pairs: window_id has {rows} rows, pred {pred.shape[0]}")
     return pair_collisions(pred, a, b, np.ones(a.shape, bool), person_radius=person_radius, inter_parts=inter_parts)
 
 

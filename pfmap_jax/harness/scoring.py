@@ -186,7 +186,9 @@ def score_rows(batch: Batch, world, samples, *, k: int, s: int, types: bool = Fa
         return RowScores(d.mean(axis=1), d[:, -1], *out.values(), typ)
     wid = _window_ids(batch)
     nk = batch.nbr_fut.shape[1]
-    mates = max(int(np.bincount(wid).max()) - 1, 1)  # a row's pairs (window mates) are at most this many
+    # a row has at most this many window mates (rounded up to a multiple of 8, as when it was the
+    # padded width of the mate arrays: the chunks are the ones they were)
+    mates = -(-max(int(np.bincount(wid).max()) - 1, 1) // 8) * 8
     cap = max(1, min(B, _BUDGET // (k * max(nk, mates) * p)))
     for c in _chunks(batch, wid, cap, truth, nbr_world):
         rows, n, m = c.rows, len(c.rows), c.m
