@@ -58,15 +58,16 @@ def test_score_of_predict_equals_evaluate(hotel_runs):
 
 
 def test_ndjson_copy_predicts_the_same(hotel_runs, tmp_path):
-    """Target: predict on an ndjson copy of a text file gives the same predictions."""
+    """Target: predict on an ndjson copy of a text file gives the same predictions (every
+    window: write_ndjson's copy has a scene row per agent spanning its track)."""
     d, _, _ = hotel_runs
     nd = tmp_path / "hotel.ndjson"
     write_ndjson(nd, read_trajectories(HOTEL))
-    rep = predict_file(nd, tmp_path / "simk.csv", method="simk")
+    rep = predict_file(nd, tmp_path / "simk.csv", method="simk", all_windows=True)
     assert rep.excluded == ("biwi_hotel",)
     assert (tmp_path / "simk.csv").read_text() == (d / "simk.csv").read_text()
     # and ndjson predictions score like the CSV ones
-    predict_file(nd, tmp_path / "cvm.ndjson", method="cvm")
+    predict_file(nd, tmp_path / "cvm.ndjson", method="cvm", all_windows=True)
     a, b = score_file(tmp_path / "cvm.ndjson", HOTEL), score_file(d / "cvm.csv", HOTEL)
     assert a.metrics == pytest.approx(b.metrics, abs=ROUND) and a.fingerprint == b.fingerprint
 

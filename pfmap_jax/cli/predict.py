@@ -26,20 +26,34 @@ from pfmap_jax.methods import check_name
               help="method option, repeatable; `pfmap methods --options` lists them")
 @click.option("--chunk", type=click.IntRange(1, 1 << 22), default=PREDICT_CHUNK, show_default=True,
               help="windows predicted and written at a time (bounds the memory)")
+@click.option("--samples", default=None, metavar="K",
+              help="K predictions per agent: prediction 0 the method's own, 1..K-1 draws of its sampler  "
+                   "[default: the prediction alone]")
+@click.option("--seed", default="0", show_default=True, metavar="S", help="seed of the samples")
+@click.option("--neighbours", is_flag=True,
+              help="TrajNet++ scenes: also predict every other agent seen in each scene's observed frames")
+@click.option("--all-windows", is_flag=True,
+              help="predict every window even when the file defines TrajNet++ scenes")
 @click.option("--out", required=True, type=click.Path(dir_okay=False),
-              help="predictions: CSV agent_id,start_frame,frame,step,x,y, or TrajNet++ ndjson for a .ndjson name")
-def command(input_, fmt, fps, frame_step, horizon, method, obstacles, params, settings, chunk, out):
+              help="predictions: CSV agent_id,start_frame,[sample,]frame,step,x,y, or TrajNet++ ndjson for a "
+                   ".ndjson name")
+def command(input_, fmt, fps, frame_step, horizon, method, obstacles, params, settings, chunk, samples, seed,
+            neighbours, all_windows, out):
     """Predict every window of 8 observed frames of a track file; notes go to stderr.
 
     The file is resampled to the model's 0.4 s steps when its rate differs (linear
     interpolation inside each track, never extrapolated); output frames are the file's own.
     When the file holds tracks of a bundled ETH/UCY sequence, that sequence leaves the
-    database of the data-driven methods (said on stderr).
+    database of the data-driven methods (said on stderr). An ndjson file with TrajNet++
+    scene rows is predicted scene by scene: each scene's primary pedestrian over the
+    scene's last --horizon frames, from the last 8 of its observed frames (TrajNet++
+    observes 9), written keyed by the scene's id.
     """
     check_name(method)
     rep = predict_file(input_, out, horizon=horizon, method=method, fmt=fmt, fps=fps, frame_step=frame_step,
                        obstacles=obstacles, params=params, options=parse_settings(settings), chunk=chunk,
-                       note=lambda line: click.echo(line, err=True))
+                       note=lambda line: click.echo(line, err=True), samples=samples or 0, seed=seed,
+                       neighbours=neighbours, all_windows=all_windows)
     t = rep.seconds
     method_s = t["build"] + t["predict"]
     click.echo(f"wrote predictions for {rep.windows} windows ({rep.rows} rows) to {out} in {t['total']:.1f} s: "

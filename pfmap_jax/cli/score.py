@@ -24,15 +24,19 @@ from pfmap_jax.harness.score import METRICS, score_file, write
               help="predictions format  [default: by extension]")
 @click.option("--fps", default=None, metavar="F", help="samples per second of the truth file  [default: as predict]")
 @click.option("--frame-step", default=None, metavar="N", help="truth file frames per sample  [default: detected]")
+@click.option("--all-windows", is_flag=True,
+              help="join by windows even when the truth defines TrajNet++ scenes and the predictions carry scene_id")
 @click.option("--out", type=click.Path(file_okay=False), default=None, help="also write OUT/score.csv and score.json")
-def command(pred, truth, horizon, protocol, fmt, pred_format, fps, frame_step, out):
+def command(pred, truth, horizon, protocol, fmt, pred_format, fps, frame_step, all_windows, out):
     """Score predictions: ADE/FDE, success rates, min-of-k, col_gt, on the truth's protocol windows.
 
     A prediction is scored when its (agent_id, start_frame) is a window of the truth under the
-    protocol; its frames must line up with the truth's (else an error). Notes go to stderr.
+    protocol; its frames must line up with the truth's (else an error). A truth with TrajNet++
+    scene rows scores scene-keyed ndjson predictions scene by scene, the primary pedestrian
+    of each, as TrajNet++'s evaluator does. Notes go to stderr.
     """
     sc = score_file(pred, truth, horizon=horizon, protocol=protocol, fmt=fmt, pred_format=pred_format, fps=fps,
-                    frame_step=frame_step)
+                    frame_step=frame_step, all_windows=all_windows)
     for line in sc.notes:
         click.echo(line, err=True)
     click.echo(sc.header())

@@ -201,6 +201,54 @@ class PredictionWriter:
         self.windows += B
         return n
 
+    def write_scenes(self, rows, pred, agent_id, scene, last_frame, frame_step) -> int:
+        """Append the predictions of whole TrajNet++ scenes (ndjson only); returns the track rows.
+
+        ``rows``: the input's scene dicts (id, p, s, e, fps, tag), written back as they are (fps
+        the writer's where a row has none, tag 0 where it has none), each before its tracks.
+        pred [B, k, p, 2] (world), agent_id [B], scene [B] (index into ``rows``, each scene's
+        windows together and in order), last_frame [B] (the scene's last observed frame): track
+        rows f = last_frame + j * frame_step (j = 1..p), p, x, y, prediction_number and
+        ``scene_id`` = the scene's id, ordered by scene, prediction number, window, frame (the
+        order of TrajNet++'s own writer).
+        """
+        if self.fmt != "ndjson":
+            raise DataError("scene predictions are TrajNet++ ndjson rows; the writer is writing CSV")
+        pred, agent_id, _, last_frame = _check_pred(pred, agent_id, np.zeros(len(agent_id)), last_frame)
+        B, k, p, _ = pred.shape
+        if k != self.k:
+            raise ValueError(f"pred has {k} samples per window, the writer {self.k}")
+        scene = np.asarray(scene, np.int64).reshape(-1)
+        if B == 0:
+            return 0
+        used = np.unique(scene)
+        lines = [json.dumps({"scene": {"id": _json_value(rows[i]["id"]), "p": _json_value(rows[i]["p"]),
+                                       "s": _json_value(rows[i]["s"]), "e": _json_value(rows[i]["e"]),
+                                       "fps": _json_value(rows[i].get("fps") or self.fps),
+                                       "tag": rows[i].get("tag") if rows[i].get("tag") is not None else 0}})
+                 for i in used]
+        b, m, j = (a.reshape(-1) for a in np.meshgrid(np.arange(B), np.arange(k), np.arange(p), indexing="ij"))
+        n = len(b)
+        ids = np.array([rows[i]["id"] for i in scene], np.float64)
+        L = textout.literal
+        xy = self._xy(pred.reshape(-1))
+        frame = whole(last_frame[b] + (j + 1) * frame_step)
+        track = textout.rows([
+            L('{"track": {"f": ', n), textout.number(frame), L(', "p": ', n), textout.number(agent_id)[b],
+            L(', "x": ', n), xy[0::2], L(', "y": ', n), xy[1::2], L(', "prediction_number": ', n),
+            textout.integers(m), L(', "scene_id": ', n), textout.number(ids)[b], L("}}", n)])
+        head = textout.strings([ln + "\n" for ln in lines])
+        w = max(track.shape[1], head.shape[1])
+        block = np.concatenate([textout.pad_to(head, w), textout.pad_to(track, w)])
+        # each scene's row, then its tracks by prediction number, window, step
+        key_scene = np.concatenate([used, scene[b]])
+        key_m = np.concatenate([np.full(len(used), -1), m])
+        key_r = np.concatenate([np.zeros(len(used), np.int64), b * p + j])
+        self._fh.write(textout.squeeze(block[np.lexsort((key_r, key_m, key_scene))]))
+        self.rows += n
+        self.windows += B
+        return n
+
 
 def write_predictions_csv(path, pred, agent_id, start_frame, last_frame, frame_step, *, decimals=4) -> int:
     """Write predictions as our CSV; returns the number of rows.

@@ -8,6 +8,17 @@ chunk, never every window of the file at once. A method that reads only the agen
 (``Predictor.context`` False: cvm, linear) gets windows without neighbours and history, the
 same predictions several times faster.
 
+TrajNet++ scenes: when the input has scene rows (``{"scene": {"id", "p", "s", "e"}}``), each
+scene's primary pedestrian (with ``neighbours``, every agent seen in its observed frames) is
+predicted over the scene's last ``horizon`` frames from its observed frames alone
+(``data.scenes``) and written keyed by the input's ``scene_id``, its scene rows copied, in the
+input's order (TrajNet++'s evaluator pairs scenes by position); ``all_windows`` predicts every
+window instead, as for a file without scenes.
+
+Samples (``samples = K``): prediction 0 is the method's own prediction, the one written without
+samples (TrajNet++ scores prediction 0 as the primary prediction); predictions 1..K-1 are the
+first K-1 draws of its sampler (``seed``).
+
 Self-matching guard: the database of data-driven methods is all the bundled training data,
 less every bundled sequence whose tracks the input holds (``data.overlap``, by content, on the
 resampled table): a user who predicts on a copy of ``students003.txt`` is not scored on the
@@ -26,10 +37,12 @@ from pfmap_jax.data.formats import read_tracks
 from pfmap_jax.data.overlap import overlap_counts
 from pfmap_jax.data.rates import MODEL_DT, to_model_rate
 from pfmap_jax.data.readers import read_obstacles
+from pfmap_jax.data.scenes import plan_scenes, scene_windows, with_horizon
 from pfmap_jax.data.windows import WindowConfig, iter_windows
 from pfmap_jax.data.writers import PredictionWriter
 from pfmap_jax.errors import DataError
 from pfmap_jax.methods import Context, check_name, make as make_method, uses_database
+from pfmap_jax.methods.base import check_count
 from pfmap_jax.methods.options import resolve as resolve_options
 
 PREDICT_CHUNK = 8192  # windows per predicted and written chunk
@@ -80,10 +93,35 @@ def guard_notes(path, table, method: str) -> tuple[tuple, list]:
     ]
 
 
+def _out_format(out, out_format):
+    name = Path(out).name.lower().removesuffix(".gz")
+    return out_format or ("ndjson" if name.endswith((".ndjson", ".json")) else "csv")
+
+
+def _plan(path, scenes, table, rate, horizon, obs_len):
+    """``plan_scenes``, its errors saying how to predict without the scenes."""
+    try:
+        return plan_scenes(path, scenes, table, rate, horizon, obs_len)
+    except DataError as err:
+        if "--all-windows" in str(err):
+            raise
+        raise DataError(f"{err} (--all-windows predicts every window and ignores the scene rows)") from None
+
+
+def _with_samples(forecast, k: int) -> np.ndarray:
+    """[B, k, p, 2]: the prediction, then the first k - 1 draws."""
+    if k <= 1:
+        return forecast.world[:, None]
+    return np.concatenate([forecast.world[:, None], forecast.samples[:, : k - 1]], axis=1)
+
+
 def predict_file(path, out, *, horizon=12, method="cvm", fmt=None, fps=None, frame_step=None, obstacles=None,
-                 params=None, options=(), out_format=None, chunk: int = PREDICT_CHUNK, note=None) -> PredictReport:
-    """Predict every f-frame window of ``path``; write ``out`` (CSV, or ndjson by name or
-    ``out_format``). ``note(line)`` is called with each note as soon as it is known.
+                 params=None, options=(), out_format=None, chunk: int = PREDICT_CHUNK, note=None, samples=0, seed=0,
+                 neighbours: bool = False, all_windows: bool = False) -> PredictReport:
+    """Predict every f-frame window of ``path``, or its TrajNet++ scenes (module docstring);
+    write ``out`` (CSV, or ndjson by name or ``out_format``). ``note(line)`` is called with each
+    note once every input is checked (the file, its scenes, the method and its options), and
+    with the later ones as soon as they are known. ``samples = K``: K predictions per window (module docstring).
 
     Output frames are the file's own numbering: step j of a window is at its last observed
     frame plus j model steps (``RateInfo.model_step`` file frames).
@@ -101,20 +139,38 @@ def predict_file(path, out, *, horizon=12, method="cvm", fmt=None, fps=None, fra
     resolve_options(method, options)  # every option checked before the file is read
     if chunk < 1:
         raise DataError(f"chunk must be a positive number of windows, got {chunk}")
+    k = 0 if samples in (0, None) else check_count(samples, "--samples")
+    seed = check_count(seed, "--seed", least=0)
     obs = read_obstacles(obstacles) if obstacles else None  # every input checked before a note is printed
     tracks = read_tracks(path, fmt=fmt, fps=fps, frame_step=frame_step)
-    emit(tracks.notes)
+    by_scene = bool(tracks.scenes) and not all_windows
+    if neighbours and not by_scene:
+        why = "--all-windows predicts every agent anyway" if tracks.scenes else f"{path} has no scene rows"
+        raise DataError(f"--neighbours predicts the others of each TrajNet++ scene; {why}")
+    if by_scene and _out_format(out, out_format) != "ndjson":
+        raise DataError(f"{path} defines TrajNet++ scenes, whose predictions are ndjson rows keyed by scene_id: give "
+                        f"--out a .ndjson name (or pass --all-windows to predict every window as CSV)")
     table, rate = to_model_rate(tracks)
-    emit(rate.notes)
+    window = WindowConfig(pred_len=horizon)
+    plan = _plan(path, tracks.scenes, table, rate, horizon, window.obs_len) if by_scene else None
     excluded, guard = guard_notes(path, table, method)
-    emit(guard)
     t_read = time.perf_counter() - t0
 
-    window = WindowConfig(pred_len=horizon)
     t = time.perf_counter()
-    predictor = make_method(method, Context(window=window, scene=None, params=params, options=tuple(options),
-                                            exclude=excluded))
+
+    def build(win):
+        return make_method(method, Context(window=win, scene=None, params=params, options=tuple(options),
+                                           exclude=excluded))
+
+    predictor = build(window)
+    if k and not predictor.can_sample:
+        raise DataError(f"--samples: method {method} is deterministic ({predictor.sampler_note}); it draws no samples")
     t_build = time.perf_counter() - t
+    # every input checked: the notes, in the order of the steps that wrote them
+    emit(tracks.notes + rate.notes + ([plan.note(path, window.obs_len)] if plan is not None else []) + guard)
+    if plan is not None:
+        return _predict_scenes(path, out, table, plan, window, predictor, build, k, seed, neighbours, obs, chunk,
+                               emit, notes, excluded, t0, t_read, t_build)
     frames = np.unique(table["frame"].to_numpy())
     t_windows = t_predict = 0.0
     t_write = [0.0]  # busy time of the writer thread
@@ -128,22 +184,24 @@ def predict_file(path, out, *, horizon=12, method="cvm", fmt=None, fps=None, fra
     # The text of chunk i is built and written on a second thread while chunk i + 1 is windowed
     # and predicted (NumPy releases the GIL in the formatting); one chunk in flight at a time,
     # so memory stays two chunks.
-    with PredictionWriter(out, fmt=out_format, fps=1.0 / MODEL_DT) as writer, ThreadPoolExecutor(1) as pool:
+    with PredictionWriter(out, fmt=out_format, k=max(k, 1), fps=1.0 / MODEL_DT) as writer, \
+            ThreadPoolExecutor(1) as pool:
         pending = None
         t = time.perf_counter()
         for batch in iter_windows(table, window, chunk=chunk, name=Path(path).stem, obstacles=obs, future=False,
                                   context=predictor.context):
             t1 = time.perf_counter()
             t_windows += t1 - t
-            forecast = predictor.predict(batch)
+            forecast = predictor.predict(batch, samples=k, seed=seed)
             t_predict += time.perf_counter() - t1
             t = time.perf_counter()
             if batch.size == 0:
                 continue
-            if not np.isfinite(forecast.world).all():
+            pred = _with_samples(forecast, k)
+            if not np.isfinite(pred).all():
                 raise DataError(f"{path}: method {method} produced a non-finite prediction")
             last = frames[np.searchsorted(frames, batch.start_frame) + batch.obs_steps - 1]
-            args = (forecast.world, batch.agent_id, rate.file_frame(batch.start_frame), rate.file_frame(last),
+            args = (pred, batch.agent_id, rate.file_frame(batch.start_frame), rate.file_frame(last),
                     rate.model_step)
             if pending is not None:
                 pending.result()  # raises what the writer raised
@@ -166,3 +224,48 @@ def predict_file(path, out, *, horizon=12, method="cvm", fmt=None, fps=None, fra
     seconds = {"read": t_read, "build": t_build, "windows": t_windows, "predict": t_predict, "write": t_write[0],
                "total": total}
     return PredictReport(writer.windows, writer.rows, notes, excluded, seconds, diag)
+
+
+def _predict_scenes(path, out, table, plan, window, predictor, build, k, seed, neighbours, obs, chunk, emit, notes,
+                    excluded, t0, t_read, t_build) -> PredictReport:
+    """``predict_file`` for a file with TrajNet++ scenes (module docstring), a chunk of scenes at a time.
+
+    An other of a scene last seen ``g`` steps before its last observed frame is predicted at
+    horizon ``p + g_max`` (one more predictor, built when first needed) and its steps
+    ``g + 1 .. g + p`` written, those that fall on the scene's predicted frames."""
+    p = window.pred_len
+    per = chunk if not neighbours else max(1, chunk // 16)
+    longer, t_windows, t_predict, n_short, n_gap = {}, 0.0, 0.0, 0, 0
+    with PredictionWriter(out, fmt="ndjson", k=max(k, 1), fps=1.0 / MODEL_DT) as writer:
+        for lo in range(0, plan.size, per):
+            t = time.perf_counter()
+            sb = scene_windows(table, plan, window, lo, min(plan.size, lo + per), neighbours=neighbours,
+                               name=Path(path).stem, obstacles=obs, context=predictor.context)
+            t1 = time.perf_counter()
+            t_windows += t1 - t
+            pred = _with_samples(predictor.predict(sb.batch, samples=k, seed=seed), k)  # [B, k, p, 2]
+            late = np.flatnonzero(sb.gap > 0)
+            if late.size:
+                P = p + int(plan.n_obs.max()) - 1
+                if P not in longer:
+                    longer[P] = build(WindowConfig(pred_len=P))
+                fc = longer[P].predict(with_horizon(sb.batch.take(late), P), samples=k, seed=seed)
+                ext = _with_samples(fc, k)  # [L, k, P, 2]
+                steps = sb.gap[late][:, None] + np.arange(p)  # [L, p]
+                pred[late] = np.take_along_axis(ext, steps[:, None, :, None], axis=2)
+                n_gap += late.size
+            t_predict += time.perf_counter() - t1
+            if not np.isfinite(pred).all():
+                raise DataError(f"{path}: a scene prediction is not finite")
+            writer.write_scenes(plan.rows, pred, sb.batch.agent_id, sb.scene, plan.last_obs[sb.scene], plan.step)
+            n_short += int((sb.batch.obs_steps < window.obs_len).sum())
+    if n_short:
+        emit([f"note: {n_short} agent(s) seen in fewer than {window.obs_len} of a scene's observed frames were "
+              f"predicted from a front-padded track"])
+    if n_gap:
+        emit([f"note: {n_gap} neighbour(s) left their scene before its last observed frame; each was predicted from "
+              f"its last window at a longer horizon, and the steps on the scene's predicted frames written"])
+    total = time.perf_counter() - t0
+    seconds = {"read": t_read, "build": t_build, "windows": t_windows, "predict": t_predict, "write": 0.0,
+               "total": total}
+    return PredictReport(writer.windows, writer.rows, notes, excluded, seconds, None)

@@ -18,6 +18,18 @@ Metrics, with the conventions they follow:
   (TrajNet++ compares with every other track of the scene), over the frames both exist
   (``harness.collisions.collisions``).
 
+TrajNet++ scenes: when the truth file has scene rows and the predictions are ndjson keyed by
+``scene_id`` (``pfmap predict`` on the scenes' test file), each truth scene is scored as
+TrajNet++'s evaluator scores it: prediction 0 of the scene's primary pedestrian (the truth
+scene's ``p``, among the prediction rows with that ``scene_id``) against the primary's truth at
+the scene's last p frames, which the predicted frames must equal; ``col_gt`` against every
+agent with a row in the scene's observed frames (its ``drop_post_obs``). A window join cannot
+give these numbers: TrajNet++ scores each scene's primary once, keyed by scene id, including
+scenes that are no window of the protocol and leaving out the other agents' windows.
+``min_ade_k`` / ``min_fde_k`` stay this module's (best of all k, each its own minimum; TrajNet++'s
+Top-3 takes predictions 0-2 and the FDE of the best ADE). Predictions of the others of a scene
+are not scored (TrajNet++'s Col-I is not reported here). ``all_windows`` scores by windows.
+
 Predictions must line up with the truth, else a one-line ``DataError``: every window has the
 same k samples of the same p steps 1..p (``--horizon`` p when given), and where the file has
 a frame column each frame is on the truth's grid (its first frame plus whole 0.4 s steps) and
@@ -28,6 +40,7 @@ a note: its step j is not j x 0.4 s after the last observation.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 from pathlib import Path
 
@@ -38,6 +51,7 @@ from pfmap_jax.data.formats import read_tracks
 from pfmap_jax.data.predictions import read_predictions
 from pfmap_jax.data.readers import file_stem
 from pfmap_jax.data.rates import to_model_rate
+from pfmap_jax.data.scenes import plan_scenes, scene_truth
 from pfmap_jax.data.windows import WindowConfig, fingerprint, windows_from_frame
 from pfmap_jax.errors import DataError
 from pfmap_jax.harness.collisions import collisions
@@ -46,6 +60,7 @@ from pfmap_jax.harness.evaluate import world_future
 from pfmap_jax.harness.metrics import summarize
 
 METRICS = ["n", "ade", "fde", "success_1_2s", "success_final", "min_ade_k", "min_fde_k", "col_gt"]
+SCENES = "trajnet++ scenes"  # Score.protocol of scene scoring
 _OTHERS_CHUNK = 2048  # windows per block of the others' futures [Bc, M, p, 2]
 
 
@@ -66,9 +81,10 @@ class Score:
     notes: list
 
     def header(self) -> str:
+        what = "scenes" if self.protocol == SCENES else "windows"
         return (f"protocol: {self.protocol}, p={self.horizon}, k={self.k}: {self.scored} of {self.truth_windows} truth "
-                f"windows scored, windows {self.fingerprint}; {self.no_truth} predicted windows have no ground "
-                f"truth, {self.unpredicted} truth windows no prediction")
+                f"{what} scored, {what} {self.fingerprint}; {self.no_truth} predicted {what} have no ground "
+                f"truth, {self.unpredicted} truth {what} no prediction")
 
     def row(self) -> dict:
         return {"protocol": self.protocol, "horizon": self.horizon, "k": self.k, "fingerprint": self.fingerprint,
@@ -139,15 +155,17 @@ def _others(table, frames, s_idx, agent, f: int, p: int, lo: int, hi: int):
 
 
 def score_file(pred_path, truth_path, *, horizon=None, protocol: str = "sgan", fmt=None, pred_format=None,
-               fps=None, frame_step=None) -> Score:
+               fps=None, frame_step=None, all_windows: bool = False) -> Score:
     """Score the predictions file ``pred_path`` against the track file ``truth_path`` (module docstring)."""
     notes = []
     preds = read_predictions(pred_path, fmt=pred_format)
-    keys, xy, pframes = _pred_windows(pred_path, preds, horizon)
-    W, k, p, _ = xy.shape
     tracks = read_tracks(truth_path, fmt=fmt, fps=fps, frame_step=frame_step)
     table, rate = to_model_rate(tracks)
     notes += tracks.notes + rate.notes
+    if tracks.scenes and not all_windows and "scene_id" in preds and (preds["scene_id"] >= 0).all():
+        return _score_scenes(pred_path, truth_path, preds, tracks, table, rate, horizon, notes)
+    keys, xy, pframes = _pred_windows(pred_path, preds, horizon)
+    W, k, p, _ = xy.shape
     window = WindowConfig(pred_len=p, protocol=protocol)
     batch = windows_from_frame(table, window, name=file_stem(truth_path), context=False)
     frames = np.unique(table["frame"].to_numpy())
@@ -206,6 +224,56 @@ def score_file(pred_path, truth_path, *, horizon=None, protocol: str = "sgan", f
         notes.append(f"note: no prediction of {pred_path} is a {protocol} window of {truth_path}; nothing scored")
     return Score({c: met[c] for c in METRICS}, protocol, p, k, fingerprint(scored, window), batch.size, len(ti),
                  W - len(m), batch.size - len(m), uneven, notes)
+
+
+def _score_scenes(pred_path, truth_path, preds, tracks, table, rate, horizon, notes) -> Score:
+    """``score_file`` of scene-keyed predictions against a truth with TrajNet++ scenes (module docstring)."""
+    size = preds.groupby(["scene_id", "agent_id", "sample"], sort=False).size()
+    p = int(size.max())
+    if (size != p).any():
+        sid, a, m = size.index[int(np.argmax(size.to_numpy() != p))]
+        raise DataError(f"{pred_path}: scene {sid} agent {a:g} prediction_number {m} has {size.loc[(sid, a, m)]} rows, "
+                        f"others {p}; every prediction needs the same number of frames")
+    if horizon is not None and p != horizon:
+        raise DataError(f"{pred_path}: predictions have {p} frames per scene but --horizon is {horizon}")
+    plan = plan_scenes(truth_path, tracks.scenes, table, rate, p, 1)
+    truth, frames, others, mask = scene_truth(truth_path, table, plan)
+    ids = np.array([sc["id"] for sc in plan.rows], np.float64)
+    want = pd.DataFrame({"scene_id": ids, "agent_id": plan.primary, "si": np.arange(plan.size)})
+    m = preds.assign(scene_id=preds["scene_id"].astype(np.float64)).merge(want, on=["scene_id", "agent_id"])
+    m = m.sort_values(["si", "sample", "frame"], kind="stable")
+    per = m.groupby("si", sort=True)["sample"].nunique()
+    si = per.index.to_numpy()
+    k = int(per.max()) if len(per) else 1
+    if (per != k).any():
+        i = int(si[np.argmax(per.to_numpy() != k)])
+        raise DataError(f"{pred_path}: scene {ids[i]:g} has {per.loc[i]} predictions of its primary, another scene {k}; "
+                        f"every scene needs the same number")
+    got = m["frame"].to_numpy(np.float64).reshape(len(si), k, p)
+    bad = got != frames[si][:, None, :]
+    if bad.any():
+        r, j, t = np.argwhere(bad)[0]
+        raise DataError(f"{pred_path}: scene {ids[si[r]]:g} prediction_number {j} of primary pedestrian "
+                        f"{plan.primary[si[r]]:g} is at frame {got[r, j, t]:g} where the truth's predicted frame "
+                        f"{t + 1} is {frames[si[r], t]:g}; the frames must be the scene's last {p}")
+    samples = m[["x", "y"]].to_numpy(np.float64).reshape(len(si), k, p, 2)
+    met = summarize(samples[:, 0], truth[si])
+    no_truth = int(len(np.setdiff1d(preds["scene_id"].unique().astype(np.float64), ids)))
+    if len(si):
+        mn_ade, mn_fde = min_of_k(samples, truth[si])
+        met["min_ade_k"], met["min_fde_k"] = float(np.mean(mn_ade)), float(np.mean(mn_fde))
+        met["col_gt"] = float(np.asarray(collisions(samples, others[si], mask[si])).mean())
+    else:
+        met.update(min_ade_k=np.nan, min_fde_k=np.nan, col_gt=np.nan)
+        notes.append(f"note: no prediction of {pred_path} is of a scene's primary pedestrian in {truth_path}; "
+                     f"nothing scored")
+    rest = len(preds) - len(m)
+    if rest:
+        notes.append(f"note: {rest} prediction rows of other agents or scenes are not scored (TrajNet++ scores each "
+                     f"scene's primary pedestrian)")
+    h = hashlib.sha1(f"{SCENES}|{p}|".encode() + ";".join(f"{v:g}" for v in ids[si]).encode()).hexdigest()[:12]
+    return Score({c: met[c] for c in METRICS}, SCENES, p, k, h, plan.size, len(si), no_truth,
+                 plan.size - len(si), 0, notes)
 
 
 def _col_gt(table, frames, s_idx, agent_id, samples, f, p) -> float:
