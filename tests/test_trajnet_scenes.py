@@ -7,12 +7,17 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pandas as pd
 import pytest
 
 trajnet = pytest.importorskip("trajnetplusplustools")
 
 from pfmap_jax.cli import main  # noqa: E402
+from pfmap_jax.data.formats import read_tracks  # noqa: E402
+from pfmap_jax.data.rates import to_model_rate  # noqa: E402
 from pfmap_jax.data.readers import data_root, read_trajectories  # noqa: E402
+from pfmap_jax.data.scenes import plan_scenes, scene_windows  # noqa: E402
+from pfmap_jax.data.windows import WindowConfig  # noqa: E402
 from pfmap_jax.harness.predict import predict_file  # noqa: E402
 from pfmap_jax.harness.score import SCENES, score_file  # noqa: E402
 from trajnet_files import OBS, PRED, write_files  # noqa: E402
@@ -105,6 +110,16 @@ def test_scene_is_predicted_from_its_observed_frames_alone(zara, tmp_path):
         return [ln for ln in path.read_text().splitlines() if ln.startswith('{"track"')]
 
     assert tracks(tmp_path / "p.ndjson") == tracks(d / "cvm.ndjson")
+    # and every field of every window (neighbours, history) is the same, the others' windows too
+    got = []
+    for path in (d / "test.ndjson", d / "private.ndjson"):
+        tr = read_tracks(path)
+        table, rate = to_model_rate(tr)
+        plan = plan_scenes(path, tr.scenes, table, rate, PRED, 8)
+        got.append(scene_windows(table, plan, WindowConfig(), 0, plan.size, neighbours=True))
+    for a, b in zip(got[0].batch, got[1].batch):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(got[0].gap, got[1].gap)
 
 
 def test_frame_step_one(tmp_path):
@@ -186,9 +201,27 @@ def test_bad_scene_input_is_one_line_and_status_2(case, bad, capsys):
     assert want in lines[0], lines[0]
 
 
-def test_score_refuses_a_test_file_as_truth(zara, capsys):
+def test_score_refuses_a_test_file_as_truth_and_window_predictions(zara, tmp_path, capsys):
     d, _, _ = zara
-    with pytest.raises(SystemExit) as info:
-        main(["score", "--pred", str(d / "cvm.ndjson"), "--truth", str(d / "test.ndjson")])
-    err = capsys.readouterr().err
-    assert info.value.code == 2 and "score against its test_private file" in err, err
+    predict_file(d / "test.ndjson", tmp_path / "w.ndjson", method="cvm", all_windows=True)
+    for pred, truth, want in ((d / "cvm.ndjson", d / "test.ndjson", "score against its test_private file"),
+                              (tmp_path / "w.ndjson", d / "private.ndjson", "(predictions of windows: pass --all-windows)")):
+        with pytest.raises(SystemExit) as info:
+            main(["score", "--pred", str(pred), "--truth", str(truth)])
+        err = capsys.readouterr().err
+        assert info.value.code == 2 and want in err and len(err.strip().splitlines()) == 1, err
+    assert score_file(tmp_path / "w.ndjson", d / "private.ndjson", all_windows=True).scored > 0
+
+
+@pytest.mark.slow
+def test_window_predictions_with_samples(zara, tmp_path):
+    """--samples without scenes: a sample column 0..2, sample 0 the prediction without samples,
+    and score reads the k = 3 (slow: the sampler compiles for another batch shape)."""
+    d, _, _ = zara
+    predict_file(d / "test.ndjson", tmp_path / "one.csv", method="cvm", all_windows=True)
+    predict_file(d / "test.ndjson", tmp_path / "three.csv", method="cvm", all_windows=True, samples=3)
+    one, three = pd.read_csv(tmp_path / "one.csv"), pd.read_csv(tmp_path / "three.csv")
+    assert sorted(three["sample"].unique()) == [0, 1, 2]
+    first = three[three["sample"] == 0].drop(columns="sample").reset_index(drop=True)
+    pd.testing.assert_frame_equal(first, one)
+    assert score_file(tmp_path / "three.csv", d / "private.ndjson", all_windows=True).k == 3

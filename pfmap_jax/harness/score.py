@@ -255,18 +255,17 @@ def _score_scenes(pred_path, truth_path, preds, tracks, table, rate, horizon, no
         r, j, t = np.argwhere(bad)[0]
         raise DataError(f"{pred_path}: scene {ids[si[r]]:g} prediction_number {j} of primary pedestrian "
                         f"{plan.primary[si[r]]:g} is at frame {got[r, j, t]:g} where the truth's predicted frame "
-                        f"{t + 1} is {frames[si[r], t]:g}; the frames must be the scene's last {p}")
+                        f"{t + 1} is {frames[si[r], t]:g}; the frames must be the scene's last {p} (predictions of "
+                        f"windows: pass --all-windows)")
     samples = m[["x", "y"]].to_numpy(np.float64).reshape(len(si), k, p, 2)
     met = summarize(samples[:, 0], truth[si])
     no_truth = int(len(np.setdiff1d(preds["scene_id"].unique().astype(np.float64), ids)))
-    if len(si):
-        mn_ade, mn_fde = min_of_k(samples, truth[si])
-        met["min_ade_k"], met["min_fde_k"] = float(np.mean(mn_ade)), float(np.mean(mn_fde))
-        met["col_gt"] = float(np.asarray(collisions(samples, others[si], mask[si])).mean())
-    else:
-        met.update(min_ade_k=np.nan, min_fde_k=np.nan, col_gt=np.nan)
-        notes.append(f"note: no prediction of {pred_path} is of a scene's primary pedestrian in {truth_path}; "
-                     f"nothing scored")
+    if not len(si):
+        raise DataError(f"{pred_path}: no prediction is of a scene's primary pedestrian in {truth_path} (rows with "
+                        f"the scene's scene_id and its p); predictions of windows: pass --all-windows")
+    mn_ade, mn_fde = min_of_k(samples, truth[si])
+    met["min_ade_k"], met["min_fde_k"] = float(np.mean(mn_ade)), float(np.mean(mn_fde))
+    met["col_gt"] = float(np.asarray(collisions(samples, others[si], mask[si])).mean())
     rest = len(preds) - len(m)
     if rest:
         notes.append(f"note: {rest} prediction rows of other agents or scenes are not scored (TrajNet++ scores each "
