@@ -9,6 +9,7 @@
   ``textout``      numeric columns to text bytes without a loop over rows (the writers' fast path)
   ``predictions``  prediction files read back for scoring
   ``overlap``      which bundled sequences a table's tracks come from (the self-matching guard)
+  ``scenes``       TrajNet++ scenes: checked against the tracks, their windows and their truth
   ``windows``      tables -> padded ``types.Batch`` of query structures under a named protocol
   ``database``     the crowd database of a scene's training split (``types.Database``)
 
