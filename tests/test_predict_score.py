@@ -54,7 +54,8 @@ def test_score_of_predict_equals_evaluate(hotel_runs):
         for c in ("success_1_2s", "success_final"):
             assert abs(sc.metrics[c] - row[c]) <= 2 / row["n"], (m, c)  # a 0.8 m threshold moved by rounding
         assert sc.metrics["min_ade_k"] == pytest.approx(sc.metrics["ade"], rel=1e-6)  # k = 1 (float32 in JAX)
-        assert 0 <= sc.metrics["col_gt"] <= 1
+        # one rule for both (every agent seen in the observed frames); rounding may move a 0.2 m test
+        assert abs(sc.metrics["col_gt"] - row["col_gt"]) <= 2 / row["n"] and row["col_gt"] > 0, m
 
 
 def test_ndjson_copy_predicts_the_same(hotel_runs, tmp_path):

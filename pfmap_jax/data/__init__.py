@@ -10,6 +10,7 @@
   ``predictions``  prediction files read back for scoring
   ``overlap``      which bundled sequences a table's tracks come from (the self-matching guard)
   ``windows``      tables -> padded ``types.Batch`` of query structures under a named protocol
+  ``others``       the others of each window (every agent seen in its observed frames), for Col-II
   ``database``     the crowd database of a scene's training split (``types.Database``)
 
 The bundled data lives beside this code, in ``eth_ucy/`` and ``gc/`` (package data). The core

@@ -11,7 +11,9 @@ Protocols (named, printed and recorded with every evaluation):
 Neighbours are the other agents seen in the window's observed frames (the K nearest at
 the last observed step, each with a per-step mask). For scoring only, ``Batch.nbr_fut``
 holds the same K neighbours' true positions at the p future frames (masked where absent;
-zeros and False in prediction mode); no method reads it (``types.Query`` leaves it out). The long-term history of a sample
+zeros and False in prediction mode); no method reads it (``types.Query`` leaves it out).
+TrajNet++'s Col-II counts every agent seen in the observed frames, not the K nearest:
+``scene_others`` (``others``) holds them, per window. The long-term history of a sample
 is every position of its agent in the file up to its last observed frame (the most
 recent ``history_len``), with the distance to its nearest other agent at each of them.
 """
@@ -25,6 +27,7 @@ from typing import Iterator
 import numpy as np
 import pandas as pd
 
+from pfmap_jax.data.others import WindowOthers, all_starts, concat_others, track_index, window_others
 from pfmap_jax.data.window_index import build_index, window_batch
 from pfmap_jax.data.readers import bundled_obstacles, file_stem, read_trajectories, split_files
 from pfmap_jax.errors import DataError, check_choice
@@ -148,6 +151,18 @@ def load_file(path, cfg: WindowConfig, *, obstacles=None) -> Batch:
 def scene_batch(scene: str, part: str, window: WindowConfig) -> Batch:
     """All samples of one scene's split (``test``, ``train`` or ``val``), concatenated (cached)."""
     return concat([load_file(p, window) for p in split_files(scene, part)])
+
+
+@functools.lru_cache(maxsize=32)
+def scene_others(scene: str, part: str, window: WindowConfig) -> WindowOthers:
+    """The others of every window of one scene's split (``others.window_others``: every agent
+    seen in the observed frames, with its true futures), for TrajNet++'s Col-II (cached)."""
+    f, p = window.obs_len, window.pred_len
+    parts = []
+    for path in split_files(scene, part):
+        ix = track_index(read_trajectories(path))
+        parts.append(window_others(ix, all_starts(ix, f, p), f, p, name=file_stem(path)))
+    return concat_others(parts)
 
 
 _PRINTS = IdentityCache(16)  # (scene, start_frame, agent_id) and the protocol -> hash

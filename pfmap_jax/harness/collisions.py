@@ -1,6 +1,6 @@
-"""TrajNet++ collision rates of sampled predictions (issue 12): Col-II against the
-ground-truth neighbours (``collisions``), Col-I among the predictions of one window
-(``col_pred_pairs``, rows paired by ``window_pairs``).
+"""TrajNet++ collision rates of sampled predictions: Col-II against the ground-truth
+others (``collisions``, or ``other_collisions`` with the (row, other) pairs given), Col-I
+among the predictions of one window (``col_pred_pairs``, rows paired by ``window_pairs``).
 
 Follows TrajNet++ ``collision()`` (trajnetplusplustools metrics.py): radius 0.1 m, 3
 points per segment, over the frames two paths have in common. Shapes as in
@@ -172,3 +172,35 @@ def _pair_collisions(pred, a, b, valid, radius, parts):
     hit = hit.astype(jnp.int32)
     count = jnp.zeros((n, k), jnp.int32).at[a].add(hit).at[b].add(hit)
     return count > 0
+
+
+def other_collisions(pred, others, others_mask, row, other, valid, *, person_radius: float = PERSON_RADIUS,
+                     inter_parts: int = INTER_PARTS) -> jax.Array:
+    """Col-II with the pairs given: pred [B, k, p, 2]; others [Q, p, 2] true futures with
+    others_mask [Q, p] (present at future frame t); row, other [P] int (row of pred, entry of
+    others) and valid [P] bool -> [B, k] bool: sample j of a row collides with some other it is
+    validly paired with (``collisions``' rule, pair by pair). The gathers happen inside the jit."""
+    pred, others = as_float(pred), as_float(others)
+    check_xy(pred, 4, "other_collisions pred", "[B, k, p, 2]")
+    check_xy(others, 3, "other_collisions others", "[Q, p, 2]")
+    mask = jnp.asarray(others_mask, bool)
+    need(others.shape[1] == pred.shape[2] and mask.shape == others.shape[:2],
+         f"other_collisions: others {tuple(others.shape)} / mask {tuple(mask.shape)} do not match pred "
+         f"{tuple(pred.shape)}")
+    row, other, valid = jnp.asarray(row, jnp.int32), jnp.asarray(other, jnp.int32), jnp.asarray(valid, bool)
+    need(row.ndim == 1 and row.shape == other.shape == valid.shape,
+         f"other_collisions: row {row.shape}, other {other.shape} and valid {valid.shape} must be [P]")
+    need(int(inter_parts) >= 1, f"collisions: inter_parts must be >= 1, got {inter_parts}")
+    dtype = jnp.result_type(pred, others)
+    return _other_collisions(pred.astype(dtype), others.astype(dtype), mask, row, other, valid,
+                             jnp.asarray(person_radius, dtype), int(inter_parts))
+
+
+@cached_jit(static_argnames=("parts",))
+def _other_collisions(pred, others, mask, row, other, valid, radius, parts):
+    n, k, p, _ = pred.shape
+    full = (row.shape[0], k, p)
+    path = pred[row]  # [P, k, p, 2]
+    oth = jnp.broadcast_to(others[other][:, None], full + (2,))
+    hit = _collide(path, oth, jnp.broadcast_to(mask[other][:, None], full), radius, parts) & valid[:, None]
+    return jnp.zeros((n, k), jnp.int32).at[row].add(hit.astype(jnp.int32)) > 0

@@ -16,7 +16,7 @@ import pandas as pd
 from tqdm.auto import tqdm
 
 from pfmap_jax.data.readers import SCENES
-from pfmap_jax.data.windows import WindowConfig, fingerprint, scene_batch
+from pfmap_jax.data.windows import WindowConfig, fingerprint, scene_batch, scene_others
 from pfmap_jax.errors import DataError
 from pfmap_jax.harness.categories import TYPE_NAMES
 from pfmap_jax.harness.metrics import summarize
@@ -158,7 +158,8 @@ def evaluate(
             notes[method] = predictor.sampler_note + ("" if sampled else " (scored with k = 1)")
         drawn = forecast.samples if sampled else forecast.world[:, None]
         kk, ss = (k, s) if sampled else (1, 1)
-        scores = score_rows(batch, forecast.world, drawn, k=kk, s=ss, types=by_type)
+        scores = score_rows(batch, forecast.world, drawn, k=kk, s=ss, others=scene_others(scene, part, window),
+                            types=by_type)
         truth = true_future(batch)
         everyone = np.arange(batch.size)
         rows.append({"scene": scene, "method": method, "horizon": h,

@@ -15,8 +15,8 @@ Metrics, with the conventions they follow:
   minimum (Trajectron++; ``harness.distribution.min_of_k``);
 * ``col_gt``: TrajNet++ Col-II, the fraction of samples that come within 2 x 0.1 m of the true
   future of another agent, the others being every agent seen in the window's observed frames
-  (TrajNet++ compares with every other track of the scene), over the frames both exist
-  (``harness.collisions.collisions``).
+  (TrajNet++ compares with every other track of the scene; ``data.others``, no cap), over the
+  frames both exist (``harness.scoring.gt_collisions``, as ``pfmap evaluate``).
 
 Predictions must line up with the truth, else a one-line ``DataError``: every window has the
 same k samples of the same p steps 1..p (``--horizon`` p when given), and where the file has
@@ -35,18 +35,19 @@ import numpy as np
 import pandas as pd
 
 from pfmap_jax.data.formats import read_tracks
+from pfmap_jax.data.others import track_index, window_others
 from pfmap_jax.data.predictions import read_predictions
 from pfmap_jax.data.readers import file_stem
 from pfmap_jax.data.rates import to_model_rate
 from pfmap_jax.data.windows import WindowConfig, fingerprint, windows_from_frame
 from pfmap_jax.errors import DataError
-from pfmap_jax.harness.collisions import collisions
 from pfmap_jax.harness.distribution import min_of_k
 from pfmap_jax.harness.evaluate import world_future
 from pfmap_jax.harness.metrics import summarize
+from pfmap_jax.harness.scoring import gt_collisions
 
 METRICS = ["n", "ade", "fde", "success_1_2s", "success_final", "min_ade_k", "min_fde_k", "col_gt"]
-_OTHERS_CHUNK = 2048  # windows per block of the others' futures [Bc, M, p, 2]
+_WINDOW_BLOCK = 512  # windows per block of the others' futures [W, M, p, 2]
 
 
 @dataclasses.dataclass
@@ -102,40 +103,6 @@ def _pred_windows(path, preds: pd.DataFrame, horizon):
     frames = preds["frame"].to_numpy(np.float64).reshape(W, k, p)
     keys = per.index.to_frame(index=False)
     return keys, xy, frames
-
-
-def _others(table, frames, s_idx, agent, f: int, p: int, lo: int, hi: int):
-    """True futures of the other agents seen in windows lo..hi's observed frames.
-
-    table sorted by frame; s_idx [B] first observed frame index, agent [B] agent index.
-    Returns others [Bc, M, p, 2] (world) and mask [Bc, M, p].
-    """
-    T, A, xy, fptr, rowkey = table
-    nA = int(A.max()) + 1
-    s, a = s_idx[lo:hi], agent[lo:hi]
-    Bc = hi - lo
-    r0, r1 = fptr[s], fptr[s + f]  # rows of frames s .. s+f-1 are contiguous
-    cnt = r1 - r0
-    w = np.repeat(np.arange(Bc), cnt)
-    rows = np.arange(int(cnt.sum())) - np.repeat(np.cumsum(cnt) - cnt, cnt) + np.repeat(r0, cnt)
-    key = np.unique(w.astype(np.int64) * nA + A[rows])
-    pw, pa = key // nA, key % nA
-    keep = pa != a[pw]
-    pw, pa = pw[keep], pa[keep]
-    start = np.searchsorted(pw, np.arange(Bc))
-    rank = np.arange(len(pw)) - start[pw]
-    M = int(rank.max()) + 1 if len(pw) else 0
-    others = np.zeros((Bc, max(M, 1), p, 2))
-    mask = np.zeros((Bc, max(M, 1), p), bool)
-    F = len(frames)
-    for j in range(p):
-        t = s[pw] + f + j
-        q = pa * F + np.minimum(t, F - 1)
-        i = np.minimum(np.searchsorted(rowkey, q), len(rowkey) - 1)
-        hit = (rowkey[i] == q) & (t < F)
-        others[pw[hit], rank[hit], j] = xy[i[hit]]
-        mask[pw[hit], rank[hit], j] = True
-    return others, mask
 
 
 def score_file(pred_path, truth_path, *, horizon=None, protocol: str = "sgan", fmt=None, pred_format=None,
@@ -200,7 +167,7 @@ def score_file(pred_path, truth_path, *, horizon=None, protocol: str = "sgan", f
     if len(ti):
         mn_ade, mn_fde = min_of_k(samples, truth)
         met["min_ade_k"], met["min_fde_k"] = float(np.mean(mn_ade)), float(np.mean(mn_fde))
-        met["col_gt"] = _col_gt(table, frames, s_idx[ti], batch.agent_id[ti], samples, f, p)
+        met["col_gt"] = _col_gt(table, s_idx[ti], batch.agent_id[ti], samples, f, p)
     else:
         met.update(min_ade_k=np.nan, min_fde_k=np.nan, col_gt=np.nan)
         notes.append(f"note: no prediction of {pred_path} is a {protocol} window of {truth_path}; nothing scored")
@@ -208,22 +175,19 @@ def score_file(pred_path, truth_path, *, horizon=None, protocol: str = "sgan", f
                  W - len(m), batch.size - len(m), uneven, notes)
 
 
-def _col_gt(table, frames, s_idx, agent_id, samples, f, p) -> float:
-    """Mean over windows and samples of TrajNet++ Col-II (module docstring)."""
-    T = np.searchsorted(frames, table["frame"].to_numpy())
-    agents, A = np.unique(table["agent_id"].to_numpy(), return_inverse=True)
-    A = A.reshape(-1).astype(np.int64)
-    xy = table[["x", "y"]].to_numpy(np.float64)
-    fptr = np.concatenate([[0], np.cumsum(np.bincount(T, minlength=len(frames) + f))]).astype(np.int64)
-    order = np.argsort(A * len(frames) + T, kind="stable")
-    rowkey = (A * len(frames) + T)[order]
-    idx = (T, A, xy[order], fptr, rowkey)
-    a = np.searchsorted(agents, agent_id)
+def _col_gt(table, s_idx, agent_id, samples, f, p) -> float:
+    """Mean over windows and samples of TrajNet++ Col-II (module docstring): s_idx [S] the first
+    observed frame index of each scored window in the table's frames, agent_id [S] its agent,
+    samples [S, k, p, 2]. The others are built ``_WINDOW_BLOCK`` windows at a time."""
+    ix = track_index(table)
+    starts = np.unique(s_idx)
     hits = 0
-    for lo in range(0, len(s_idx), _OTHERS_CHUNK):
-        hi = min(len(s_idx), lo + _OTHERS_CHUNK)
-        others, mask = _others(idx, frames, s_idx, a, f, p, lo, hi)
-        hits += int(np.asarray(collisions(samples[lo:hi], others, mask)).sum())
+    for lo in range(0, len(starts), _WINDOW_BLOCK):
+        block = starts[lo:lo + _WINDOW_BLOCK]
+        others = window_others(ix, block, f, p)
+        rows = np.flatnonzero((s_idx >= block[0]) & (s_idx <= block[-1]))
+        win = np.searchsorted(block, s_idx[rows])
+        hits += int(gt_collisions(samples[rows], win, agent_id[rows], others).sum())
     return hits / (len(s_idx) * samples.shape[1])
 
 

@@ -11,19 +11,22 @@ Conventions (printed with every sampled run, ``RULES``):
 
 * ``min_ade_k`` / ``min_fde_k`` over the first ``k`` samples (``distribution.MIN_OF_K_RULE``, float64);
 * ``nll_kde`` over the first ``s`` samples (Trajectron++; undefined, NaN, for k = 1);
-* ``col_gt``: a sample collides when it comes within 2 x 0.1 m of a true neighbour at a
-  common future frame (3 points per segment). The neighbours are the window's K nearest
-  others at the last observed step (``WindowConfig.max_neighbours``, 12) among those seen
-  in the observed frames, with their true futures ``Batch.nbr_fut`` (scoring only);
+* ``col_gt`` (TrajNet++ Col-II): a sample collides when it comes within 2 x 0.1 m of the true
+  position of another agent at a common future frame (3 points per segment). The others are
+  **every** agent seen in the window's observed frames, with no cap and no choice by distance
+  (TrajNet++'s evaluator compares with every track of the scene that starts before the first
+  predicted frame), passed in as ``data.others.WindowOthers`` (``data.windows.scene_others``),
+  not the K nearest neighbours of ``Batch.nbr_fut``;
 * ``col_pred``: sample j against sample j of every other scored agent of the same window
   (same scene file and first observed frame) in the batch (TrajNet++ pairs prediction j of
   all agents of a scene); an agent alone in its window (or whose window mates were left
   out by a subsample) never collides;
-* ``type``: TrajNet++ Types I-IV from the truth and the same K neighbours.
+* ``type``: TrajNet++ Types I-IV from the truth and the window's K nearest neighbours
+  (``Batch.nbr``, ``Batch.nbr_fut``).
 
-Memory: the collision tests hold [rows, k, neighbours, p] arrays (Col-I: [pairs, k, p], at
-most rows x largest window / 2 pairs); the rows are cut into chunks of whole windows so that
-this stays under ``_BUDGET`` elements.
+Memory: the collision tests hold [pairs, k, p] arrays (Col-II: the (row, other) pairs near
+enough to collide, in blocks; Col-I: at most rows x largest window / 2 pairs); the rows are cut
+into chunks of whole windows so that these stay under ``_BUDGET`` elements.
 """
 from __future__ import annotations
 
@@ -33,15 +36,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from pfmap_jax.data.others import WindowOthers, window_of
 from pfmap_jax.harness.categories import trajectory_type
 from pfmap_jax.harness.checks import as_float
-from pfmap_jax.harness.collisions import collisions, pair_collisions, window_pairs
+from pfmap_jax.harness.collisions import PERSON_RADIUS, other_collisions, pair_collisions, window_pairs
 from pfmap_jax.harness.distribution import MIN_OF_K_RULE, SGAN_MIN_NOTE, kde_nll
 from pfmap_jax.memo import IdentityCache
 from pfmap_jax.types import Batch, to_world
 
-_BUDGET = 1 << 23  # elements of one [rows, k, neighbours, p] collision array per chunk
-_KEEP = 1 << 25  # neighbours' future coordinates of a batch whose chunks are kept (univ's test split: 7e6)
+_BUDGET = 1 << 23  # elements of one [rows or pairs, k, p] collision array
+_KEEP = 1 << 25  # true future coordinates of a batch whose chunks are kept (univ's test split: 5.8e5)
 
 RULES = (
     MIN_OF_K_RULE,
@@ -49,8 +53,8 @@ RULES = (
     "nll_kde: per agent and future step a Gaussian KDE (Scott) of the S samples, log-density of "
     "the truth clipped below at -20, mean over steps and agents, negated (Trajectron++); empty for k = 1.",
     "col_gt / col_pred: TrajNet++ Col-II / Col-I as fractions of samples (radius 0.1 m, 3 points per "
-    "segment): against the true futures of the K nearest observed neighbours / against sample j of the "
-    "other scored agents of the same window.",
+    "segment): against the true futures of every agent seen in the window's observed frames (no cap) / "
+    "against sample j of the other scored agents of the same window.",
 )
 
 
@@ -91,28 +95,15 @@ def window_chunks(wid: np.ndarray, cap: int):
     return out
 
 
-def _world(local, origin, rotation):
-    """[b, n, p, 2] agent frame -> world."""
-    b, n, p, _ = local.shape
-    return to_world(local.reshape(b, n * p, 2), origin, rotation).reshape(local.shape)
-
-
-_FRAMES = IdentityCache(4)  # (fut, nbr_fut, origin, rotation) -> (truth, neighbours' futures)
-
-
-def _world_futures(batch: Batch):
-    """(truth [B, p, 2], neighbours' futures [B, K, p, 2]) in world coordinates. They do not depend
-    on the method, so the last few batches' are kept (by the identity of the four arrays they
-    come from): every method scored on a batch reuses them."""
-    src = (batch.fut, batch.nbr_fut, batch.origin, batch.rotation)
-    return _FRAMES.get(src, lambda: (to_world(batch.fut, batch.origin, batch.rotation),
-                                     _world(batch.nbr_fut, batch.origin, batch.rotation)))
+_FRAMES = IdentityCache(4)  # (fut, origin, rotation) -> the true futures in world coordinates
 
 
 def true_future(batch: Batch) -> np.ndarray:
-    """The true futures in world coordinates [B, p, 2] (``evaluate.world_future``'s values), from
-    the same kept entry as the scores: an evaluation converts them once per batch."""
-    return _world_futures(batch)[0]
+    """The true futures in world coordinates [B, p, 2] (``evaluate.world_future``'s values). They do
+    not depend on the method, so the last few batches' are kept (by the identity of the three
+    arrays they come from): every method scored on a batch reuses them."""
+    return _FRAMES.get((batch.fut, batch.origin, batch.rotation),
+                       lambda: to_world(batch.fut, batch.origin, batch.rotation))
 
 
 _WIDS = IdentityCache(4)  # (scene, start_frame) -> window ids: every method scored on a batch
@@ -120,6 +111,71 @@ _WIDS = IdentityCache(4)  # (scene, start_frame) -> window ids: every method sco
 
 def _window_ids(batch: Batch) -> np.ndarray:
     return _WIDS.get((batch.scene, batch.start_frame), lambda: window_ids(batch))
+
+
+_OTHER_ROWS = IdentityCache(4)  # (scene, start_frame, others' windows) -> each row's window in others
+
+
+def _others_rows(batch: Batch, others: WindowOthers) -> np.ndarray:
+    return _OTHER_ROWS.get((batch.scene, batch.start_frame, others.scene, others.start_frame),
+                           lambda: window_of(others, batch.scene, batch.start_frame))
+
+
+_FLAT = IdentityCache(4)  # others' arrays -> (boxes [W, M, 4], largest |coordinate|, futures [W M, p, 2], mask)
+
+
+def _flat_others(others: WindowOthers):
+    """The others' futures as one list of W M entries on the device (sent once per ``WindowOthers``),
+    the bounding box (x0, x1, y0, y1) of each other's present future positions (inf: none) and the
+    largest coordinate (for the rounding margin)."""
+    def make():
+        m, x, y = others.fut_mask, others.fut[..., 0], others.fut[..., 1]
+        box = np.stack([np.where(m, x, np.inf).min(-1), np.where(m, x, -np.inf).max(-1),
+                        np.where(m, y, np.inf).min(-1), np.where(m, y, -np.inf).max(-1)], axis=-1)
+        W, M, p = m.shape
+        return (box, float(np.abs(others.fut).max(initial=0.0)), as_float(others.fut.reshape(W * M, p, 2)),
+                jnp.asarray(m.reshape(W * M, p)))
+    return _FLAT.get((others.fut, others.fut_mask), make)
+
+
+def gt_collisions(pred, win, agent_id, others: WindowOthers) -> np.ndarray:
+    """TrajNet++ Col-II of each sample: pred [n', k, p, 2] world (n' >= n; rows past n are padding,
+    kept so that the compiled shapes stay few), win [n] the row's window in ``others``
+    (``data.others.window_of``), agent_id [n] the row's own agent (never its own other)
+    -> [n, k] bool.
+
+    Only the (row, other) pairs whose bounding boxes come within 2 x the radius (plus a margin
+    for float32 rounding) are tested: every point the test compares lies inside its path's box,
+    so a pair further apart can never collide and the result is the all-pairs one. The pairs
+    are sent in blocks of at most ``_BUDGET`` / (k p) (a power of two: few compiled shapes)."""
+    win = np.asarray(win, np.int64)
+    n, k, p = len(win), pred.shape[1], pred.shape[2]
+    box, big, fut, mask = _flat_others(others)
+    M = box.shape[1]
+    host = np.asarray(pred[:n], np.float64).reshape(n, k * p, 2)
+    x, y = host[..., 0], host[..., 1]  # [n, k p] each (10x faster to reduce than the [n, k, p, 2] axes)
+    lo = np.stack([x.min(axis=1), y.min(axis=1)], axis=1)  # [n, 2]
+    hi = np.stack([x.max(axis=1), y.max(axis=1)], axis=1)
+    scale = max(big, float(np.abs(lo).max(initial=0.0)), float(np.abs(hi).max(initial=0.0)))
+    reach = 2 * PERSON_RADIUS + 1e-3 + 1e-6 * scale  # float32 keeps 1.2e-7 of the coordinates
+    lo, hi = lo - reach, hi + reach
+    ob = box[win]  # [n, M, 4]
+    near = ((ob[..., 0] <= hi[:, None, 0]) & (ob[..., 1] >= lo[:, None, 0]) & (ob[..., 2] <= hi[:, None, 1])
+            & (ob[..., 3] >= lo[:, None, 1]))
+    near &= others.agent_id[win] != np.asarray(agent_id, np.float64)[:, None]
+    row, col = np.nonzero(near)
+    other = win[row] * M + col
+    out = np.zeros((n, k), bool)
+    if not len(row):
+        return out
+    dev = as_float(pred)
+    block = max(256, 1 << max((_BUDGET // (k * p)).bit_length() - 1, 0))
+    for a in range(0, len(row), block):
+        r, q = row[a:a + block], other[a:a + block]
+        size = max(256, 1 << (len(r) - 1).bit_length())
+        hit = other_collisions(dev, fut, mask, _pad(r, size), _pad(q, size), _pad(np.ones(len(r), bool), size, False))
+        out |= np.asarray(hit)[:n]
+    return out
 
 
 def _pad(a, n: int, fill=0):
@@ -134,8 +190,6 @@ class _Chunk(NamedTuple):
     rows: np.ndarray  # [n] row indices of the batch
     m: int  # padded rows
     truth: jax.Array  # [m, p, 2] world
-    others: jax.Array  # [m, K, p, 2] the neighbours' true futures, world
-    others_mask: jax.Array  # [m, K, p] bool
     pair_a: jax.Array  # [P] int32 rows of the chunk that share a window with pair_b (a < b once)
     pair_b: jax.Array  # [P] int32
     pair_valid: jax.Array  # [P] bool (P padded to a power of two: few compiled shapes)
@@ -146,51 +200,51 @@ class _Chunk(NamedTuple):
 _CHUNKS = IdentityCache(8)
 
 
-def _chunks(batch: Batch, wid, cap: int, truth, nbr_world):
+def _chunks(batch: Batch, wid, cap: int, truth):
     """Every chunk's method-independent inputs (``_Chunk``), kept for the last few batches: the
     methods scored on one batch share them (the same arrays, so the same numbers), and each
-    is padded and sent to the device once rather than once per method. A batch whose
-    neighbours' futures exceed ``_KEEP`` elements is streamed instead (memory bounded by the
-    chunk, as before)."""
-    if nbr_world.size > _KEEP:
-        return (_chunk(batch, wid, rows, cap, truth, nbr_world) for rows in window_chunks(wid, cap))
-    src = (batch.fut, batch.nbr_fut, batch.nbr_fut_mask, batch.origin, batch.rotation, batch.scene, batch.start_frame)
-    return _CHUNKS.get(src, lambda: [_chunk(batch, wid, rows, cap, truth, nbr_world)
-                                     for rows in window_chunks(wid, cap)],
+    is padded and sent to the device once rather than once per method. A batch whose true
+    futures exceed ``_KEEP`` elements is streamed instead (memory bounded by the chunk)."""
+    if truth.size > _KEEP:
+        return (_chunk(wid, rows, cap, truth) for rows in window_chunks(wid, cap))
+    src = (batch.fut, batch.origin, batch.rotation, batch.scene, batch.start_frame)
+    return _CHUNKS.get(src, lambda: [_chunk(wid, rows, cap, truth) for rows in window_chunks(wid, cap)],
                        extra=(cap, bool(jax.config.jax_enable_x64)))
 
 
-def _chunk(batch: Batch, wid, rows, cap: int, truth, nbr_world) -> _Chunk:
+def _chunk(wid, rows, cap: int, truth) -> _Chunk:
     m = max(len(rows), cap)
     a, b = window_pairs(wid[rows])
     n = max(256, 1 << (len(a) - 1).bit_length()) if len(a) else 256
     valid = _pad(np.ones(len(a), bool), n, False)
-    return _Chunk(rows, m, as_float(_pad(truth[rows], m)), as_float(_pad(nbr_world[rows], m)),
-                  jnp.asarray(_pad(batch.nbr_fut_mask[rows], m, False)), jnp.asarray(_pad(a, n), jnp.int32),
+    return _Chunk(rows, m, as_float(_pad(truth[rows], m)), jnp.asarray(_pad(a, n), jnp.int32),
                   jnp.asarray(_pad(b, n), jnp.int32), jnp.asarray(valid))
 
 
-def score_rows(batch: Batch, world, samples, *, k: int, s: int, types: bool = False) -> RowScores:
+def score_rows(batch: Batch, world, samples, *, k: int, s: int, others: WindowOthers,
+               types: bool = False) -> RowScores:
     """Scores of every row. world [B, p, 2] the single prediction, samples [B, k', p, 2] with
-    k' >= max(k, s) (a deterministic method passes world[:, None] and k = s = 1).
+    k' >= max(k, s) (a deterministic method passes world[:, None] and k = s = 1); ``others``
+    holds the window of every row (``data.windows.scene_others``), else a one-line DataError.
 
-    Every chunk is padded to the same number of rows, and its list of window pairs to a power
-    of two, so the jitted metrics compile once per (k, s, neighbours, p) and a few pair counts."""
+    Every chunk is padded to the same number of rows, and its lists of pairs to a power of
+    two, so the jitted metrics compile once per (k, s, p) and a few pair counts."""
     world, samples = np.asarray(world, np.float64), np.asarray(samples, np.float64)
     B, p = world.shape[:2]
-    truth, nbr_world = _world_futures(batch)
+    truth = true_future(batch)
     d = np.linalg.norm(world - truth, axis=-1)  # [B, p]
     out = {n: np.zeros(B) for n in ("min_ade_k", "min_fde_k", "nll_kde", "col_gt", "col_pred")}
     typ = np.zeros(B, np.int32)
     if B == 0:
         return RowScores(d.mean(axis=1), d[:, -1], *out.values(), typ)
     wid = _window_ids(batch)
-    nk = batch.nbr_fut.shape[1]
+    win = _others_rows(batch, others)
+    nk = batch.nbr.shape[1]
     # a row has at most this many window mates (rounded up to a multiple of 8, as when it was the
     # padded width of the mate arrays: the chunks are the ones they were)
     mates = -(-max(int(np.bincount(wid).max()) - 1, 1) // 8) * 8
     cap = max(1, min(B, _BUDGET // (k * max(nk, mates) * p)))
-    for c in _chunks(batch, wid, cap, truth, nbr_world):
+    for c in _chunks(batch, wid, cap, truth):
         rows, n, m = c.rows, len(c.rows), c.m
         smp = _pad(samples[rows], m)  # [m, k', p, 2]
         # best-of-k on the host in float64 (distribution.min_of_k's rule; JAX's float32 of world
@@ -198,8 +252,7 @@ def score_rows(batch: Batch, world, samples, *, k: int, s: int, types: bool = Fa
         err = np.linalg.norm(samples[rows, :k] - truth[rows, None], axis=-1)  # [n, k, p]
         out["min_ade_k"][rows], out["min_fde_k"][rows] = err.mean(axis=2).min(axis=1), err[:, :, -1].min(axis=1)
         out["nll_kde"][rows] = np.asarray(kde_nll(smp[:, :s], c.truth))[:n] if s > 1 else np.nan
-        hit = collisions(smp[:, :k], c.others, c.others_mask)
-        out["col_gt"][rows] = np.asarray(hit)[:n].mean(axis=1)
+        out["col_gt"][rows] = gt_collisions(smp[:, :k], win[rows], batch.agent_id[rows], others).mean(axis=1)
         # Col-I: sample j against sample j of the window mates, each pair of the chunk once
         hit = pair_collisions(smp[:, :k], c.pair_a, c.pair_b, c.pair_valid)
         out["col_pred"][rows] = np.asarray(hit)[:n].mean(axis=1)
