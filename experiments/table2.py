@@ -87,7 +87,7 @@ def main():
         "```",
         "",
         "Averages are the mean of the five scene figures. `pfmap` is the paper's model as",
-        "read in METHOD.md; `pfmap_plus` is issue 11's motion model, the map deciding where and when",
+        "read in `docs/method.md`; `pfmap_plus` is issue 11's motion model, the map deciding where and when",
         "(`results/motion.md`; its values chosen leave-one-scene-out on validation, `results/motion_selection.md`).",
         "The former `pfmap_plus` (measured deviations, `results/analysis.md`) is `pfmap` with `PLUS_OPTIONS`.",
         "",
