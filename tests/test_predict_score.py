@@ -200,3 +200,34 @@ def test_score_refuses_predictions_that_do_not_line_up(tiny):
     with pytest.raises(DataError, match="12 steps per window but --horizon is 8"):
         score_file(d / "ok.csv", truth, horizon=8)
     assert score_file(d / "ok.csv", truth, horizon=12).scored == 2
+
+
+def test_score_with_no_matching_window_is_a_one_line_error_saying_why(tiny, capsys):
+    """No predicted window is a window of the truth: exit 2 and one line that says why (start
+    frames off the truth's grid, agents it does not hold, another horizon); when only some do
+    not match, they are counted and scored windows are scored as before."""
+    d, truth = tiny
+    batch, fut = _truth_fut(truth)
+    ok = d / "ok3.csv"
+    write_predictions_csv(ok, fut, batch.agent_id, batch.start_frame, batch.start_frame + 70, 10)
+    base = pd.read_csv(ok)
+    cases = {
+        "offgrid": (base.assign(start_frame=base["start_frame"] + 5), "none of the truth's"),
+        "agents": (base.assign(agent_id=base["agent_id"] + 100), "agents the truth does not hold"),
+        "horizon": (base.assign(start_frame=base["start_frame"] + 10, frame=base["frame"] + 10),
+                    "fewer than p = 12 future frames (at most 11: another --horizon)"),
+    }
+    for name, (df, words) in cases.items():
+        path = _csv(d, f"nomatch_{name}.csv", df)
+        with pytest.raises(DataError, match=r"no predicted window is a sgan window .* nothing to score: 2 "):
+            score_file(path, truth)
+        with pytest.raises(SystemExit) as code:
+            main(["score", "--pred", str(path), "--truth", str(truth)])
+        err = capsys.readouterr().err.strip()
+        assert code.value.code == 2 and err.startswith("error:") and "\n" not in err and words in err, (name, err)
+    some = _csv(d, "some.csv", pd.concat([base, cases["agents"][0]]))
+    with pytest.raises(SystemExit) as code:
+        main(["score", "--pred", str(some), "--truth", str(truth)])
+    out = capsys.readouterr()
+    assert code.value.code == 0 and "2 of 2 truth windows scored" in out.out and "2 predicted windows have no" in out.out
+    assert "2 predicted window(s) have no ground truth: 2 are of agents the truth does not hold" in out.err

@@ -160,19 +160,66 @@ def score_file(pred_path, truth_path, *, horizon=None, protocol: str = "sgan", f
                 f"{pred_path}: agent {keys['agent_id'][wi[r]]:g} start_frame {keys['start_frame'][wi[r]]:g} step "
                 f"{j_ + 1} is at frame {pframes[wi[r], s_, j_]:g} but that window's step {j_ + 1} in {truth_path} is "
                 f"frame {want[r, j_]:g}; predictions do not line up with the truth")
+    unmatched = np.setdiff1d(np.arange(W), m["w"].to_numpy())
+    why = _why_unmatched(keys.iloc[unmatched], table, rate, f, p, protocol) if len(unmatched) else ""
+    if not len(m):
+        raise DataError(f"{pred_path}: no predicted window is a {protocol} window of {truth_path} at p = {p}, "
+                        f"nothing to score: {why}")
+    if not len(wi):
+        raise DataError(f"{pred_path}: every predicted window that is a window of {truth_path} spans frames nobody "
+                        f"was annotated in ({uneven} windows: their frames are not evenly spaced), nothing to score")
+    if why:
+        notes.append(f"note: {len(unmatched)} predicted window(s) have no ground truth: {why}")
     scored = batch.take(ti)
     samples = xy[wi]  # [S, k, p, 2]
     truth = world_future(scored)
     met = summarize(samples[:, 0], truth)
-    if len(ti):
-        mn_ade, mn_fde = min_of_k(samples, truth)
-        met["min_ade_k"], met["min_fde_k"] = float(np.mean(mn_ade)), float(np.mean(mn_fde))
-        met["col_gt"] = _col_gt(table, s_idx[ti], batch.agent_id[ti], samples, f, p)
-    else:
-        met.update(min_ade_k=np.nan, min_fde_k=np.nan, col_gt=np.nan)
-        notes.append(f"note: no prediction of {pred_path} is a {protocol} window of {truth_path}; nothing scored")
+    mn_ade, mn_fde = min_of_k(samples, truth)
+    met["min_ade_k"], met["min_fde_k"] = float(np.mean(mn_ade)), float(np.mean(mn_fde))
+    met["col_gt"] = _col_gt(table, s_idx[ti], batch.agent_id[ti], samples, f, p)
     return Score({c: met[c] for c in METRICS}, protocol, p, k, fingerprint(scored, window), batch.size, len(ti),
                  W - len(m), batch.size - len(m), uneven, notes)
+
+
+def _why_unmatched(keys: pd.DataFrame, table: pd.DataFrame, rate, f: int, p: int, protocol: str) -> str:
+    """Why the predicted windows ``keys`` (agent_id, start_frame; file numbering) are no window of
+    the truth ``table`` (model rate): one reason each, counted, with an example of each, as one
+    line. In order: the start frame is not one of the truth's frames; the truth has no such
+    agent; the agent is not in the truth's f frames from there; it is, but the truth has fewer
+    than p future frames of it (the most it has is said: another horizon); it has the whole
+    window, but the protocol does not count it (alone in its window under sgan)."""
+    frames = np.unique(table["frame"].to_numpy())
+    agents, ai = np.unique(table["agent_id"].to_numpy(np.float64), return_inverse=True)
+    F = len(frames)
+    truth_key = np.sort(ai.reshape(-1).astype(np.int64) * F + np.searchsorted(frames, table["frame"].to_numpy()))
+    a, sf = keys["agent_id"].to_numpy(np.float64), keys["start_frame"].to_numpy(np.float64)
+    ts = sf * rate.frame_scale
+    si = np.searchsorted(frames, np.rint(ts))
+    on_grid = (np.abs(ts - np.rint(ts)) < 1e-6) & (si < F) & (frames[np.minimum(si, F - 1)] == np.rint(ts))
+    aj = np.searchsorted(agents, a)
+    known = (aj < len(agents)) & (agents[np.minimum(aj, len(agents) - 1)] == a)
+    run = np.zeros(len(a), np.int64)  # frames present in a row from the start frame
+    alive = on_grid & known
+    for j in range(f + p):
+        want = aj * F + si + j
+        hit = alive & (si + j < F)
+        r = np.minimum(np.searchsorted(truth_key, want), len(truth_key) - 1)
+        alive = hit & (truth_key[r] == want)
+        run += alive
+    reason = np.select([~on_grid, ~known, run < f, run < f + p], ["grid", "agent", "absent", "horizon"], "protocol")
+    step = f"{rate.model_step:g}"
+    parts = []
+    for r, text in (("grid", f"start at a frame that is none of the truth's (frame {rate.origin:g} plus multiples "
+                              f"of {step}, where an agent is annotated)"),
+                    ("agent", "are of agents the truth does not hold"),
+                    ("absent", f"start where the truth does not hold their agent in the {f} observed frames"),
+                    ("horizon", f"are of agents the truth holds for fewer than p = {p} future frames (at most "
+                                f"{int(max(run[reason == 'horizon'].max(initial=f) - f, 0))}: another --horizon)"),
+                    ("protocol", f"have their agent alone in its window (--protocol single counts them; now {protocol})")):
+        sel = np.flatnonzero(reason == r)
+        if len(sel):
+            parts.append(f"{len(sel)} {text}, e.g. agent {a[sel[0]]:g} start_frame {sf[sel[0]]:g}")
+    return "; ".join(parts)
 
 
 def _col_gt(table, s_idx, agent_id, samples, f, p) -> float:
