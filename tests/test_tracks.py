@@ -2,6 +2,7 @@
 overlap): formats, frame rates, writers and the bundled-overlap guard."""
 import gzip
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +23,12 @@ PARTS = sorted((DATA / "train").glob("*.txt")) + sorted((DATA / "val").glob("*.t
 GC = DATA.parent / "gc" / "grand_central.txt.gz"
 SAMPLE = Path(__file__).parent / "data" / "trajnet_sample.ndjson"
 needs_gc = pytest.mark.skipif(not GC.is_file(), reason="Grand Central copy not present")
+
+
+def _rest(notes, path):
+    """The notes but the median walking speed line every read ends with (checked here)."""
+    assert notes and re.match(rf"(note|warning): {re.escape(str(path))}: median walking speed ", notes[-1]), notes
+    return notes[:-1]
 
 
 def _err(fn, *args, **kw) -> str:
@@ -60,7 +67,8 @@ def test_text_reads_like_read_trajectories(path):
     ref = ref[np.lexsort((ref[:, 1], ref[:, 0]))]
     np.testing.assert_array_equal(tr.table[["frame", "agent_id", "x", "y"]].to_numpy(np.float64), ref)
     assert (tr.fmt, tr.fps, tr.frame_step, tr.fps_source, tr.scenes) == ("text", 2.5, 10, "default", [])
-    assert len(tr.notes) == 1 and tr.notes[0].startswith(f"note: {path}: no frame rate in the file; assuming 2.5")
+    notes = _rest(tr.notes, path)
+    assert len(notes) == 1 and notes[0].startswith(f"note: {path}: no frame rate in the file; assuming 2.5")
 
 
 TEXT_BAD = {
@@ -183,7 +191,7 @@ def test_csv_errors(tmp_path, case):
 
 def test_ndjson_sample_file():
     tr = read_tracks(SAMPLE)
-    assert (tr.fmt, tr.fps, tr.fps_source, tr.frame_step, tr.notes) == ("ndjson", 2.5, "file", 10, [])
+    assert (tr.fmt, tr.fps, tr.fps_source, tr.frame_step, _rest(tr.notes, SAMPLE)) == ("ndjson", 2.5, "file", 10, [])
     assert tr.table["frame"].dtype == np.int64 and tr.table["agent_id"].dtype == np.float64
     assert tr.table.shape == (7, 4) and list(tr.table["frame"]) == [100, 100, 110, 110, 120, 120, 130]
     assert [(s["id"], s["p"], s["s"], s["e"], s["fps"], s["tag"]) for s in tr.scenes] == [
@@ -248,14 +256,15 @@ def test_ndjson_errors(tmp_path, case):
 def test_fps_rules(tmp_path):
     p = _write(tmp_path, "t.ndjson", _nd(SC, TR, TR2))
     tr = read_tracks(p)
-    assert (tr.fps, tr.fps_source, tr.notes) == (2.5, "file", [])
+    assert (tr.fps, tr.fps_source, _rest(tr.notes, p)) == (2.5, "file", [])
     tr = read_tracks(p, fps="10")
     assert (tr.fps, tr.fps_source) == (10.0, "argument")
-    assert tr.notes == [f"note: {p}: --fps 10 overrides the fps 2.5 of the file's scene rows"]
-    assert read_tracks(p, fps=2.5).notes == []
+    assert _rest(tr.notes, p) == [f"note: {p}: --fps 10 overrides the fps 2.5 of the file's scene rows"]
+    assert _rest(read_tracks(p, fps=2.5).notes, p) == []
     # explicit fps wins over disagreeing scene rows too
     mixed = _write(tmp_path, "m.ndjson", _nd(SC, {"scene": {"id": 1, "p": 1, "s": 0, "e": 2, "fps": 25}}, TR, TR2))
-    assert read_tracks(mixed, fps=5).notes == [f"note: {mixed}: --fps 5 overrides the fps 2.5, 25 of the file's scene rows"]
+    assert _rest(read_tracks(mixed, fps=5).notes, mixed) == [
+        f"note: {mixed}: --fps 5 overrides the fps 2.5, 25 of the file's scene rows"]
     # ndjson without scene rows, or with scene rows without fps (older TrajNet): 2.5 with a note
     for rows in ((TR, TR2), ({"scene": {"id": 0, "p": 1, "s": 0, "e": 10}}, TR, TR2)):
         q = _write(tmp_path, "n.ndjson", _nd(*rows))
@@ -263,7 +272,9 @@ def test_fps_rules(tmp_path):
         assert (tr.fps, tr.fps_source) == (2.5, "default")
         assert tr.notes == [
             f"note: {q}: no frame rate in the file; assuming 2.5 samples per second, the ETH/UCY convention (one "
-            f"step of 10 frames = 0.4 s; median speed 1.25 m/s at that rate); pass --fps if it was sampled at another rate"
+            f"step of 10 frames = 0.4 s); pass --fps if it was sampled at another rate",
+            f"note: {q}: median walking speed 1.25 m/s at 2.5 samples per second (the default; one step of 10 frames "
+            f"= 0.4 s)",
         ]
 
 
@@ -294,9 +305,10 @@ def test_frame_step_definition(tmp_path):
 def test_frame_step_must_divide(tmp_path):
     p = _write(tmp_path, "t.txt", "0 1 0 0\n10 1 1 0\n0 2 0 1\n10 2 1 1\n25 2 2 1\n")
     assert _err(read_tracks, p) == (
-        f"{p}:5: agent 2 goes from frame 10 to 25 (15 frames), not a multiple of the frame step 10 (the smallest "
-        f"frame difference inside any track); the tracks mix sampling rates: resample the file to one rate, or pass "
-        f"--frame-step 5 with the --fps of that step"
+        f"{p}:5: agent 2 goes from frame 10 to 25 (15 frames), not a multiple of the frame step 10 (the most "
+        f"common frame difference inside a track, 2 of 3); a row off the file's frame grid, or tracks at mixed "
+        f"sampling rates: fix or drop the row, resample the file to one rate, or pass --frame-step 5 with the --fps "
+        f"of that step"
     )
     tr = read_tracks(p, frame_step=5, fps=5)
     assert tr.frame_step == 5
@@ -353,6 +365,74 @@ def test_10hz_resampled_equals_the_2p5hz_track(tmp_path, zara01):
     np.testing.assert_allclose(b10.nbr, b25.nbr, atol=1e-6)
     np.testing.assert_array_equal(b10.agent_id, b25.agent_id)
     np.testing.assert_array_equal(info.file_frame(b10.start_frame), b25.start_frame * 4 // 10)
+
+
+def _walkers(extra=""):
+    """Two agents at 1 m/s, frame step 10 (0.4 s), frames 0..190; ``extra`` rows appended."""
+    return "".join(f"{10 * t} {a} {0.4 * t:.1f} {a}.0\n" for t in range(20) for a in (1, 2)) + extra
+
+
+def test_one_off_grid_row_is_a_one_line_error_not_a_new_time_base(tmp_path, capsys):
+    """One extra row at frame 25 for agent 2 in a file at step 10 used to make the step 5 for the
+    whole file (constant velocity then predicted at twice the speed, exit 0): now a one-line
+    error names the agent and the frames, in read_tracks and through pfmap predict (exit 2)."""
+    p = _write(tmp_path, "off.txt", _walkers("25 2 1.0 2.0\n"))
+    msg = _err(read_tracks, p)
+    assert re.match(rf"{re.escape(str(p))}:\d+: agent 2 goes from frame (20 to 25|25 to 30) \(5 frames\), not a "
+                    rf"multiple of the frame step 10 \(the most common frame difference inside a track, 37 of 39\)", msg)
+    assert "--frame-step 5" in msg  # what to pass when the file really is at that step
+    from pfmap_jax.cli import main
+
+    with pytest.raises(SystemExit) as code:
+        main(["predict", "--input", str(p), "--method", "cvm", "--out", str(tmp_path / "pred.csv")])
+    err = capsys.readouterr().err.strip()
+    assert code.value.code == 2 and err.startswith("error:") and "\n" not in err and "agent 2" in err
+    assert not (tmp_path / "pred.csv").exists()
+    assert read_tracks(p, frame_step=5).frame_step == 5  # asked for: the finer step, as before
+
+
+def test_a_track_with_a_gap_keeps_the_step_and_is_split_at_the_gap(tmp_path):
+    """A genuine gap (agent 2 unseen at frames 50..80: a 50-frame difference) keeps the step 10 and
+    the time base: the table is unchanged (no resampling), no window spans the gap, and constant
+    velocity predicts agent 2 at its own 1 m/s (0.4 m per 0.4 s step) after it."""
+    rows = [ln for ln in _walkers().splitlines(True) if not (ln.split()[1] == "2" and 50 <= int(ln.split()[0]) <= 80)]
+    p = _write(tmp_path, "gap.txt", "".join(rows))
+    tr = read_tracks(p)
+    assert tr.frame_step == 10 and _rest(tr.notes, p)[0].startswith(f"note: {p}: no frame rate")
+    table, info = to_model_rate(tr)
+    assert not info.resampled and len(table) == len(rows)
+    from pfmap_jax import WindowConfig, windows_from_frame
+    from pfmap_jax.methods import Context, make
+
+    b = windows_from_frame(table, WindowConfig(), future=False)
+    two = b.agent_id == 2
+    assert sorted(b.start_frame[two].tolist()) == [90, 100, 110, 120]  # 8 frames after the gap; none across it
+    pred = make("cvm", Context(window=WindowConfig()))(b)
+    np.testing.assert_allclose(np.linalg.norm(np.diff(pred[two], axis=1), axis=-1), 0.4, atol=1e-5)
+
+
+def test_median_walking_speed_is_said_for_every_rate_and_wrong_rates_warned(tmp_path, zara01):
+    """The implied median walking speed is on stderr whatever the rate's source (default, --fps,
+    the file's scene rows); outside 0.3-2.5 m/s it is a warning that names the rate that would
+    make it plausible: --fps 10 on a 2.5 Hz file (4.61 m/s) names 2.5, the default 2.5 on a 10 Hz
+    file (0.29 m/s) names 10."""
+    z = _write_text(tmp_path / "z.txt", zara01)
+    speed = "median walking speed 1.15 m/s at 2.5 samples per second"
+    assert read_tracks(z).notes[-1] == f"note: {z}: {speed} (the default; one step of 10 frames = 0.4 s)"
+    assert read_tracks(z, fps=2.5).notes == [f"note: {z}: {speed} (--fps; one step of 10 frames = 0.4 s)"]
+    assert read_tracks(z, fps=10).notes == [
+        f"warning: {z}: median walking speed 4.61 m/s at 10 samples per second (--fps; one step of 10 frames = 0.1 s) "
+        f"is implausible for pedestrians (0.3-2.5 m/s); at --fps 2.5 it would be 1.15 m/s (or are the positions not "
+        f"in metres?)"]
+    nd = tmp_path / "z.ndjson"
+    write_ndjson(nd, read_tracks(z))
+    assert read_tracks(nd).notes == [f"note: {nd}: {speed} (the file's scene rows; one step of 10 frames = 0.4 s)"]
+    fast = _write_text(tmp_path / "z10.txt", _upsample_10hz(zara01))
+    warn = read_tracks(fast).notes[-1]
+    assert warn.startswith(f"warning: {fast}: median walking speed 0.29 m/s at 2.5 samples per second (the default")
+    assert "at --fps 10 it would be 1.15 m/s" in warn
+    cm = _write_text(tmp_path / "cm.txt", zara01.assign(x=zara01["x"] * 100, y=zara01["y"] * 100))
+    assert "not in metres" in read_tracks(cm).notes[-1]
 
 
 def test_1p25hz_resampled_inside_spans(tmp_path, zara01):
@@ -441,7 +521,9 @@ def test_model_rate_limits(tmp_path):
 
 @needs_gc
 def test_grand_central_at_1p25hz(gc):
-    assert (gc.fps, gc.frame_step, gc.fmt, gc.notes) == (1.25, 20, "text", [])
+    assert (gc.fps, gc.frame_step, gc.fmt) == (1.25, 20, "text")
+    assert gc.notes == [f"note: {gc.path}: median walking speed 1.12 m/s at 1.25 samples per second (--fps; one step "
+                        f"of 20 frames = 0.8 s)"]
     table, info = to_model_rate(gc)
     assert (info.model_step, info.frame_scale) == (10, 1)
     assert not (table["frame"] % 10).any()
@@ -461,7 +543,7 @@ def test_ndjson_round_trip(tmp_path, path):
     assert write_ndjson(out, text) == len(text.table)
     back = read_tracks(out)
     pd.testing.assert_frame_equal(back.table, text.table, check_exact=True)
-    assert (back.fps, back.fps_source, back.frame_step, back.notes) == (2.5, "file", 10, [])
+    assert (back.fps, back.fps_source, back.frame_step, _rest(back.notes, out)) == (2.5, "file", 10, [])
     assert len(back.scenes) == text.table["agent_id"].nunique()
     first = json.loads(out.read_text().splitlines()[0])["scene"]
     assert set(first) == {"id", "p", "s", "e", "fps", "tag"} and first["tag"] == 0

@@ -17,7 +17,7 @@ from pfmap_jax.methods import check_name
               help="samples per second of the file (one frame step = 1/F s)  [default: the ndjson scene rows' "
                    "fps, else 2.5, the ETH/UCY rate]")
 @click.option("--frame-step", default=None, metavar="N",
-              help="file frames per sample  [default: the smallest frame difference inside a track]")
+              help="file frames per sample  [default: the most common frame difference inside a track]")
 @click.option("--horizon", type=click.IntRange(1, 48), default=12, show_default=True, help="predicted 0.4 s steps")
 @click.option("--method", default="cvm", show_default=True, help="see `pfmap methods`")
 @click.option("--obstacles", type=click.Path(dir_okay=False), default=None, help="OpenTraj map.xml in the file's coordinates")

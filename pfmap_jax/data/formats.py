@@ -16,7 +16,9 @@ where one is to blame, the line. Every format gets the same checks (``parsing.va
 The file's rate: ``fps`` (samples per second, as in TrajNet++'s scene rows) comes from the
 ``fps`` argument (``--fps``) if given, which wins over the file's own with a note; else from
 the ndjson scene rows (all must agree); else it is 2.5, the ETH/UCY convention, with a note on
-stderr. The frame step and the move to the model's 0.4 s grid are ``rates``'.
+stderr. Whatever its source, the median walking speed it implies is said on stderr, as a
+warning naming a plausible rate when it is outside 0.3-2.5 m/s (``rates.speed_note``). The
+frame step and the move to the model's 0.4 s grid are ``rates``'.
 """
 from __future__ import annotations
 
@@ -28,7 +30,7 @@ import pandas as pd
 
 from pfmap_jax.data.ndjson import json_kind, json_num, json_show, ndjson_rows
 from pfmap_jax.data.parsing import COLUMNS, CSV_ALIASES, parse_delimited, parse_text, read_text, validate
-from pfmap_jax.data.rates import DEFAULT_FPS, check_fps, check_frame_step, frame_step_of, median_speed
+from pfmap_jax.data.rates import DEFAULT_FPS, check_fps, check_frame_step, frame_step_of, median_speed, speed_note
 from pfmap_jax.errors import DataError
 
 FORMATS = ("text", "csv", "ndjson")
@@ -41,11 +43,12 @@ class Tracks:
 
     table       DataFrame frame (int64), agent_id (float64), x, y (float64), sorted by (frame, agent_id)
     fps         samples per second (float); one frame step is 1/fps seconds
-    frame_step  int: the smallest frame difference inside one agent's track (module docstring)
+    frame_step  int: the most common frame difference inside one agent's track (rates' docstring)
     fmt         'text', 'csv' or 'ndjson'
     scenes      ndjson scene rows as dicts id, p, s, e, fps, tag (None where absent) and line
                 (its line number); [] for text and CSV
-    notes       one-line strings for stderr, each starting 'note: '
+    notes       one-line strings for stderr, each starting 'note: ' (or 'warning: ': an implausible
+                median walking speed, ``rates.speed_note``)
     path        the file read
     fps_source  'argument', 'file' or 'default'
     """
@@ -145,13 +148,13 @@ def read_tracks(path, *, fmt=None, fps=None, frame_step=None) -> Tracks:
     else:
         source = "default"
         fps = DEFAULT_FPS
-        v = median_speed(df, step, fps)
-        speed = f"; median speed {v:.2f} m/s at that rate" if v is not None else ""
         notes.append(
             f"note: {path}: no frame rate in the file; assuming {DEFAULT_FPS:g} samples per second, the "
-            f"ETH/UCY convention (one step of {step} frames = {1 / DEFAULT_FPS:g} s{speed}); pass --fps if "
+            f"ETH/UCY convention (one step of {step} frames = {1 / DEFAULT_FPS:g} s); pass --fps if "
             f"it was sampled at another rate"
         )
+    # in every case: a wrong rate (or unit) shows as an implausible walking speed
+    notes.append(speed_note(path, median_speed(df, step, fps), float(fps), int(step), source))
     table = df.sort_values(["frame", "agent_id"], kind="stable").reset_index(drop=True)
     return Tracks(table=table, fps=float(fps), frame_step=int(step), fmt=kind, scenes=scenes,
                   notes=notes, path=str(path), fps_source=source)

@@ -5,13 +5,17 @@ Host-side NumPy/pandas; nothing here runs under ``jax.jit``.
 *fps* is samples per second, as in TrajNet++'s scene rows (``formats.read_tracks`` says where
 it comes from; 2.5, the ETH/UCY convention, by default).
 
-*frame step* is the smallest difference between consecutive frame numbers of one agent's track
-(10 in ETH/UCY, 20 in Grand Central); one step is ``1/fps`` seconds. A file where no agent is
-seen twice falls back to the smallest difference between consecutive distinct frame numbers of
-the file (1 when it has one frame). Per agent rather than over the whole file, because agents
-annotated at the same rate but at offset frames (0, 10, 20 and 5, 15, 25) have a step of 10,
-not 5. Every frame difference inside a track must be a multiple of the step, else a one-line
-error says what to pass. A difference above one step is a *gap*: the track is split there.
+*frame step* is the most common difference between consecutive frame numbers of one agent's
+track (10 in ETH/UCY, 20 in Grand Central; the smallest of them on a tie); one step is ``1/fps``
+seconds. The most common, not the smallest: one row off the grid (frame 25 in a track at 20,
+30) would otherwise make the step 5 and silently halve the time base of the whole file. A file
+where no agent is seen twice falls back to the smallest difference between consecutive
+distinct frame numbers of the file (1 when it has one frame). Per agent rather than over the
+whole file, because agents annotated at the same rate but at offset frames (0, 10, 20 and 5,
+15, 25) have a step of 10, not 5. Every frame difference inside a track must be a multiple of
+the step, else a one-line error names the agent and the two frames and says what to pass
+(``--frame-step`` when the file really is at the finer step). A difference above one step is a
+*gap*: the track is split there.
 
 *Model rate*: the model works at 0.4 s per step. ``to_model_rate`` returns a file already on a
 0.4 s grid unchanged; any other file is resampled onto the grid ``origin + k * m`` (``origin``
@@ -108,7 +112,8 @@ def frame_step_of(path, df, line_no, override):
     if override is not None:
         step = override
     elif d.size:
-        step = int(d.min())
+        u, c = np.unique(d, return_counts=True)
+        step = int(u[np.argmax(c)])  # the most common difference; np.unique sorts, so the smallest on a tie
     else:
         u = np.unique(f)
         step = int(np.diff(u).min()) if len(u) > 1 else 1
@@ -127,8 +132,9 @@ def frame_step_of(path, df, line_no, override):
             f"the frame step {step} given does not divide it; pass a step that divides every frame "
             f"difference inside a track (their greatest common divisor is {g})"
             if override is not None else
-            f"not a multiple of the frame step {step} (the smallest frame difference inside any track); "
-            f"the tracks mix sampling rates: resample the file to one rate, or pass --frame-step {g} "
+            f"not a multiple of the frame step {step} (the most common frame difference inside a track, "
+            f"{int(np.sum(d == step))} of {d.size}); a row off the file's frame grid, or tracks at mixed "
+            f"sampling rates: fix or drop the row, resample the file to one rate, or pass --frame-step {g} "
             f"with the --fps of that step"
         )
         raise DataError(
@@ -147,6 +153,34 @@ def median_speed(df, step, fps):
         return None
     return float(np.median(np.linalg.norm(np.diff(xy, axis=0)[one], axis=1)) * fps)
 
+
+
+WALKING = (0.3, 2.5)  # m/s: a plausible median walking speed of pedestrians
+TYPICAL_WALK = 1.2  # m/s: the rate a warning names makes the median about this (zara01: 1.15, GC: 1.12)
+COMMON_FPS = (1, 1.25, 2, 2.5, 4, 5, 6, 7.5, 10, 12, 12.5, 15, 20, 24, 25, 30, 50, 60)
+
+
+def speed_note(path, speed, fps: float, frame_step: int, source: str) -> str:
+    """The implied median walking speed of a file as one line for stderr: a ``note:`` when it is
+    plausible for pedestrians (``WALKING``), else a ``warning:`` that names the rate at which it
+    would be (speeds scale with the rate: the common rate nearest to a ``TYPICAL_WALK`` median,
+    else the exact one) and asks whether positions are in metres. ``source``: where ``fps``
+    came from (``Tracks.fps_source``)."""
+    how = {"argument": "--fps", "file": "the file's scene rows", "default": "the default"}[source]
+    at = f"at {fps:g} samples per second ({how}; one step of {frame_step} frames = {1 / fps:.3g} s)"
+    if speed is None:
+        return f"note: {path}: median walking speed unknown {at}: no agent is seen at two consecutive steps"
+    if WALKING[0] <= speed <= WALKING[1]:
+        return f"note: {path}: median walking speed {speed:.2f} m/s {at}"
+    if speed == 0:
+        return (f"warning: {path}: median walking speed 0 m/s {at}: every agent stands still between "
+                f"consecutive steps; check the frame and position columns")
+    exact = fps * TYPICAL_WALK / speed
+    near = [r for r in COMMON_FPS if WALKING[0] <= speed * r / fps <= WALKING[1]]
+    rate = min(near, key=lambda r: abs(math.log(speed * r / fps / TYPICAL_WALK))) if near else float(f"{exact:.3g}")
+    return (f"warning: {path}: median walking speed {speed:.2f} m/s {at} is implausible for pedestrians "
+            f"({WALKING[0]:g}-{WALKING[1]:g} m/s); at --fps {rate:g} it would be {speed * rate / fps:.2f} m/s "
+            f"(or are the positions not in metres?)")
 
 
 def model_step(fps: float, frame_step: int, dt: float = MODEL_DT):
