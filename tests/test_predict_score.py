@@ -1,6 +1,9 @@
 """pfmap predict (formats, rates, streaming, the self-matching guard) and pfmap score."""
 from __future__ import annotations
 
+import re
+from typing import NamedTuple
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -229,5 +232,53 @@ def test_score_with_no_matching_window_is_a_one_line_error_saying_why(tiny, caps
     with pytest.raises(SystemExit) as code:
         main(["score", "--pred", str(some), "--truth", str(truth)])
     out = capsys.readouterr()
-    assert code.value.code == 0 and "2 of 2 truth windows scored" in out.out and "2 predicted windows have no" in out.out
+    assert code.value.code == 0 and "2 of 2 truth windows scored" in out.out
+    assert "2 predicted windows have no ground truth" in out.out
     assert "2 predicted window(s) have no ground truth: 2 are of agents the truth does not hold" in out.err
+
+
+class _Counts(NamedTuple):  # the fields of pfmap_plus's diagnostics, with made-up counts
+    n: int
+    blocked_start: int
+    goal_unreached: int
+    scaled: int
+    dest_outside_unscaled: int
+    dest_outside_grid: int
+    truncated: int
+    nonfinite_fallback: int
+    max_iterations: int
+
+
+def test_predict_summarises_the_diagnostics_in_one_readable_line(tmp_path, monkeypatch, capsys):
+    """pfmap predict said its method's diagnostics as one ``note: name = value`` line per field
+    (nine for pfmap_plus); now one line in words. cvm's predictions stand in for pfmap_plus's
+    (its compilation takes tens of seconds), with pfmap_plus's diagnostic fields."""
+    from pfmap_jax.harness import predict as hp
+
+    real = hp.make_method
+
+    class Reporting:
+        def __init__(self, ctx):
+            self.inner = real("cvm", ctx)
+            self.context = self.inner.context
+
+        def predict(self, batch):
+            return self.inner.predict(batch)._replace(diagnostics=_Counts(batch.size, 0, 3, 10, 4, 2, 0, 0, 40))
+
+    monkeypatch.setattr(hp, "make_method", lambda name, ctx: Reporting(ctx))
+    part = read_trajectories(ZARA01).query("frame < 2000")
+    src = _write_text(tmp_path / "z.txt", part)
+    with pytest.raises(SystemExit) as code:
+        main(["predict", "--input", str(src), "--method", "pfmap_plus", "--chunk", "200", "--out",
+              str(tmp_path / "p.csv")])
+    err = capsys.readouterr().err.splitlines()
+    assert code.value.code == 0 and not [ln for ln in err if re.match(r"note: \w+ = ", ln)], err
+    n = len(pd.read_csv(tmp_path / "p.csv").drop_duplicates(["agent_id", "start_frame"]))
+    summary = [ln for ln in err if ln.startswith("note: pfmap_plus on ")]
+    assert summary == [
+        f"note: pfmap_plus on {n} windows: {3 * -(-n // 200)} paths that end short of the goal, at the best reachable "
+        f"cell ({3 * -(-n // 200) / n:.0%}); {10 * -(-n // 200)} grids scaled up so that the destination fits "
+        f"({10 * -(-n // 200) / n:.0%}); {4 * -(-n // 200)} destinations beyond the unscaled grid "
+        f"({4 * -(-n // 200) / n:.0%}); {2 * -(-n // 200)} destinations outside the grid, clipped into it "
+        f"({2 * -(-n // 200) / n:.0%}); no blocked starts, truncated paths, non-finite predictions; at most 40 "
+        f"relaxation sweeps"]

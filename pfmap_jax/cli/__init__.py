@@ -44,7 +44,8 @@ def _one_line(text: str) -> str:
 
 
 def main(argv=None):
-    """Entry point: every input problem -> one line on stderr, exit status 2 (never a traceback).
+    """Entry point: every input problem -> one line on stderr, exit status 2 (never a traceback);
+    bare ``pfmap`` prints the usage and help on stderr, status 2 (click's convention).
 
     ``DataError`` (bad files, option values, names) and click's usage errors (an unknown flag,
     a value of the wrong type, a missing option) print ``error: ...`` on one line; so does an
@@ -55,6 +56,11 @@ def main(argv=None):
     except (click.exceptions.Abort, KeyboardInterrupt):
         click.echo("aborted", err=True)
         sys.exit(130)
+    except click.exceptions.NoArgsIsHelpError as err:
+        # bare ``pfmap``: the usage and the help as click lays them out, on stderr, with click's
+        # status for a group called without a command (2; ``pfmap --help`` prints it with 0)
+        click.echo(err.format_message(), err=True)
+        sys.exit(err.exit_code)
     except click.UsageError as err:
         where = f" (see `{err.ctx.command_path} --help`)" if err.ctx is not None else ""
         click.echo(f"error: {_one_line(err.format_message())}{where}", err=True)

@@ -208,18 +208,30 @@ def format_table(table: pd.DataFrame, digits: int = 3) -> str:
 
 
 def compact_table(table: pd.DataFrame, digits: int = 3) -> str:
-    """Method x scene table of ``ade/fde`` per horizon (the avg column last), for the terminal."""
+    """Method x scene tables for the terminal (the avg column last), per horizon: ``ade/fde``, and
+    when the table has sampled columns ``min_ade_k/min_fde_k`` and ``nll_kde`` too (empty for a
+    method scored with k = 1)."""
+    def num(v):
+        return "" if pd.isna(v) else f"{v:.{digits}f}"
+
+    blocks = [("ADE/FDE (m)", lambda r: f"{num(r.ade)}/{num(r.fde)}")]
+    if "min_ade_k" in table:
+        k = int(table["k"].max())
+        blocks += [(f"best of k = {k} (k = 1 for deterministic methods): min_ade_k/min_fde_k (m)",
+                    lambda r: f"{num(r.min_ade_k)}/{num(r.min_fde_k)}"),
+                   (f"nll_kde (KDE of the samples; empty for k = 1)", lambda r: num(r.nll_kde) or "-")]
     out = []
     for h, t in table.groupby("horizon", sort=False):
         scenes = [s for s in dict.fromkeys(t["scene"]) if s != "avg"] + (["avg"] if (t["scene"] == "avg").any() else [])
-        cell = {(r.method, r.scene): f"{r.ade:.{digits}f}/{r.fde:.{digits}f}" for r in t.itertuples()}
         methods = list(dict.fromkeys(t["method"]))
-        w0 = max(len("method"), *(len(m) for m in methods))
-        ws = [max(len(s), *(len(cell.get((m, s), "")) for m in methods)) for s in scenes]
-        out.append(f"ADE/FDE (m), p = {h}")
-        out.append("  ".join([f"{'method':{w0}s}"] + [f"{s:>{w}s}" for s, w in zip(scenes, ws)]))
-        for m in methods:
-            out.append("  ".join([f"{m:{w0}s}"] + [f"{cell.get((m, s), '-'):>{w}s}" for s, w in zip(scenes, ws)]))
+        for title, fmt in blocks:
+            cell = {(r.method, r.scene): fmt(r) for r in t.itertuples()}
+            w0 = max(len("method"), *(len(m) for m in methods))
+            ws = [max(len(s), *(len(cell.get((m, s), "")) for m in methods)) for s in scenes]
+            out.append(f"{title}, p = {h}")
+            out.append("  ".join([f"{'method':{w0}s}"] + [f"{s:>{w}s}" for s, w in zip(scenes, ws)]))
+            for m in methods:
+                out.append("  ".join([f"{m:{w0}s}"] + [f"{cell.get((m, s), '-'):>{w}s}" for s, w in zip(scenes, ws)]))
     return "\n".join(out)
 
 

@@ -64,6 +64,42 @@ def _sum_diagnostics(acc: dict | None, diag, n: int) -> dict:
     return out
 
 
+# the diagnostics' counts in words (pfmap's ``model.Diagnostics``, pfmap_plus's ``MotionDiagnostics``);
+# a field not named here is shown as ``name = value``
+_COUNTS = {  # field -> (its count in words, what none of them is called)
+    "unreached": ("paths that did not reach their destination, a straight line instead", "unreached destinations"),
+    "blocked_start": ("starts with no finite path, walked straight by the speed model", "blocked starts"),
+    "goal_unreached": ("paths that end short of the goal, at the best reachable cell", "missed goals"),
+    "scaled": ("grids scaled up so that the destination fits", "scaled grids"),
+    "dest_outside_unscaled": ("destinations beyond the unscaled grid", "destinations beyond the unscaled grid"),
+    "dest_outside_grid": ("destinations outside the grid, clipped into it", "destinations outside the grid"),
+    "truncated": ("paths cut at their cell limit", "truncated paths"),
+    "nonfinite_fallback": ("non-finite predictions replaced by constant velocity", "non-finite predictions"),
+}
+
+
+def diagnostics_line(method: str, diag: dict) -> str:
+    """The summed diagnostics of a prediction run as one readable line: the counts that are not
+    zero, in words with their share of the windows, the ones that are zero named together, the
+    database structures scored per query and the most relaxation sweeps."""
+    n = int(diag.get("n", 0))
+    said, zero, other = [], [], []
+    for key, v in diag.items():
+        if key in _COUNTS:
+            if v:
+                said.append(f"{int(v)} {_COUNTS[key][0]} ({v / max(n, 1):.0%})")
+            else:
+                zero.append(_COUNTS[key][1])
+        elif key == "mean_scored":
+            other.append(f"{v:.0f} database structures scored per query")
+        elif key == "max_iterations":
+            other.append(f"at most {int(v)} relaxation sweeps")
+        elif key != "n":
+            other.append(f"{key} = {v}")
+    parts = said + ([f"no {', '.join(zero)}"] if zero else []) + other
+    return f"note: {method} on {n} windows: " + "; ".join(parts)
+
+
 def guard_notes(path, table, method: str) -> tuple[tuple, list]:
     """(excluded stems, notes): the bundled sequences whose tracks ``table`` holds."""
     if not uses_database(method):
@@ -161,7 +197,7 @@ def predict_file(path, out, *, horizon=12, method="cvm", fmt=None, fps=None, fra
         emit([f"note: {n_short} agent(s) seen in fewer than {window.obs_len} consecutive frames were "
               f"predicted from a front-padded track (one seen once stands still): {ids}"])
     if diag is not None:
-        emit([f"note: {k} = {v}" for k, v in diag.items()])
+        emit([diagnostics_line(method, diag)])
     total = time.perf_counter() - t0
     seconds = {"read": t_read, "build": t_build, "windows": t_windows, "predict": t_predict, "write": t_write[0],
                "total": total}

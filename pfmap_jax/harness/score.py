@@ -215,7 +215,8 @@ def _why_unmatched(keys: pd.DataFrame, table: pd.DataFrame, rate, f: int, p: int
                     ("absent", f"start where the truth does not hold their agent in the {f} observed frames"),
                     ("horizon", f"are of agents the truth holds for fewer than p = {p} future frames (at most "
                                 f"{int(max(run[reason == 'horizon'].max(initial=f) - f, 0))}: another --horizon)"),
-                    ("protocol", f"have their agent alone in its window (--protocol single counts them; now {protocol})")):
+                    ("protocol", f"have their agent alone in its window (--protocol single counts them; "
+                                 f"now {protocol})")):
         sel = np.flatnonzero(reason == r)
         if len(sel):
             parts.append(f"{len(sel)} {text}, e.g. agent {a[sel[0]]:g} start_frame {sf[sel[0]]:g}")

@@ -131,7 +131,7 @@ OPTIONS: tuple[Option, ...] = (
     # the full model: what the map uses
     Option("terms_off", "terms", frozenset(), "map terms switched off (ablation)", MAPS, choices=TERM_NAMES),
     Option("neighbour_region", "choice", _MAP.neighbour_region,
-           "the map's neighbours and personal distance d: the K nearest anywhere (all) or METHOD.md s.2's "
+           "the map's neighbours and personal distance d: the K nearest anywhere (all) or docs/method.md s.2's "
            "rectangle (centred, ahead)", MAPS, choices=NEIGHBOUR_REGIONS),
     Option("n_candidates", "int", _MAP.n_candidates, "candidates used by the map and eq. 14 (paper 3)", PFMAP,
            lo=1, hi=K_MAX),
@@ -248,12 +248,14 @@ def split(methods, pairs=()) -> dict:
     return {m: tuple((k, v) for k, v in pairs if m in BY_KEY[k].methods) for m in methods}
 
 
-def describe(defaults_of: dict | None = None) -> str:
+def describe(defaults_of: dict | None = None, unset: dict | None = None) -> str:
     """The table as text, one option a line (``pfmap methods --options``). ``defaults_of``:
-    {method: {key: value}} per-method defaults shown beside the table's (``pfmap_plus``)."""
+    {method: {key: value}} per-method defaults shown beside the table's (``pfmap_plus``);
+    ``unset``: {key: text} what a key without a default takes (a per-scene table), said in
+    place of "unset"."""
     lines = []
     for o in OPTIONS:
-        default = _show(o.default)
+        default = _show(o.default) if o.default is not None or o.key not in (unset or {}) else unset[o.key]
         for m, d in (defaults_of or {}).items():
             if o.key in d and m in o.methods:
                 default += f" ({m}: {d[o.key]})"
