@@ -21,7 +21,7 @@ SCENES = ("eth", "hotel", "univ", "zara1", "zara2")
 
 
 def data_root() -> Path:
-    """Folder of the bundled ETH/UCY copy (package data; ``../shared`` is never read)."""
+    """Folder of the bundled ETH/UCY copy (package data: nothing outside the package is read)."""
     return Path(str(resources.files("pfmap_jax") / "data" / "eth_ucy"))
 
 

@@ -1,0 +1,90 @@
+"""What the commands print for a newcomer: bare ``pfmap``, the sampled tables of ``evaluate``,
+the defaults of ``methods --options``."""
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from pfmap_jax.cli import main
+from pfmap_jax.methods.pfmap import MAP_SAMPLER
+from pfmap_jax.methods.plus import CONTINUOUS, PLUS_LOSO
+
+
+def _run(argv, capsys):
+    with pytest.raises(SystemExit) as code:
+        main(argv)
+    out = capsys.readouterr()
+    return code.value.code, out.out, out.err
+
+
+def test_bare_pfmap_prints_the_usage_and_help_laid_out(capsys):
+    """click's convention for a group called without a command: the help on stderr, status 2
+    (``--help``: on stdout, status 0), laid out on its lines, not squashed into one error line."""
+    code, out, err = _run([], capsys)
+    lines = err.splitlines()
+    assert code == 2 and out == "" and lines[0] == "Usage: pfmap [OPTIONS] COMMAND [ARGS]..."
+    assert "Commands:" in lines and any(ln.split()[:1] == ["evaluate"] for ln in lines) and len(lines) > 10
+    assert not err.startswith("error:")
+    code, out, err = _run(["--help"], capsys)
+    assert code == 0 and out.splitlines()[0] == lines[0]
+
+
+def test_evaluate_with_samples_shows_best_of_k_and_nll_on_screen(capsys, tmp_path):
+    code, out, _ = _run(["evaluate", "--scenes", "eth", "--methods", "cvm,linear", "--quiet", "--samples", "4",
+                         "--out", str(tmp_path)], capsys)
+    assert code == 0
+    m = pd.read_csv(tmp_path / "metrics.csv").set_index(["scene", "method"])
+    lines = out.splitlines()
+    best = lines.index(next(ln for ln in lines if "min_ade_k/min_fde_k (m), p = 12" in ln))
+    nll = lines.index(next(ln for ln in lines if ln.startswith("nll_kde") and ln.endswith("p = 12")))
+    cvm = m.loc[("eth", "cvm")]
+    assert lines[best + 2].split() == ["cvm", f"{cvm.min_ade_k:.3f}/{cvm.min_fde_k:.3f}"] * 1 + [
+        f"{m.loc[('avg', 'cvm')].min_ade_k:.3f}/{m.loc[('avg', 'cvm')].min_fde_k:.3f}"]
+    assert lines[nll + 2].split() == ["cvm", f"{cvm.nll_kde:.3f}", f"{m.loc[('avg', 'cvm')].nll_kde:.3f}"]
+    assert lines[nll + 3].split() == ["linear", "-", "-"]  # deterministic: k = 1, no KDE
+    code, out, _ = _run(["evaluate", "--scenes", "eth", "--methods", "cvm", "--quiet", "--out", str(tmp_path)], capsys)
+    assert code == 0 and "min_ade_k" not in out and "nll_kde (" not in out  # without --samples: ADE/FDE only
+
+
+def test_methods_options_say_the_value_used_not_unset(capsys):
+    code, out, _ = _run(["methods", "--options"], capsys)
+    assert code == 0 and "default unset" not in out
+    lines = out.splitlines()
+
+    def default_of(key):
+        return lines[lines.index(next(ln for ln in lines if ln.split()[:1] == [key])) + 1]
+
+    for key in CONTINUOUS:
+        text = default_of(key)
+        assert "leave-one-scene-out table" in text, key
+        plus = text.split("pfmap_plus: ")[1].split("; ")[0]
+        for scene, row in PLUS_LOSO.items():  # each scene's value is said beside its name (or is everyone's)
+            group = next((g for g in plus.split("), ") if scene in g), plus)
+            assert group.startswith(f"{row[key]:g} (" if scene in group else f"{row[key]:g} on every scene"), (
+                key, scene, text)
+    assert "pfmap: 0.33 (eth)" in default_of("sigma_heading") and MAP_SAMPLER["pfmap"]["eth"][2] == 0.33
+    assert "0.005 (univ)" in default_of("decel")
+    assert default_of("workers").split()[:3] == ["default", "every", "CPU;"]
+
+
+def test_the_repo_stands_alone_and_the_readme_says_what_the_default_run_leaves_out():
+    """A clone has none of the project's shared folder: nothing in the repo points there; the
+    README's links resolve inside the repo (the method's reading is docs/method.md); it says the
+    default test run deselects the slow tests and how to run them."""
+    root = Path(__file__).resolve().parents[1]
+    skip = {".git", ".venv", "__pycache__", ".pytest_cache"}
+    for path in root.rglob("*"):
+        if path.is_file() and not skip & set(path.relative_to(root).parts) and path.suffix in {
+                ".py", ".md", ".toml", ".txt", ".json", ".cfg", ".ini", ".csv"} and "egg-info" not in str(path):
+            if path.stat().st_size < 5_000_000:
+                text = path.read_text(errors="replace")
+                assert ".." + "/shared" not in text and "/work" + "/shared" not in text, path
+    readme = (root / "README.md").read_text()
+    links = re.findall(r"\]\(([^)#:]+)\)", readme)
+    assert "docs/method.md" in links and all((root / link).is_file() for link in links), links
+    method = (root / "docs" / "method.md").read_text()
+    assert all(f"## {n}." in method for n in range(1, 8))  # the sections the docstrings cite (s.2, s.5)
+    assert "deselects" in readme and "python -m pytest -m slow" in readme
