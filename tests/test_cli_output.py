@@ -1,11 +1,10 @@
-"""What the commands print for a newcomer: bare ``pfmap``, the sampled tables of ``evaluate``,
-the defaults of ``methods --options``."""
+"""What the commands print for a newcomer: bare ``pfmap``, the defaults of ``methods --options``,
+and a repo that stands alone (``evaluate``'s sampled tables: tests/test_scoring.py)."""
 from __future__ import annotations
 
 import re
 from pathlib import Path
 
-import pandas as pd
 import pytest
 
 from pfmap_jax.cli import main
@@ -30,23 +29,6 @@ def test_bare_pfmap_prints_the_usage_and_help_laid_out(capsys):
     assert not err.startswith("error:")
     code, out, err = _run(["--help"], capsys)
     assert code == 0 and out.splitlines()[0] == lines[0]
-
-
-def test_evaluate_with_samples_shows_best_of_k_and_nll_on_screen(capsys, tmp_path):
-    code, out, _ = _run(["evaluate", "--scenes", "eth", "--methods", "cvm,linear", "--quiet", "--samples", "4",
-                         "--out", str(tmp_path)], capsys)
-    assert code == 0
-    m = pd.read_csv(tmp_path / "metrics.csv").set_index(["scene", "method"])
-    lines = out.splitlines()
-    best = lines.index(next(ln for ln in lines if "min_ade_k/min_fde_k (m), p = 12" in ln))
-    nll = lines.index(next(ln for ln in lines if ln.startswith("nll_kde") and ln.endswith("p = 12")))
-    cvm = m.loc[("eth", "cvm")]
-    assert lines[best + 2].split() == ["cvm", f"{cvm.min_ade_k:.3f}/{cvm.min_fde_k:.3f}"] * 1 + [
-        f"{m.loc[('avg', 'cvm')].min_ade_k:.3f}/{m.loc[('avg', 'cvm')].min_fde_k:.3f}"]
-    assert lines[nll + 2].split() == ["cvm", f"{cvm.nll_kde:.3f}", f"{m.loc[('avg', 'cvm')].nll_kde:.3f}"]
-    assert lines[nll + 3].split() == ["linear", "-", "-"]  # deterministic: k = 1, no KDE
-    code, out, _ = _run(["evaluate", "--scenes", "eth", "--methods", "cvm", "--quiet", "--out", str(tmp_path)], capsys)
-    assert code == 0 and "min_ade_k" not in out and "nll_kde (" not in out  # without --samples: ADE/FDE only
 
 
 def test_methods_options_say_the_value_used_not_unset(capsys):

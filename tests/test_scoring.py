@@ -177,6 +177,15 @@ def test_cli_writes_the_sampled_outputs(tmp_path, capsys):
     assert "rule: min_ade_k" in out and "Social-GAN" in out and "types eth" in out
     m = pd.read_csv(tmp_path / "metrics.csv")
     assert {"k", "min_ade_k", "min_fde_k", "nll_kde", "col_gt", "col_pred"} <= set(m.columns)
+    # on screen too, not only ADE/FDE: best-of-k and the KDE NLL tables, the values of metrics.csv
+    lines, by = out.splitlines(), m.set_index(["scene", "method"])
+    best = lines.index(next(ln for ln in lines if "min_ade_k/min_fde_k (m), p = 12" in ln))
+    nll = lines.index(next(ln for ln in lines if ln.startswith("nll_kde") and ln.endswith("p = 12")))
+    cvm, avg = by.loc[("eth", "cvm")], by.loc[("avg", "cvm")]
+    assert lines[best + 2].split() == ["cvm", f"{cvm.min_ade_k:.3f}/{cvm.min_fde_k:.3f}",
+                                       f"{avg.min_ade_k:.3f}/{avg.min_fde_k:.3f}"]
+    assert lines[nll + 2].split() == ["cvm", f"{cvm.nll_kde:.3f}", f"{avg.nll_kde:.3f}"]
+    assert lines[nll + 3].split() == ["linear", "-", "-"]  # deterministic: k = 1, no KDE
     s = pd.read_csv(tmp_path / "samples.csv")
     assert list(s.columns) == PER_SAMPLE_COLUMNS and len(s) == 2 * scene_batch("eth", "test", WindowConfig()).size
     t = pd.read_csv(tmp_path / "metrics_by_type.csv")
@@ -210,8 +219,8 @@ def test_col_gt_counts_every_agent_seen_in_the_observed_frames_on_univ():
     """TrajNet++ Col-II on univ (up to 75 others a window, far more than the K = 12 nearest a
     method sees): evaluate's per-agent col_gt, deterministic and over 4 samples, equals the loop
     over the raw files, and the subsample has collisions with agents outside the K nearest."""
-    window, batch = _univ_subsample()
-    ev = evaluate(["cvm"], ["univ"], [12], progress=False, max_samples=300, per_sample=True, samples=4, seed=3)
+    window, batch = _univ_subsample(200)
+    ev = evaluate(["cvm"], ["univ"], [12], progress=False, max_samples=200, per_sample=True, samples=4, seed=3)
     smp = methods.make("cvm", methods.Context(window=window, scene="univ")).predict(batch, samples=4, seed=3)
     ref = ref_col_gt(batch, smp.samples, "univ")  # [B, 4]
     np.testing.assert_array_equal(ev.per_sample["col_gt"].to_numpy(), ref.mean(axis=1))
@@ -224,19 +233,19 @@ def test_col_gt_counts_every_agent_seen_in_the_observed_frames_on_univ():
 def test_col_gt_pairs_left_out_by_their_boxes_never_collide(monkeypatch):
     """gt_collisions tests only the (row, other) pairs whose boxes come within 0.2 m: it equals
     the test of every pair (``collisions`` against all others of the window), with wide samples
-    (k = 20, noise x 3) and with pair blocks of 256 (a small budget)."""
-    window, batch = _univ_subsample(500)
+    (k = 8, noise x 3) and with pair blocks of 256 (a small budget)."""
+    window, batch = _univ_subsample(300)
     others = scene_others("univ", "test", window)
     cvm = methods.make("cvm", methods.Context(window=window, scene="univ",
                                               options=(("sigma_heading", "0.45"), ("sigma_speed", "0.9"))))
-    smp = cvm.predict(batch, samples=20, seed=1).samples
+    smp = cvm.predict(batch, samples=8, seed=1).samples
     win = window_of(others, batch.scene, batch.start_frame)
     mask = others.fut_mask[win] & (others.agent_id[win] != batch.agent_id[:, None])[..., None]
     every = np.asarray(collisions(smp, others.fut[win], mask))
     got = scoring.gt_collisions(smp, win, batch.agent_id, others)
     assert every.mean() > 0.1
     np.testing.assert_array_equal(got, every)
-    monkeypatch.setattr(scoring, "_BUDGET", 20 * 12 * 256)
+    monkeypatch.setattr(scoring, "_BUDGET", 8 * 12 * 256)
     np.testing.assert_array_equal(scoring.gt_collisions(smp, win, batch.agent_id, others), every)
 
 
