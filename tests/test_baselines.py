@@ -1,4 +1,4 @@
-"""Linear and constant-velocity baselines: hand values, equivariance, the METHOD.md check."""
+"""Linear and constant-velocity baselines: hand values, equivariance, the docs/method.md check."""
 import jax.numpy as jnp
 import numpy as np
 import pandas as pd
@@ -69,7 +69,7 @@ def test_method_md_check_on_real_test_sets():
 
 
 def test_single_protocol_against_method_md():
-    """METHOD.md s.1: windows with a single fully present agent counting too."""
+    """docs/method.md s.1: windows with a single fully present agent counting too."""
     ev = evaluate(["cvm"], horizons=[12], protocol="single", progress=False)
     t = ev.table.set_index(["scene", "method"])
     assert ev.protocol == "single" and ev.samples[("eth", 12)] == 364

@@ -3,7 +3,7 @@ obstacles included, predict, map the predictions back; they must not move.
 
 Everything is computed in each agent's own frame, so the float32 inputs of the jitted
 stages are the same numbers in both scenes up to float64 rounding of the frame change
-(~1e-14 m), which float32 almost never resolves. The exceptions METHOD.md names are
+(~1e-14 m), which float32 almost never resolves. The exceptions docs/method.md names are
 excluded: agents that never moved take the world axes as their heading. What remains may
 differ only where a float32 value sits on a rounding edge: two matches whose Res tie to
 float32 can swap ranks, a map cell or a path tie can flip, which moves a prediction by a
@@ -58,7 +58,7 @@ def scenes():
 
 
 def _moved_ever(b) -> np.ndarray:
-    """[B] bool: the agent has a heading of its own (METHOD.md: else the world axes)."""
+    """[B] bool: the agent has a heading of its own (docs/method.md: else the world axes)."""
     own = np.linalg.norm(b.obs[:, -1] - b.obs[:, 0], axis=-1) >= WINDOW.min_move
     step = np.linalg.norm(np.diff(b.hist, axis=1), axis=-1) >= WINDOW.min_move
     return own | (step & b.hist_mask[:, 1:] & b.hist_mask[:, :-1]).any(axis=1)

@@ -1,4 +1,4 @@
-"""The neighbour region of METHOD.md s.2 (maps.region): membership, the personal distance,
+"""The neighbour region of docs/method.md s.2 (maps.region): membership, the personal distance,
 and the paper model's option (default unchanged, the option removes far neighbours)."""
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ from pfmap_jax.types import Query
 
 
 def _rect_np(x, y, region):
-    """Independent membership rule, written from METHOD.md s.2 (7 m x 3.5 m)."""
+    """Independent membership rule, written from docs/method.md s.2 (7 m x 3.5 m)."""
     if region == "all":
         return True
     if abs(y) > 1.75:
