@@ -1,7 +1,7 @@
 """Dataset-wide checks (``python -m pytest -m slow``): the committed results are current.
 
 Re-scores every method of results/table2.csv at horizon 12 with the committed code and
-requires the same figures (to the CSV's 4 decimals), and checks every prediction is finite.
+requires the same figures (to the CSV's 4 decimals; collisions included), and checks every prediction is finite.
 """
 from pathlib import Path
 
@@ -24,6 +24,6 @@ def test_table2_is_reproduced_by_the_committed_code():
     for r in committed.itertuples():
         row = fresh.loc[(r.scene, r.method)]
         assert int(row["n"]) == r.n
-        for col in ["ade", "fde", "success_1_2s", "success_final"]:
+        for col in ["ade", "fde", "success_1_2s", "success_final", "col_gt", "col_pred"]:
             assert abs(row[col] - getattr(r, col)) < 6e-5, (r.scene, r.method, col)
     assert np.isfinite(ev.table[["ade", "fde"]].to_numpy()).all()
