@@ -11,6 +11,7 @@
   ``overlap``      which bundled sequences a table's tracks come from (the self-matching guard)
   ``scenes``       TrajNet++ scenes: checked against the tracks, their windows and their truth
   ``windows``      tables -> padded ``types.Batch`` of query structures under a named protocol
+  ``others``       the others of each window (every agent seen in its observed frames), for Col-II
   ``database``     the crowd database of a scene's training split (``types.Database``)
 
 The bundled data lives beside this code, in ``eth_ucy/`` and ``gc/`` (package data). The core

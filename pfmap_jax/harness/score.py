@@ -15,8 +15,8 @@ Metrics, with the conventions they follow:
   minimum (Trajectron++; ``harness.distribution.min_of_k``);
 * ``col_gt``: TrajNet++ Col-II, the fraction of samples that come within 2 x 0.1 m of the true
   future of another agent, the others being every agent seen in the window's observed frames
-  (TrajNet++ compares with every other track of the scene), over the frames both exist
-  (``harness.collisions.collisions``).
+  (TrajNet++ compares with every other track of the scene; ``data.others``, no cap), over the
+  frames both exist (``harness.scoring.gt_collisions``, as ``pfmap evaluate``).
 
 TrajNet++ scenes: when the truth file has scene rows and the predictions are ndjson keyed by
 ``scene_id`` (``pfmap predict`` on the scenes' test file), each truth scene is scored as
@@ -48,6 +48,7 @@ import numpy as np
 import pandas as pd
 
 from pfmap_jax.data.formats import read_tracks
+from pfmap_jax.data.others import track_index, window_others
 from pfmap_jax.data.predictions import read_predictions
 from pfmap_jax.data.readers import file_stem
 from pfmap_jax.data.rates import to_model_rate
@@ -58,10 +59,11 @@ from pfmap_jax.harness.collisions import collisions
 from pfmap_jax.harness.distribution import min_of_k
 from pfmap_jax.harness.evaluate import world_future
 from pfmap_jax.harness.metrics import summarize
+from pfmap_jax.harness.scoring import gt_collisions
 
 METRICS = ["n", "ade", "fde", "success_1_2s", "success_final", "min_ade_k", "min_fde_k", "col_gt"]
 SCENES = "trajnet++ scenes"  # Score.protocol of scene scoring
-_OTHERS_CHUNK = 2048  # windows per block of the others' futures [Bc, M, p, 2]
+_WINDOW_BLOCK = 512  # windows per block of the others' futures [W, M, p, 2]
 
 
 @dataclasses.dataclass
@@ -118,40 +120,6 @@ def _pred_windows(path, preds: pd.DataFrame, horizon):
     frames = preds["frame"].to_numpy(np.float64).reshape(W, k, p)
     keys = per.index.to_frame(index=False)
     return keys, xy, frames
-
-
-def _others(table, frames, s_idx, agent, f: int, p: int, lo: int, hi: int):
-    """True futures of the other agents seen in windows lo..hi's observed frames.
-
-    table sorted by frame; s_idx [B] first observed frame index, agent [B] agent index.
-    Returns others [Bc, M, p, 2] (world) and mask [Bc, M, p].
-    """
-    T, A, xy, fptr, rowkey = table
-    nA = int(A.max()) + 1
-    s, a = s_idx[lo:hi], agent[lo:hi]
-    Bc = hi - lo
-    r0, r1 = fptr[s], fptr[s + f]  # rows of frames s .. s+f-1 are contiguous
-    cnt = r1 - r0
-    w = np.repeat(np.arange(Bc), cnt)
-    rows = np.arange(int(cnt.sum())) - np.repeat(np.cumsum(cnt) - cnt, cnt) + np.repeat(r0, cnt)
-    key = np.unique(w.astype(np.int64) * nA + A[rows])
-    pw, pa = key // nA, key % nA
-    keep = pa != a[pw]
-    pw, pa = pw[keep], pa[keep]
-    start = np.searchsorted(pw, np.arange(Bc))
-    rank = np.arange(len(pw)) - start[pw]
-    M = int(rank.max()) + 1 if len(pw) else 0
-    others = np.zeros((Bc, max(M, 1), p, 2))
-    mask = np.zeros((Bc, max(M, 1), p), bool)
-    F = len(frames)
-    for j in range(p):
-        t = s[pw] + f + j
-        q = pa * F + np.minimum(t, F - 1)
-        i = np.minimum(np.searchsorted(rowkey, q), len(rowkey) - 1)
-        hit = (rowkey[i] == q) & (t < F)
-        others[pw[hit], rank[hit], j] = xy[i[hit]]
-        mask[pw[hit], rank[hit], j] = True
-    return others, mask
 
 
 def score_file(pred_path, truth_path, *, horizon=None, protocol: str = "sgan", fmt=None, pred_format=None,
@@ -211,17 +179,23 @@ def score_file(pred_path, truth_path, *, horizon=None, protocol: str = "sgan", f
                 f"{pred_path}: agent {keys['agent_id'][wi[r]]:g} start_frame {keys['start_frame'][wi[r]]:g} step "
                 f"{j_ + 1} is at frame {pframes[wi[r], s_, j_]:g} but that window's step {j_ + 1} in {truth_path} is "
                 f"frame {want[r, j_]:g}; predictions do not line up with the truth")
+    unmatched = np.setdiff1d(np.arange(W), m["w"].to_numpy())
+    why = _why_unmatched(keys.iloc[unmatched], table, rate, f, p, protocol) if len(unmatched) else ""
+    if not len(m):
+        raise DataError(f"{pred_path}: no predicted window is a {protocol} window of {truth_path} at p = {p}, "
+                        f"nothing to score: {why}")
+    if not len(wi):
+        raise DataError(f"{pred_path}: every predicted window that is a window of {truth_path} spans frames nobody "
+                        f"was annotated in ({uneven} windows: their frames are not evenly spaced), nothing to score")
+    if why:
+        notes.append(f"note: {len(unmatched)} predicted window(s) have no ground truth: {why}")
     scored = batch.take(ti)
     samples = xy[wi]  # [S, k, p, 2]
     truth = world_future(scored)
     met = summarize(samples[:, 0], truth)
-    if len(ti):
-        mn_ade, mn_fde = min_of_k(samples, truth)
-        met["min_ade_k"], met["min_fde_k"] = float(np.mean(mn_ade)), float(np.mean(mn_fde))
-        met["col_gt"] = _col_gt(table, frames, s_idx[ti], batch.agent_id[ti], samples, f, p)
-    else:
-        met.update(min_ade_k=np.nan, min_fde_k=np.nan, col_gt=np.nan)
-        notes.append(f"note: no prediction of {pred_path} is a {protocol} window of {truth_path}; nothing scored")
+    mn_ade, mn_fde = min_of_k(samples, truth)
+    met["min_ade_k"], met["min_fde_k"] = float(np.mean(mn_ade)), float(np.mean(mn_fde))
+    met["col_gt"] = _col_gt(table, s_idx[ti], batch.agent_id[ti], samples, f, p)
     return Score({c: met[c] for c in METRICS}, protocol, p, k, fingerprint(scored, window), batch.size, len(ti),
                  W - len(m), batch.size - len(m), uneven, notes)
 
@@ -275,22 +249,61 @@ def _score_scenes(pred_path, truth_path, preds, tracks, table, rate, horizon, no
                  plan.size - len(si), 0, notes)
 
 
-def _col_gt(table, frames, s_idx, agent_id, samples, f, p) -> float:
-    """Mean over windows and samples of TrajNet++ Col-II (module docstring)."""
-    T = np.searchsorted(frames, table["frame"].to_numpy())
-    agents, A = np.unique(table["agent_id"].to_numpy(), return_inverse=True)
-    A = A.reshape(-1).astype(np.int64)
-    xy = table[["x", "y"]].to_numpy(np.float64)
-    fptr = np.concatenate([[0], np.cumsum(np.bincount(T, minlength=len(frames) + f))]).astype(np.int64)
-    order = np.argsort(A * len(frames) + T, kind="stable")
-    rowkey = (A * len(frames) + T)[order]
-    idx = (T, A, xy[order], fptr, rowkey)
-    a = np.searchsorted(agents, agent_id)
+def _why_unmatched(keys: pd.DataFrame, table: pd.DataFrame, rate, f: int, p: int, protocol: str) -> str:
+    """Why the predicted windows ``keys`` (agent_id, start_frame; file numbering) are no window of
+    the truth ``table`` (model rate): one reason each, counted, with an example of each, as one
+    line. In order: the start frame is not one of the truth's frames; the truth has no such
+    agent; the agent is not in the truth's f frames from there; it is, but the truth has fewer
+    than p future frames of it (the most it has is said: another horizon); it has the whole
+    window, but the protocol does not count it (alone in its window under sgan)."""
+    frames = np.unique(table["frame"].to_numpy())
+    agents, ai = np.unique(table["agent_id"].to_numpy(np.float64), return_inverse=True)
+    F = len(frames)
+    truth_key = np.sort(ai.reshape(-1).astype(np.int64) * F + np.searchsorted(frames, table["frame"].to_numpy()))
+    a, sf = keys["agent_id"].to_numpy(np.float64), keys["start_frame"].to_numpy(np.float64)
+    ts = sf * rate.frame_scale
+    si = np.searchsorted(frames, np.rint(ts))
+    on_grid = (np.abs(ts - np.rint(ts)) < 1e-6) & (si < F) & (frames[np.minimum(si, F - 1)] == np.rint(ts))
+    aj = np.searchsorted(agents, a)
+    known = (aj < len(agents)) & (agents[np.minimum(aj, len(agents) - 1)] == a)
+    run = np.zeros(len(a), np.int64)  # frames present in a row from the start frame
+    alive = on_grid & known
+    for j in range(f + p):
+        want = aj * F + si + j
+        hit = alive & (si + j < F)
+        r = np.minimum(np.searchsorted(truth_key, want), len(truth_key) - 1)
+        alive = hit & (truth_key[r] == want)
+        run += alive
+    reason = np.select([~on_grid, ~known, run < f, run < f + p], ["grid", "agent", "absent", "horizon"], "protocol")
+    step = f"{rate.model_step:g}"
+    parts = []
+    for r, text in (("grid", f"start at a frame that is none of the truth's (frame {rate.origin:g} plus multiples "
+                              f"of {step}, where an agent is annotated)"),
+                    ("agent", "are of agents the truth does not hold"),
+                    ("absent", f"start where the truth does not hold their agent in the {f} observed frames"),
+                    ("horizon", f"are of agents the truth holds for fewer than p = {p} future frames (at most "
+                                f"{int(max(run[reason == 'horizon'].max(initial=f) - f, 0))}: another --horizon)"),
+                    ("protocol", f"have their agent alone in its window (--protocol single counts them; "
+                                 f"now {protocol})")):
+        sel = np.flatnonzero(reason == r)
+        if len(sel):
+            parts.append(f"{len(sel)} {text}, e.g. agent {a[sel[0]]:g} start_frame {sf[sel[0]]:g}")
+    return "; ".join(parts)
+
+
+def _col_gt(table, s_idx, agent_id, samples, f, p) -> float:
+    """Mean over windows and samples of TrajNet++ Col-II (module docstring): s_idx [S] the first
+    observed frame index of each scored window in the table's frames, agent_id [S] its agent,
+    samples [S, k, p, 2]. The others are built ``_WINDOW_BLOCK`` windows at a time."""
+    ix = track_index(table)
+    starts = np.unique(s_idx)
     hits = 0
-    for lo in range(0, len(s_idx), _OTHERS_CHUNK):
-        hi = min(len(s_idx), lo + _OTHERS_CHUNK)
-        others, mask = _others(idx, frames, s_idx, a, f, p, lo, hi)
-        hits += int(np.asarray(collisions(samples[lo:hi], others, mask)).sum())
+    for lo in range(0, len(starts), _WINDOW_BLOCK):
+        block = starts[lo:lo + _WINDOW_BLOCK]
+        others = window_others(ix, block, f, p)
+        rows = np.flatnonzero((s_idx >= block[0]) & (s_idx <= block[-1]))
+        win = np.searchsorted(block, s_idx[rows])
+        hits += int(gt_collisions(samples[rows], win, agent_id[rows], others).sum())
     return hits / (len(s_idx) * samples.shape[1])
 
 
