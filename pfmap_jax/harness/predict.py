@@ -157,7 +157,8 @@ def predict_file(path, out, *, horizon=12, method="cvm", fmt=None, fps=None, fra
     """Predict every f-frame window of ``path``, or its TrajNet++ scenes (module docstring);
     write ``out`` (CSV, or ndjson by name or ``out_format``). ``note(line)`` is called with each
     note once every input is checked (the file, its scenes, the method and its options), and
-    with the later ones as soon as they are known. ``samples = K``: K predictions per window (module docstring).
+    with the later ones as soon as they are known. ``samples = K``: K predictions per window
+    (module docstring).
 
     Output frames are the file's own numbering: step j of a window is at its last observed
     frame plus j model steps (``RateInfo.model_step`` file frames).
@@ -205,8 +206,8 @@ def predict_file(path, out, *, horizon=12, method="cvm", fmt=None, fps=None, fra
     # every input checked: the notes, in the order of the steps that wrote them
     emit(tracks.notes + rate.notes + ([plan.note(path, window.obs_len)] if plan is not None else []) + guard)
     if plan is not None:
-        return _predict_scenes(path, out, table, plan, window, predictor, build, k, seed, neighbours, obs, chunk,
-                               emit, notes, excluded, t0, t_read, t_build)
+        return _predict_scenes(path, out, table, plan, window, method, predictor, build, k, seed, neighbours, obs,
+                               chunk, emit, notes, excluded, t0, t_read, t_build)
     frames = np.unique(table["frame"].to_numpy())
     t_windows = t_predict = 0.0
     t_write = [0.0]  # busy time of the writer thread
@@ -228,7 +229,7 @@ def predict_file(path, out, *, horizon=12, method="cvm", fmt=None, fps=None, fra
                                   context=predictor.context):
             t1 = time.perf_counter()
             t_windows += t1 - t
-            forecast = predictor.predict(batch, samples=k, seed=seed)
+            forecast = predictor.predict(batch, samples=k, seed=seed) if k else predictor.predict(batch)
             t_predict += time.perf_counter() - t1
             t = time.perf_counter()
             if batch.size == 0:
@@ -262,16 +263,17 @@ def predict_file(path, out, *, horizon=12, method="cvm", fmt=None, fps=None, fra
     return PredictReport(writer.windows, writer.rows, notes, excluded, seconds, diag)
 
 
-def _predict_scenes(path, out, table, plan, window, predictor, build, k, seed, neighbours, obs, chunk, emit, notes,
-                    excluded, t0, t_read, t_build) -> PredictReport:
+def _predict_scenes(path, out, table, plan, window, method_name, predictor, build, k, seed, neighbours, obs, chunk,
+                    emit, notes, excluded, t0, t_read, t_build) -> PredictReport:
     """``predict_file`` for a file with TrajNet++ scenes (module docstring), a chunk of scenes at a time.
 
     An other of a scene last seen ``g`` steps before its last observed frame is predicted at
     horizon ``p + g_max`` (one more predictor, built when first needed) and its steps
-    ``g + 1 .. g + p`` written, those that fall on the scene's predicted frames."""
+    ``g + 1 .. g + p`` written, those that fall on the scene's predicted frames (the longer
+    predictor's diagnostics are not counted in the summary line)."""
     p = window.pred_len
     per = chunk if not neighbours else max(1, chunk // 16)
-    longer, t_windows, t_predict, n_short, n_gap = {}, 0.0, 0.0, 0, 0
+    longer, t_windows, t_predict, n_short, n_gap, diag = {}, 0.0, 0.0, 0, 0, None
     with PredictionWriter(out, fmt="ndjson", k=max(k, 1), fps=1.0 / MODEL_DT) as writer:
         for lo in range(0, plan.size, per):
             t = time.perf_counter()
@@ -279,13 +281,17 @@ def _predict_scenes(path, out, table, plan, window, predictor, build, k, seed, n
                                name=Path(path).stem, obstacles=obs, context=predictor.context)
             t1 = time.perf_counter()
             t_windows += t1 - t
-            pred = _with_samples(predictor.predict(sb.batch, samples=k, seed=seed), k)  # [B, k, p, 2]
+            fc = predictor.predict(sb.batch, samples=k, seed=seed) if k else predictor.predict(sb.batch)
+            pred = _with_samples(fc, k)  # [B, k, p, 2]
+            if fc.diagnostics is not None:
+                diag = _sum_diagnostics(diag, fc.diagnostics, sb.batch.size)
             late = np.flatnonzero(sb.gap > 0)
             if late.size:
                 P = p + int(plan.n_obs.max()) - 1
                 if P not in longer:
                     longer[P] = build(WindowConfig(pred_len=P))
-                fc = longer[P].predict(with_horizon(sb.batch.take(late), P), samples=k, seed=seed)
+                wide = with_horizon(sb.batch.take(late), P)
+                fc = longer[P].predict(wide, samples=k, seed=seed) if k else longer[P].predict(wide)
                 ext = _with_samples(fc, k)  # [L, k, P, 2]
                 steps = sb.gap[late][:, None] + np.arange(p)  # [L, p]
                 pred[late] = np.take_along_axis(ext, steps[:, None, :, None], axis=2)
@@ -301,7 +307,9 @@ def _predict_scenes(path, out, table, plan, window, predictor, build, k, seed, n
     if n_gap:
         emit([f"note: {n_gap} neighbour(s) left their scene before its last observed frame; each was predicted from "
               f"its last window at a longer horizon, and the steps on the scene's predicted frames written"])
+    if diag is not None:
+        emit([diagnostics_line(method_name, diag)])
     total = time.perf_counter() - t0
     seconds = {"read": t_read, "build": t_build, "windows": t_windows, "predict": t_predict, "write": 0.0,
                "total": total}
-    return PredictReport(writer.windows, writer.rows, notes, excluded, seconds, None)
+    return PredictReport(writer.windows, writer.rows, notes, excluded, seconds, diag)
