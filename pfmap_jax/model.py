@@ -40,17 +40,14 @@ from pfmap_jax.aot import cached_jit
 from pfmap_jax.errors import DataError, check_choice
 from pfmap_jax.maps.batch import batch_query_map
 from pfmap_jax.maps.feature_map import FeatureMap
-from pfmap_jax.maps.query import query_map
 from pfmap_jax.matching.candidates import candidates as match_candidates
 from pfmap_jax.matching.index import MATCH_MODES
 from pfmap_jax.params import MapConfig, MapParams, default_params
-from pfmap_jax.path.batch_shortcut import batch_shortcut_paths
-from pfmap_jax.path.batch_walk import batch_paths
 from pfmap_jax.path.cost import DEFAULT_FLOOR, DEFAULT_TEMPERATURE, cell_cost
 from pfmap_jax.path.relax import distance_to_target
 from pfmap_jax.path.sample import boltzmann_walk, resample_at, reversed_cells
-from pfmap_jax.path.smoothing import path_vertices, shortcut, shortcut_walk
-from pfmap_jax.path.solve import shortest_path_predict, solve_path
+from pfmap_jax.path.shortcut import batch_shortcut, batch_shortcut_paths
+from pfmap_jax.path.walk import batch_paths, cell_vertices, padded_index
 from pfmap_jax.threads import map_chunks
 from pfmap_jax.types import Batch, Database, Query, query_arrays
 
@@ -128,36 +125,15 @@ class LocalMaps(NamedTuple):
 
 
 def predict_one(params: MapParams, cfg: ModelConfig, q: Query, cand, cand_mask) -> tuple[Prediction, FeatureMap]:
-    """One query. q: one query's ``Query`` (fields without B); cand [k, p, 2], cand_mask [k].
-    Returns (Prediction fields for one query, FeatureMap). The definition of ``predict_batch``."""
-    mcfg = cfg.map
-    qm = query_map(params, mcfg, q, cand, cand_mask)
-    fm, dest = qm.fmap, qm.dest
-    start = q.obs[-1]
-    if cfg.path_smoothing == "shortcut":
-        traj, reached, iters = _shortcut_path(params, cfg, fm, start, dest)
-    else:
-        res = shortest_path_predict(
-            fm.weights, fm.passable, start, dest, mcfg.grid, mcfg.horizon, params.cost_scale,
-            temperature=cfg.cost_temperature, floor=cfg.cost_floor,
-        )
-        traj, reached, iters = res.traj, res.reached, res.iterations
-    return Prediction(traj, dest, reached, fm.target_inside, iters), fm
-
-
-def _shortcut_path(params: MapParams, cfg: ModelConfig, fm: FeatureMap, start, dest):
-    """The hard shortest path with any-angle shortcutting (same fallback when unreached)."""
-    g, p = cfg.map.grid, cfg.map.horizon
-    cost, cells, length, reached, iters = solve_path(fm.weights, fm.passable, start, dest, g, params.cost_scale,
-                                                     temperature=cfg.cost_temperature, floor=cfg.cost_floor)
-    traj = shortcut_walk(cells, length, start, dest, cost, g, p)
-    return traj, reached, iters
+    """One query, as a batch of one of ``predict_batch``. q: one query's ``Query`` (fields
+    without B); cand [k, p, 2], cand_mask [k]. Returns (Prediction fields for one query, FeatureMap)."""
+    out = predict_batch(params, cfg, *jax.tree.map(lambda x: x[None], (q, cand, cand_mask)))
+    return jax.tree.map(lambda x: x[0], out)
 
 
 def predict_batch(params: MapParams, cfg: ModelConfig, q: Query, cand, cand_mask) -> tuple[Prediction, FeatureMap]:
-    """``jax.vmap(predict_one)`` bit for bit (tested on every test query of the five scenes), with the
-    map and path stages laid out for the batch (``maps.batch``, ``path.batch_walk``, ``batch_shortcut``).
-    q fields [B, ...], cand [B, k, p, 2], cand_mask [B, k] -> (Prediction, FeatureMap), each [B, ...]."""
+    """The per-query stages for a batch, each laid out for the batch (``maps.batch``, ``path.walk``,
+    ``path.shortcut``). q fields [B, ...], cand [B, k, p, 2], cand_mask [B, k] -> (Prediction, FeatureMap), each [B, ...]."""
     g, p = cfg.map.grid, cfg.map.horizon
     fm, dest, _ = batch_query_map(params, cfg.map, q, cand, cand_mask)
     start = q.obs[:, -1]  # [B, 2]
@@ -198,13 +174,13 @@ class SamplerConfig(NamedTuple):
     walk: jax.Array  # [] bool: the noise is a random walk over the steps (else held constant)
 
 
-def sample_one(params: MapParams, cfg: ModelConfig, k: int, q: Query, cand, cand_mask, key,
+def sample_one(params: MapParams, cfg: ModelConfig, k: int, q: Query, pred: Prediction, cost, key,
                sampler: SamplerConfig):
-    """One query: (samples [k, p, 2], reached [k] bool). key: one typed PRNG key."""
-    pred, fm = predict_one(params, cfg, q, cand, cand_mask)
+    """One query's k walks before any shortcut. pred: its ``Prediction`` fields, cost [H, W] its
+    cell cost; key: one typed PRNG key. Returns (samples [k, p, 2], reached [k] bool, pace
+    [k, p], verts [k, V, 2] the shortcut's input polylines (V = ``SAMPLE_SHORTCUT["n_max"]``),
+    n [k] their vertices, fits [k] bool: the walk has at most V vertices)."""
     g, p = cfg.map.grid, cfg.map.horizon
-    cost = cell_cost(fm.weights, fm.passable, params.cost_scale, temperature=cfg.cost_temperature,
-                     floor=cfg.cost_floor)
     start = q.obs[-1]
     si, sj, _ = g.cell_of(start)
     start_ij = jnp.stack([si, sj])
@@ -228,13 +204,11 @@ def sample_one(params: MapParams, cfg: ModelConfig, k: int, q: Query, cand, cand
         length = jnp.where(reached, length, 1)  # not arrived: the straight line, as unreached paths
         path = jnp.where(reached, reversed_cells(cells, length), jnp.broadcast_to(start_ij, cells.shape))
         pace = pace.at[-1].set(1.0)
-        verts, n, _ = path_vertices(path, length, start, dest, g, n_steps + 1)
-        traj = resample_at(verts, pace)
-        if cfg.path_smoothing == "shortcut":  # a lighter shortcut than the prediction's: k per agent
-            short, n, fits = path_vertices(path, length, start, dest, g, SAMPLE_SHORTCUT["n_max"])
-            short = shortcut(short, n, cost, g, **{a: b for a, b in SAMPLE_SHORTCUT.items() if a != "n_max"})
-            traj = jnp.where(fits, resample_at(short, pace), traj)
-        return traj, reached
+        pos, ends = padded_index(path[:, 0], path[:, 1], g.cols)[None], (length[None], start[None], dest[None])
+        traj = resample_at(cell_vertices(pos, *ends, g, n_steps + 1)[0], pace)
+        short = cell_vertices(pos, *ends, g, SAMPLE_SHORTCUT["n_max"])[0]
+        n = jnp.maximum(length, 2)
+        return traj, reached, pace, short, n, n <= SAMPLE_SHORTCUT["n_max"]
 
     return jax.vmap(one)(jax.random.split(key, k))
 
@@ -242,11 +216,25 @@ def sample_one(params: MapParams, cfg: ModelConfig, k: int, q: Query, cand, cand
 @cached_jit(static_argnames=("cfg", "k"))
 def sample_chunk(params: MapParams, cfg: ModelConfig, k: int, q: Query, cand, cand_mask, key_data,
                  sampler: SamplerConfig):
-    """Batched ``sample_one``: key_data [B, 2] uint32 (``jax.random.key_data`` of the row keys).
-    -> (samples [B, k, p, 2], reached [B, k])."""
+    """k samples of each query: q fields [B, ...], cand [B, k', p, 2], cand_mask [B, k'], key_data
+    [B, 2] uint32 (``jax.random.key_data`` of the row keys). -> (samples [B, k, p, 2], reached [B, k]).
+    The shortcut (``path_smoothing = "shortcut"``) runs on the B * k walks as one batch."""
+    g, p = cfg.map.grid, cfg.map.horizon
+    pred, fm = predict_batch(params, cfg, q, cand, cand_mask)
+    cost = jax.vmap(lambda w, ok: cell_cost(w, ok, params.cost_scale, temperature=cfg.cost_temperature,
+                                            floor=cfg.cost_floor))(fm.weights, fm.passable)  # [B, H, W]
     keys = jax.random.wrap_key_data(key_data)
-    return jax.vmap(functools.partial(sample_one, params, cfg, k), in_axes=(0, 0, 0, 0, None))(
-        q, cand, cand_mask, keys, sampler)
+    traj, reached, pace, short, n, fits = jax.vmap(functools.partial(sample_one, params, cfg, k),
+                                                   in_axes=(0, 0, 0, 0, None))(q, pred, cost, keys, sampler)
+    if cfg.path_smoothing == "shortcut":  # a lighter shortcut than the prediction's: k per agent
+        B = traj.shape[0]
+        flat = lambda x: x.reshape((B * k,) + x.shape[2:])  # noqa: E731
+        opts = {a: b for a, b in SAMPLE_SHORTCUT.items() if a != "n_max"}
+        smooth = batch_shortcut(flat(short), jnp.where(flat(fits), flat(n), 2), cost, g,
+                                grid_of=jnp.repeat(jnp.arange(B, dtype=jnp.int32), k), **opts)
+        smooth = jax.vmap(resample_at)(smooth, flat(pace)).reshape(B, k, p, 2)
+        traj = jnp.where(fits[..., None, None], smooth, traj)
+    return traj, reached
 
 
 def speed_matched(cand, obs, m: int = 2, lo: float = 0.25, hi: float = 4.0):

@@ -54,9 +54,8 @@ from pfmap_jax.motion.goal import GOAL_MODES, grid_scale, pinned_cost, terminal_
 from pfmap_jax.motion.kinematics import blended_velocity, kinematic_profile
 from pfmap_jax.motion.walk import EXTEND_RULES, walk_at_profile
 from pfmap_jax.params import ALL_TERMS, MapConfig
-from pfmap_jax.path.batch_shortcut import batch_shortcut, own_buffer
+from pfmap_jax.path.shortcut import batch_shortcut, own_buffer
 from pfmap_jax.path.cost import DEFAULT_FLOOR, DEFAULT_TEMPERATURE, cell_cost
-from pfmap_jax.path.smoothing import shortcut
 from pfmap_jax.path.terminal import descend, relax_from
 from pfmap_jax.threads import map_chunks
 from pfmap_jax.types import Batch, Query, query_arrays
@@ -244,42 +243,41 @@ def _finish(cfg: MotionConfig, q: Query, field: MotionField, des, verts, at_d) -
                             field.iterations)
 
 
-def predict_one(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask):
-    """One query -> (MotionPrediction, MotionField, verts [n_path, 2]) (the definition;
-    ``predict_batch`` is its batched form, bit for bit)."""
-    field = motion_field(params, cfg, q, cand, cand_mask)
-    des, verts, n, at_d = _descended(cfg, q, field)
-    if cfg.smoothing == "shortcut":
-        verts = shortcut(verts / field.scale, n, field.cost, cfg.map.grid, window=cfg.sc_window,
-                         samples=cfg.sc_samples, passes=cfg.sc_passes) * field.scale
-    return _finish(cfg, q, field, des, verts, at_d), field, verts
-
-
-def predict_batch(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask) -> MotionPrediction:
-    """``jax.vmap(predict_one)``'s prediction bit for bit (tested), with the map
-    (``batch_motion_field``) and the shortcut laid out for the batch (``path.batch_shortcut``:
-    it prices only the look-aheads of the vertex each row stands on, where the per-query pass
-    prices every vertex's). q fields [B, ...], cand [B, k, p, 2], cand_mask [B, k] ->
-    MotionPrediction [B, ...]."""
+def _predict(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask):
+    """A batch -> (MotionPrediction, MotionField, verts [B, n_path, 2]): the map laid out for the
+    batch (``batch_motion_field``), the descent vmapped, the shortcut laid out for the batch
+    (``path.shortcut``). q fields [B, ...], cand [B, k, p, 2], cand_mask [B, k]."""
     field = batch_motion_field(params, cfg, q, cand, cand_mask)
     des, verts, n, at_d = jax.vmap(lambda a, f: _descended(cfg, a, f))(q, field)
     if cfg.smoothing == "shortcut":
         sc = field.scale[:, None, None]
         verts = batch_shortcut(verts / sc, n, field.cost, cfg.map.grid, window=cfg.sc_window,
                                samples=cfg.sc_samples, passes=cfg.sc_passes) * sc
-    return jax.vmap(lambda a, f, d, v, t: _finish(cfg, a, f, d, v, t))(q, field, des, verts, at_d)
+    return jax.vmap(lambda a, f, d, v, t: _finish(cfg, a, f, d, v, t))(q, field, des, verts, at_d), field, verts
+
+
+def predict_one(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask):
+    """One query, as a batch of one -> (MotionPrediction, MotionField, verts [n_path, 2])."""
+    out = _predict(params, cfg, *jax.tree.map(lambda x: x[None], (q, cand, cand_mask)))
+    return jax.tree.map(lambda x: x[0], out)
+
+
+def predict_batch(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask) -> MotionPrediction:
+    """The prediction of a batch: q fields [B, ...], cand [B, k, p, 2], cand_mask [B, k] ->
+    MotionPrediction [B, ...]."""
+    return _predict(params, cfg, q, cand, cand_mask)[0]
 
 
 @cached_jit(static_argnames=("cfg",))
 def predict_chunk(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask) -> MotionPrediction:
-    """Batched ``predict_one`` (``predict_batch``): q fields [B, ...], cand [B, k, p, 2], cand_mask [B, k]."""
+    """``predict_batch`` jitted: q fields [B, ...], cand [B, k, p, 2], cand_mask [B, k]."""
     return predict_batch(params, cfg, q, cand, cand_mask)
 
 
 @cached_jit(static_argnames=("cfg",))
 def fields_chunk(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask):
-    """Batched ``predict_one`` with every field and path polyline (figures, samplers)."""
-    return jax.vmap(lambda a, b, c: predict_one(params, cfg, a, b, c))(q, cand, cand_mask)
+    """``predict_batch`` with every field and path polyline (figures)."""
+    return _predict(params, cfg, q, cand, cand_mask)
 
 
 @cached_jit(static_argnames=("cfg",))

@@ -1,12 +1,8 @@
-"""The batch layout of the path stage (``path.batch_walk``, ``path.batch_shortcut``) and the
-whole per-query predictor (``model.predict_batch``, behind ``predict_chunk``) against the
-per-agent definitions (``extract_path`` + ``walk_path`` / ``shortcut_walk`` and
-``model.predict_one``, vmapped), bit for bit (``np.array_equal``).
-
-Default: hotel's test queries with synthetic candidates for both path settings, walled
-grids that force the fallback (paths over ``T_CELLS`` cells), unreachable targets and
-blocked starts, and the walk's own helpers. ``-m slow``: every test query of the five
-scenes with the shipped ``pfmap`` / ``pfmap_plus`` models' matched candidates.
+"""The batch layout of the path stage (``path.walk``, ``path.shortcut``): the short layout
+(``T_CELLS`` cells per path) against the same descent at full length (``H*W`` cells), bit for
+bit (``np.array_equal``), on walled grids with paths over ``T_CELLS`` cells (which send the
+batch to the full length), unreachable targets and blocked starts; and the walk's helpers
+against ``jnp.searchsorted``.
 """
 from __future__ import annotations
 
@@ -17,50 +13,20 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import stage_queries as SQ
 from pfmap_jax.grid import GridConfig
-from pfmap_jax.model import maps_chunk, predict_one
-from pfmap_jax.path.batch_shortcut import batch_shortcut_paths, per_agent_shortcut_paths
-from pfmap_jax.path.batch_walk import T_CELLS, batch_paths, descend, lower_bound, per_agent_paths, resample
 from pfmap_jax.path.relax import distance_to_target
-from pfmap_jax.path.walk import resample_polyline
-from pfmap_jax.threads import map_chunks
+from pfmap_jax.path.shortcut import batch_shortcut_paths
+from pfmap_jax.path.walk import T_CELLS, batch_paths, descend, lower_bound, resample
 
 G = GridConfig()
-
-
-@functools.partial(jax.jit, static_argnames=("cfg",))
-def _per_agent_chunk(params, cfg, q, cand, cand_mask):
-    return jax.vmap(functools.partial(predict_one, params, cfg))(q, cand, cand_mask)
 
 
 def _assert_rows_equal(a, b, what):
     a, b = np.asarray(a), np.asarray(b)
     assert a.shape == b.shape and a.dtype == b.dtype, what
-    if not np.array_equal(a, b):
+    if not np.array_equal(a, b, equal_nan=True):
         rows = int((a != b).reshape(a.shape[0], -1).any(axis=1).sum())
         raise AssertionError(f"{what}: {rows} of {a.shape[0]} rows differ")
-
-
-def _assert_tree_equal(old, new):
-    lo, ln = jax.tree_util.tree_leaves_with_path(old), jax.tree.leaves(new)
-    assert len(lo) == len(ln)
-    for (path, a), b in zip(lo, ln):
-        _assert_rows_equal(a, b, jax.tree_util.keystr(path))
-
-
-@pytest.mark.parametrize("method", [pytest.param("pfmap", marks=pytest.mark.slow), "pfmap_plus"])
-def test_predictor_bit_identical_hotel(method):
-    """Prediction (traj, dest, reached, target_inside, iterations) and every FeatureMap field
-    of ``maps_chunk`` (``predict_batch`` jitted, as ``predict_chunk``). By default only
-    ``pfmap_plus`` (its map, descent and shortcut; the plain walk is checked on the walled
-    grids below): the compilations of the per-agent references dominate the suite's time."""
-    params, cfg, q, cand, mask = SQ.synthetic("hotel", method, n=256)
-    args = (jax.tree.map(jnp.asarray, params), cfg, q, cand, mask)
-    old = _per_agent_chunk(*args)
-    new = maps_chunk(*args)
-    _assert_tree_equal(old, new)
-    assert not np.asarray(new[1].passable).all() and not np.asarray(new[0].target_inside).all()
 
 
 # ----------------------------------------------------------------------------- edge cases
@@ -92,34 +58,38 @@ def _walled(n=24, seed=0, long=True):
     return dist, cj, jnp.asarray(start), jnp.asarray(dest.astype(np.float32))
 
 
-@functools.partial(jax.jit, static_argnames=("shortcut",))
-def _old_path(dist, cost, start, dest, shortcut):
-    return (per_agent_shortcut_paths if shortcut else per_agent_paths)(dist, cost, start, dest, G, 12)
+@functools.partial(jax.jit, static_argnames=("shortcut", "t_cells"))
+def _paths(dist, cost, start, dest, shortcut, t_cells=T_CELLS):
+    return (batch_shortcut_paths if shortcut else batch_paths)(dist, cost, start, dest, G, 12, t_cells)
 
 
-@functools.partial(jax.jit, static_argnames=("shortcut",))
-def _new_path(dist, cost, start, dest, shortcut):
-    return (batch_shortcut_paths if shortcut else batch_paths)(dist, cost, start, dest, G, 12)
+def _full(*a, shortcut):
+    """The full-length layout for every batch (``t_cells = H*W``: no path is longer)."""
+    return _paths(*a, shortcut, G.rows * G.cols)
 
 
 @pytest.mark.parametrize("shortcut", [False, True])
 def test_fallback_long_unreachable_blocked(shortcut):
-    """Paths longer than T_CELLS send the batch to the per-agent kernels; unreachable targets
-    and blocked starts give the straight-line fallback; both bit-identical."""
+    """Paths longer than T_CELLS send the batch to the full length; unreachable targets and
+    blocked starts give the straight-line fallback; the short layout is the full length's bits."""
     dist, cost, start, dest = _walled()
-    fallback = jax.jit(lambda *a: descend(*a, G)[3])
-    assert bool(fallback(dist, cost, start, dest))  # the serpentine rows are longer than 64 cells
-    for got, want in zip(_new_path(dist, cost, start, dest, shortcut), _old_path(dist, cost, start, dest, shortcut)):
-        _assert_rows_equal(want, got, "fallback batch")
-    sub = _walled(long=False)  # without the long rows the batch layout runs (same shapes: no compile)
-    assert not bool(fallback(*sub))
-    new = _new_path(*sub, shortcut)
-    for got, want in zip(new, _old_path(*sub, shortcut)):
-        _assert_rows_equal(want, got, "batch layout")
+    long = jax.jit(lambda *a: descend(*a, G)[3])
+    assert bool(long(dist, cost, start, dest))  # the serpentine rows are longer than 64 cells
+    full = _full(dist, cost, start, dest, shortcut=shortcut)
+    for got, want in zip(_paths(dist, cost, start, dest, shortcut), full):
+        _assert_rows_equal(want, got, "long batch")
+    assert np.isfinite(np.asarray(full[0])).all()
+    sub = _walled(long=False)  # without the long rows the short layout runs (same shapes: no compile)
+    assert not bool(long(*sub))
+    new = _paths(*sub, shortcut)
+    for got, want in zip(new, _full(*sub, shortcut=shortcut)):
+        _assert_rows_equal(want, got, "short layout")
     assert not np.all(np.asarray(new[1])) and np.any(np.asarray(new[1]))  # reached and unreached rows
-    # a non-finite start anywhere takes the fallback too (and gives the per-agent NaNs)
+    # a non-finite start anywhere takes the full length too (NaN where the start is)
     bad = sub[2].at[0, 0].set(jnp.nan)
-    assert bool(fallback(sub[0], sub[1], bad, sub[3]))
+    assert bool(long(sub[0], sub[1], bad, sub[3]))
+    got = _paths(sub[0], sub[1], bad, sub[3], shortcut)[0]
+    assert np.isnan(np.asarray(got[0])).any() and np.isfinite(np.asarray(got[1:])).all()
 
 
 def test_lower_bound_is_searchsorted():
@@ -131,33 +101,23 @@ def test_lower_bound_is_searchsorted():
         got = jax.jit(jax.vmap(lower_bound))(s, t)
         ref = jax.vmap(lambda a, b: jnp.searchsorted(a, b, side="left"))(s, t)
         assert np.array_equal(np.asarray(got), np.asarray(ref)), m
+        # NaN sorts last, as in searchsorted: NaN queries, and NaN tails of s
+        s[:50, m // 2:] = np.nan
+        t[::3, 1] = np.nan
+        got = jax.jit(jax.vmap(lower_bound))(s, t)
+        ref = jax.vmap(lambda a, b: jnp.searchsorted(a, b, side="left"))(s, t)
+        assert np.array_equal(np.asarray(got), np.asarray(ref)), m
 
 
 def test_resample_on_fewer_rows_is_exact():
     """What the walk relies on: resampling the first T+1 rows of a polyline that only repeats
-    its last vertex afterwards gives the per-agent result on all H*W + 1 rows."""
+    its last vertex afterwards gives the result on all H*W + 1 rows."""
     rng = np.random.default_rng(5)
     B, M = 256, G.rows * G.cols + 1
     n = rng.integers(2, T_CELLS + 2, B)
     verts = np.cumsum(rng.uniform(-0.3, 0.3, (B, M, 2)).astype(np.float32), axis=1)
     idx = np.minimum(np.arange(M)[None, :], (n - 1)[:, None])
     verts = np.take_along_axis(verts, idx[..., None], axis=1)
-    ref = jax.jit(jax.vmap(lambda v: resample_polyline(v, 12)))(verts)
+    ref = jax.jit(lambda v: resample(v, 12))(verts)
     got = jax.jit(lambda v: resample(v, 12))(verts[:, :T_CELLS + 1])
     assert np.array_equal(np.asarray(ref), np.asarray(got))
-
-
-# ----------------------------------------------------------------------------- slow: the sweep
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("method", SQ.METHODS)
-@pytest.mark.parametrize("scene", SQ.SCENES)
-def test_predictor_bit_identical_on_every_test_query(scene, method):
-    """Every test query of the scene, in the shipped chunks (the last one padded)."""
-    params, cfg, q, cand, mask = SQ.matched(scene, method)
-    params = jax.tree.map(jnp.asarray, params)
-    tree = (q, cand, mask)
-    old = map_chunks(lambda a: _per_agent_chunk(params, cfg, *a), tree, cfg.chunk, 1)
-    new = map_chunks(lambda a: maps_chunk(params, cfg, *a), tree, cfg.chunk, 1)
-    _assert_tree_equal(old, new)

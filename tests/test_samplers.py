@@ -24,7 +24,7 @@ from pfmap_jax.methods.sim import top_modes
 from pfmap_jax.path.cost import cell_cost
 from pfmap_jax.path.relax import distance_to_target
 from pfmap_jax.path.sample import boltzmann_walk, resample_at, reversed_cells
-from pfmap_jax.path.walk import extract_path, resample_polyline
+from pfmap_jax.path.walk import cell_path, resample_polyline
 
 CALIBRATION = Path(__file__).resolve().parents[1] / "results" / "calibration.csv"
 SAMPLING = ["cvm", "pfmap", "simk"]  # the methods with a sampler (pfmap_plus, kinematic: deterministic so far)
@@ -277,7 +277,7 @@ def test_boltzmann_walk_is_the_greedy_descent_at_low_temperature():
         target = jnp.array([0, 4])
         dist, _ = distance_to_target(cost, target)
         start = jnp.array([11, 2])
-        cells, length, reached = extract_path(dist, cost, start, target)
+        cells, length, reached = (x[0] for x in cell_path(dist[None], cost[None], start[None], target[None]))
         wc, wl, wr = boltzmann_walk(dist, cost, start, target, jax.random.key(seed), 1e-7, n_steps=200)
         assert bool(wr) == bool(reached)
         if bool(reached):

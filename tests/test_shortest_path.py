@@ -13,11 +13,27 @@ from pfmap_jax import path as sp
 from pfmap_jax.grid import GridConfig
 from pfmap_jax.path import reference as ref
 from pfmap_jax.path import relax
+from pfmap_jax.path.walk import padded_index, walk_cells
 
 GRID = GridConfig()
 CELL = GRID.cell
 # A few fixed small shapes so hypothesis does not recompile for every example.
 SMALL_SHAPES = [(3, 4), (5, 5), (6, 3), (7, 6)]
+
+
+def _cell_path(dist, cost, start, target):
+    """``sp.cell_path`` of one grid: (cells [H*W, 2], length [], reached [])."""
+    out = sp.cell_path(jnp.asarray(dist)[None], jnp.asarray(cost)[None], jnp.asarray(start)[None],
+                       jnp.asarray(target)[None], cell=CELL)
+    return tuple(x[0] for x in out)
+
+
+def _walk(cells, n, start_xy, end_xy, grid, p):
+    """``walk_cells`` of one (i, j) cell path: [p, 2]."""
+    cells = np.asarray(cells)
+    pos = padded_index(cells[:, 0], cells[:, 1], grid.cols)[None]
+    one = lambda x: jnp.asarray(x, jnp.float32)[None]  # noqa: E731
+    return walk_cells(jnp.asarray(pos), jnp.asarray([n]), one(start_xy), one(end_xy), grid, p)[0]
 
 
 @st.composite
@@ -80,7 +96,7 @@ def test_matches_dijkstra_reference(case):
     assert 1 <= int(iters) <= h * w
     # Converged: one more sweep changes nothing.
     np.testing.assert_array_equal(np.asarray(sp.relax_once(jnp.asarray(dist), cost, CELL)), dist)
-    cells, length, reached = sp.extract_path(jnp.asarray(dist), cost, jnp.array(start), jnp.array(target))
+    cells, length, reached = _cell_path(dist, cost, start, target)
     assert bool(reached) == (np.isfinite(want[start]) and np.isfinite(cost_np[start]))
     _check_path(cells, length, bool(reached), want, cost_np, start, target)
     if reached:
@@ -112,7 +128,7 @@ def test_full_grid_wall_against_reference():
     fin = np.isfinite(want)
     np.testing.assert_allclose(np.asarray(dist)[fin], want[fin], rtol=1e-5)
     assert int(iters) < GRID.rows * GRID.cols
-    cells, length, reached = sp.extract_path(dist, cost, jnp.array(start), jnp.array(target))
+    cells, length, reached = _cell_path(dist, cost, start, target)
     assert bool(reached)
     _check_path(cells, length, True, want, cost_np, start, target)
     assert (15, 0) in {tuple(c) for c in np.asarray(cells)[: int(length)]} or (
@@ -134,9 +150,8 @@ def test_batch_independence():
     # Element 3's target is boxed in by obstacles: unreachable.
     passable[3, 9:12, 8:11] = False
     passable[3, 10, 9] = True
-    out = sp.batched_shortest_path(
-        jnp.asarray(weights), jnp.asarray(passable), jnp.asarray(start), jnp.asarray(target), GRID, 8,
-        jnp.asarray(1.0))
+    out = jax.jit(lambda *a: sp.solve(*a, GRID, 8, jnp.asarray(1.0)))(
+        jnp.asarray(weights), jnp.asarray(passable), jnp.asarray(start), jnp.asarray(target))
     assert out.traj.shape == (b, 8, 2) and out.reached.shape == (b,)
     for k in range(b):
         one = sp.shortest_path_predict(weights[k], passable[k], start[k], target[k], GRID, 8, 1.0)
@@ -171,31 +186,31 @@ def test_impassable_start_is_not_reached():
     assert not bool(res.reached) and np.isfinite(np.asarray(res.traj)).all()
 
 
-def test_walk_path_exact_ends_and_uniform_spacing():
+def test_walk_exact_ends_and_uniform_spacing():
     # An L-shaped path: up column 9 then along row 6.
     cells = [(i, 9) for i in range(0, 7)] + [(6, j) for j in range(10, 15)]
     n = len(cells)
     buf = np.array(cells + [cells[-1]] * 20, np.int32)
     start_xy, end_xy = np.array([0.05, 0.02]), np.array([1.33, 1.07])
-    traj = np.asarray(sp.walk_path(jnp.asarray(buf), n, start_xy, end_xy, GRID, 12))
+    traj = np.asarray(_walk(buf, n, start_xy, end_xy, GRID, 12))
     centres = np.asarray(GRID.centre_of(np.array(cells)[:, 0], np.array(cells)[:, 1]))
     verts = np.concatenate([start_xy[None], centres[1:-1], end_xy[None]])
     np.testing.assert_allclose(traj, ref.resample_np(verts, 12), atol=1e-5)
     np.testing.assert_array_equal(traj[-1], end_xy.astype(np.float32))
     # Uniform arc-length spacing on a straight path is uniform Euclidean spacing.
     straight = np.array([(i, 9) for i in range(10)] + [(9, 9)] * 5, np.int32)
-    tr = np.asarray(sp.walk_path(jnp.asarray(straight), 10, np.array([0.0, 0.1]), np.array([1.95, 0.1]), GRID, 8))
+    tr = np.asarray(_walk(straight, 10, np.array([0.0, 0.1]), np.array([1.95, 0.1]), GRID, 8))
     pts = np.concatenate([[[0.0, 0.1]], tr])
     gaps = np.linalg.norm(np.diff(pts, axis=0), axis=1)
     np.testing.assert_allclose(gaps, gaps.mean(), rtol=1e-5)
 
 
-def test_walk_path_zero_length_and_single_cell():
+def test_walk_zero_length_and_single_cell():
     buf = np.tile(np.array([[0, 9]], np.int32), (5, 1))
-    z = np.asarray(sp.walk_path(jnp.asarray(buf), 1, np.array([0.03, 0.04]), np.array([0.03, 0.04]), GRID, 8))
+    z = np.asarray(_walk(buf, 1, np.array([0.03, 0.04]), np.array([0.03, 0.04]), GRID, 8))
     np.testing.assert_allclose(z, np.tile([0.03, 0.04], (8, 1)), atol=0)
     assert np.isfinite(z).all()
-    one = np.asarray(sp.walk_path(jnp.asarray(buf), 1, np.array([0.0, 0.0]), np.array([0.1, 0.1]), GRID, 4))
+    one = np.asarray(_walk(buf, 1, np.array([0.0, 0.0]), np.array([0.1, 0.1]), GRID, 4))
     np.testing.assert_allclose(one, np.outer(np.arange(1, 5) / 4, [0.1, 0.1]), atol=1e-7)
 
 

@@ -7,26 +7,29 @@ from hypothesis import given, settings, strategies as st
 from pfmap_jax.grid import GridConfig
 from pfmap_jax.maps.destination import recent_velocity_point
 from pfmap_jax.model import speed_matched
-from pfmap_jax.path import cell_cost, distance_to_target, extract_path, walk_path
-from pfmap_jax.path.smoothing import path_vertices, segment_cost, shortcut, shortcut_walk
+from pfmap_jax.path import cell_cost, distance_to_target
+from pfmap_jax.path.shortcut import N_MAX, batch_shortcut, batch_shortcut_paths, segment_cost
+from pfmap_jax.path.walk import batch_paths, cell_vertices, descend
 
 GRID = GridConfig()
 
 # The functions under test, jitted once here (fixed shapes): run eagerly, every primitive of
 # their bodies compiles on its own for each new shape, hundreds of small compilations per test.
-_shortcut_walk = jax.jit(shortcut_walk, static_argnames=("grid", "p"))
-_path_vertices = jax.jit(path_vertices, static_argnames=("grid", "n_max"))
-_shortcut = jax.jit(shortcut, static_argnames=("grid",))
-_segment_cost = jax.jit(segment_cost, static_argnames=("grid", "samples"))
+_paths = jax.jit(lambda *a: (batch_shortcut_paths(*a, GRID, 12)[0], batch_paths(*a, GRID, 12)[0]))
+_shortcut = jax.jit(lambda v, n, c: batch_shortcut(v, n, c, GRID))
+_segment_cost = jax.jit(lambda a, b, c: segment_cost(a, b, lambda i, j: c[i, j], GRID, 12))
 
 
+@jax.jit
 def _path(weights, passable, start, end):
-    cost = cell_cost(weights, passable, 1.0)
-    si, sj, _ = GRID.cell_of(start)
+    """One grid's cost, distances and full-length descent: (cost [1, H, W], dist [1, H, W],
+    verts [1, N_MAX, 2], n [1], fits [1], reached [1])."""
+    cost = cell_cost(weights, passable, 1.0)[None]
     ti, tj, _ = GRID.cell_of(end)
-    dist, _ = distance_to_target(cost, jnp.stack([ti, tj]), cell=GRID.cell)
-    cells, length, reached = extract_path(dist, cost, jnp.stack([si, sj]), jnp.stack([ti, tj]), cell=GRID.cell)
-    return cost, cells, length, reached
+    dist, _ = distance_to_target(cost[0], jnp.stack([ti, tj]), cell=GRID.cell)
+    cells, length, reached, _ = descend(dist[None], cost, start[None], end[None], GRID, GRID.rows * GRID.cols)
+    n = jnp.maximum(length, 2)
+    return cost, dist[None], cell_vertices(cells, length, start[None], end[None], GRID, N_MAX), n, n <= N_MAX, reached
 
 
 def _dist_to_line(pts, a, b):
@@ -39,10 +42,9 @@ def test_flat_map_gives_the_straight_line():
     w = jnp.full(GRID.shape, 5.0)
     ok = jnp.ones(GRID.shape, bool)
     start, end = jnp.array([0.0, 0.0]), jnp.array([5.3, 1.45])
-    cost, cells, length, reached = _path(w, ok, start, end)
-    assert bool(reached)
-    traj = np.asarray(_shortcut_walk(cells, length, start, end, cost, GRID, 12))
-    grid_traj = np.asarray(walk_path(cells, length, start, end, GRID, 12))
+    cost, dist, _, _, _, reached = _path(w, ok, start, end)
+    assert bool(reached[0])
+    traj, grid_traj = (np.asarray(x[0]) for x in _paths(dist, cost, start[None], end[None]))
     assert _dist_to_line(traj, np.zeros(2), np.asarray(end)).max() < 1e-4
     assert _dist_to_line(grid_traj, np.zeros(2), np.asarray(end)).max() > 0.1  # the 8-connected path is not
     np.testing.assert_allclose(traj[-1], end, atol=1e-6)
@@ -62,17 +64,17 @@ def test_shortcut_never_costs_more_and_avoids_obstacles(seed):
     ok = jnp.asarray(ok)
     start = jnp.array([0.0, 0.0])
     end = GRID.centre_of(*end_ij)
-    cost, cells, length, reached = _path(w, ok, start, end)
-    if not bool(reached):
+    cost, _, verts, n, fits, reached = _path(w, ok, start, end)
+    if not bool(reached[0]):
         return
-    verts, n, fits = _path_vertices(cells, length, start, end, GRID, 96)
-    assert bool(fits)
-    kept = np.asarray(_shortcut(verts, n, cost, GRID))
-    orig = np.asarray(verts)[: int(n)]
+    assert bool(fits[0])
+    kept = np.asarray(_shortcut(verts, n, cost)[0])
+    orig = np.asarray(verts[0])[: int(n[0])]
+    cost = cost[0]
     # segment costs of a whole padded [96, 2] polyline (one shape: one compilation), cut to
     # the segments of v's own length (segment_cost is per segment)
     pad = lambda v: np.concatenate([v, np.repeat(v[-1:], 96 - len(v), axis=0)])  # noqa: E731
-    seg = lambda v: np.asarray(_segment_cost(jnp.asarray(pad(v)[:-1]), jnp.asarray(pad(v)[1:]), cost, GRID, 12))[
+    seg = lambda v: np.asarray(_segment_cost(jnp.asarray(pad(v)[:-1]), jnp.asarray(pad(v)[1:]), cost))[
         : len(v) - 1]  # noqa: E731
     # no segment the shortcut introduced crosses a blocked cell (the path's own edges may
     # graze one at a cell corner: the exact start point lies on a cell border)

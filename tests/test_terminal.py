@@ -1,6 +1,6 @@
 """Relaxation from a terminal cost and the descent that stops (path/terminal.py): against
 the heapq reference extended to terminal costs, the batch rule bit for bit against the
-plain vmapped loop, the pinned special case against distance_to_target / extract_path, and
+plain vmapped loop, the pinned special case against distance_to_target / the greedy descent, and
 edge cases under debug_nans."""
 from __future__ import annotations
 
@@ -74,7 +74,7 @@ def test_batch_rule_is_the_plain_loop_bit_for_bit(sub_block):
     np.testing.assert_array_equal(np.asarray(fast[0]), np.asarray(plain[0]))
 
 
-def test_pinned_terminal_is_distance_to_target_and_extract_path():
+def test_pinned_terminal_is_distance_to_target_and_the_greedy_descent():
     cost, _ = _maps(np.random.default_rng(1), 16)
     rng = np.random.default_rng(2)
     tgt = jnp.asarray(np.stack([rng.integers(0, 35, 16), rng.integers(0, 19, 16)], 1), jnp.int32)
@@ -86,7 +86,7 @@ def test_pinned_terminal_is_distance_to_target_and_extract_path():
     np.testing.assert_array_equal(np.asarray(v), np.asarray(d))
     np.testing.assert_array_equal(np.asarray(it), np.asarray(it2))
     des = jax.jit(jax.vmap(lambda a, c, t, s: tm.descend(a, c, t, s, cell=CELL, n_max=35 * 19)))(v, cost, init, start)
-    cells, length, reached = jax.vmap(lambda a, c, s, t: sp.extract_path(a, c, s, t))(d, cost, start, tgt)
+    cells, length, reached = jax.jit(sp.cell_path)(d, cost, start, tgt)
     for b in range(16):
         if bool(reached[b]):
             n = int(length[b])

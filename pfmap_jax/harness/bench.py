@@ -14,8 +14,7 @@ when the split is smaller than B):
                    maps of that batch, one jitted call.
 ``relaxation_threads``  the same through the host API ``relax_batch`` (one chunk per worker,
                    chunks run from concurrent threads); asserted bit-equal to the single call.
-``path``           greedy descent + arc-length walk, as the predictor runs it (``path.batch_walk``;
-                   the per-agent kernels against these: ``experiments/bench_stages.py``).
+``path``           greedy descent + arc-length walk, as the predictor runs it (``path.walk``).
 ``predictor``      the whole ``PFMap.predict_local`` (matching included, chunked as shipped).
 
 Compile time is reported apart from run time: a jitted stage is lowered and compiled
@@ -67,7 +66,7 @@ from pfmap_jax.path import reference
 from pfmap_jax.path.cost import cell_cost
 from pfmap_jax.path.host import relax_batch
 from pfmap_jax.path.relax import distance_one, distance_to_target
-from pfmap_jax.path.batch_walk import batch_paths
+from pfmap_jax.path.walk import batch_paths
 from pfmap_jax.threads import default_workers
 from pfmap_jax.types import Batch, query_arrays
 

@@ -1,7 +1,7 @@
 """Grid kernels of the batched map stage (``maps.batch``): one call for a batch ``[B, ...]``,
 each with the same bits as the per-agent kernel of ``maps.feature_map`` vmapped.
 
-Why they are faster (XLA:CPU, batch 4096; ``experiments/bench_stages.py`` times each):
+Why they are faster (XLA:CPU, batch 4096; measured):
 
 * phi_v / phi_dmin: the old kernel broadcast the cell centres against every neighbour,
   ``[B, H, W, K, 2]``, and took a square root per (cell, neighbour). The squared offsets are

@@ -19,8 +19,6 @@ One module per concept, imported in this order (each only imports those above it
 Every kernel is written for ONE grid and vmapped at the stage boundary, except the two
 ``batch_*`` modules: the predictor's layout of the same work for a whole batch.
 """
-from pfmap_jax.path.batch_shortcut import batch_shortcut_paths
-from pfmap_jax.path.batch_walk import T_CELLS, batch_paths
 from pfmap_jax.path.cost import (
     DEFAULT_FLOOR,
     DEFAULT_TEMPERATURE,
@@ -34,12 +32,11 @@ from pfmap_jax.path.cost import (
 )
 from pfmap_jax.path.host import relax_batch
 from pfmap_jax.path.relax import SUB_BLOCK, distance_one, distance_to_target, relax_once, with_batch_rule
-from pfmap_jax.path.smoothing import shortcut_walk
+from pfmap_jax.path.shortcut import batch_shortcut_paths
 from pfmap_jax.path.soft import SoftPathResult, batched_soft_path, soft_path_predict
-from pfmap_jax.path.solve import PathResult, batched_shortest_path, distances, shortest_path_predict, solve_path
-from pfmap_jax.path.sweeping import sweeping_distance_to_target
+from pfmap_jax.path.solve import PathResult, shortest_path_predict, solve
 from pfmap_jax.path.terminal import Descent, descend, relax_from, relax_from_one
-from pfmap_jax.path.walk import extract_path, resample_polyline, walk_path
+from pfmap_jax.path.walk import T_CELLS, batch_paths, cell_path, resample_polyline
 
 __all__ = [
     "DEFAULT_FLOOR",
@@ -53,14 +50,12 @@ __all__ = [
     "T_CELLS",
     "batch_paths",
     "batch_shortcut_paths",
-    "batched_shortest_path",
     "batched_soft_path",
     "cell_cost",
+    "cell_path",
     "descend",
     "distance_one",
     "distance_to_target",
-    "distances",
-    "extract_path",
     "impassable_mask",
     "neighbour_step_values",
     "relax_batch",
@@ -69,12 +64,9 @@ __all__ = [
     "relax_once",
     "resample_polyline",
     "shift_from",
-    "shortcut_walk",
     "shortest_path_predict",
     "soft_path_predict",
-    "solve_path",
+    "solve",
     "step_lengths",
-    "sweeping_distance_to_target",
-    "walk_path",
     "with_batch_rule",
 ]

@@ -1,9 +1,13 @@
-"""The hard path of one agent, end to end: cost map -> distances -> cell path -> trajectory.
+"""The hard path stage end to end, for a batch: weights -> cell cost -> distances -> trajectory.
 
-The predicted trajectory is the cheapest 8-connected path from the agent's cell to the
-destination cell (paper section 3.3, METHOD.md s.5), walked in ``p`` steps. Written for
-ONE grid and vmapped once at the boundary (``batched_shortest_path``). ``distances`` picks
-the relaxation by name (Bellman-Ford sweeps or Gauss-Seidel fast sweeping).
+The predicted trajectory is the cheapest 8-connected path from each agent's cell to its
+destination cell (paper section 3.3, METHOD.md s.5), walked in ``p`` steps (``path.walk``),
+optionally shortcut (``path.shortcut``). ``shortest_path_predict`` is one agent, a batch
+of one.
+
+Shapes: weights [B, H, W] float32 (may hold -inf obstacles and +inf at the destination),
+passable [B, H, W] bool, start_xy, target_xy [B, 2] agent frame (cells by ``grid.cell_of``,
+clipped into the grid), scale [] shared.
 """
 from __future__ import annotations
 
@@ -13,106 +17,42 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from pfmap_jax.errors import DataError
 from pfmap_jax.grid import GridConfig
 from pfmap_jax.path.cost import DEFAULT_FLOOR, DEFAULT_TEMPERATURE, cell_cost
 from pfmap_jax.path.relax import distance_to_target
-from pfmap_jax.path.sweeping import sweeping_distance_to_target
-from pfmap_jax.path.walk import extract_path, walk_path
-
-RELAXATIONS = ("jacobi", "sweeping")
+from pfmap_jax.path.shortcut import batch_shortcut_paths
+from pfmap_jax.path.walk import batch_paths
 
 
 class PathResult(NamedTuple):
-    """Output of ``shortest_path_predict`` (leading ``[B]`` when batched)."""
+    """Output of ``solve`` ([B] leading; none for ``shortest_path_predict``)."""
 
-    traj: jax.Array  # [p, 2] predicted positions, agent frame
-    reached: jax.Array  # [] bool  the path reached the target (False: straight-line fallback)
-    iterations: jax.Array  # [] int32  Bellman-Ford sweeps until convergence
+    traj: jax.Array  # [B, p, 2] predicted positions, agent frame
+    reached: jax.Array  # [B] bool  the path reached the target (False: straight-line fallback)
+    iterations: jax.Array  # [B] int32  Bellman-Ford sweeps until convergence
 
 
-@functools.partial(jax.jit, static_argnames=("grid", "p", "temperature", "floor"))
-def shortest_path_predict(
-    weights,
-    passable,
-    start_xy,
-    target_xy,
-    grid: GridConfig,
-    p: int,
-    scale=1.0,
-    *,
-    temperature: float = DEFAULT_TEMPERATURE,
-    floor: float = DEFAULT_FLOOR,
-) -> PathResult:
-    """Predicted trajectory for one agent: cheapest path from start to target, walked in p steps.
+def solve(weights, passable, start_xy, target_xy, grid: GridConfig, p: int, scale=1.0, *, shortcut: bool = False,
+          temperature: float = DEFAULT_TEMPERATURE, floor: float = DEFAULT_FLOOR) -> PathResult:
+    """Cheapest paths from start to target walked in p steps, for a batch (module docstring).
 
-    weights [H, W] (may hold -inf obstacles and +inf at the destination), passable [H, W] bool,
-    start_xy [2], target_xy [2] agent frame (cells via ``grid.cell_of``, clipped into the grid),
-    scale [] array. Returns ``PathResult(traj [p, 2], reached [], iterations [])``. When not
-    reached (unreachable target or impassable start cell) ``traj`` is the straight line from
+    Returns ``PathResult(traj [B, p, 2], reached [B], iterations [B])``. When not reached
+    (unreachable target or impassable start cell) ``traj`` is the straight line from
     ``start_xy`` to ``target_xy`` walked in ``p`` uniform steps.
     """
-    cost, cells, length, reached, iters = solve_path(
-        weights, passable, start_xy, target_xy, grid, scale, temperature=temperature, floor=floor
-    )
-    traj = walk_path(cells, length, start_xy, target_xy, grid, p)
+    cost = jax.vmap(lambda w, ok: cell_cost(w, ok, scale, temperature=temperature, floor=floor))(weights, passable)
+    ti, tj, _ = grid.cell_of(target_xy)
+    dist, iters = jax.vmap(lambda c, t: distance_to_target(c, t, cell=grid.cell))(cost, jnp.stack([ti, tj], -1))
+    traj, reached = (batch_shortcut_paths if shortcut else batch_paths)(dist, cost, start_xy, target_xy, grid, p)
     return PathResult(traj, reached, iters)
 
 
-def solve_path(weights, passable, start_xy, target_xy, grid: GridConfig, scale=1.0, *,
-               temperature: float = DEFAULT_TEMPERATURE, floor: float = DEFAULT_FLOOR):
-    """Cost map, converged distances and the extracted cell path of one agent.
-
-    Returns (cost [H, W], cells [H*W, 2], length [], reached [], iterations []); the
-    start and target cells are ``grid.cell_of`` of the points, clipped into the grid.
-    """
-    cost = cell_cost(weights, passable, scale, temperature=temperature, floor=floor)
-    si, sj, _ = grid.cell_of(jnp.asarray(start_xy))
-    ti, tj, _ = grid.cell_of(jnp.asarray(target_xy))
-    start_ij, target_ij = jnp.stack([si, sj]), jnp.stack([ti, tj])
-    dist, iters = distance_to_target(cost, target_ij, cell=grid.cell)
-    cells, length, reached = extract_path(dist, cost, start_ij, target_ij, cell=grid.cell)
-    return cost, cells, length, reached, iters
-
-
-@functools.partial(jax.jit, static_argnames=("grid", "p", "temperature", "floor"))
-def batched_shortest_path(
-    weights,
-    passable,
-    start_xy,
-    target_xy,
-    grid: GridConfig,
-    p: int,
-    scale=1.0,
-    *,
-    temperature: float = DEFAULT_TEMPERATURE,
-    floor: float = DEFAULT_FLOOR,
-) -> PathResult:
-    """``shortest_path_predict`` over a batch.
-
-    weights [B, H, W], passable [B, H, W], start_xy [B, 2], target_xy [B, 2], scale [] shared.
-    Returns ``PathResult(traj [B, p, 2], reached [B], iterations [B])``.
-    """
-    def one(w, ok, s, t, sc):
-        return shortest_path_predict(
-            w, ok, s, t, grid, p, sc, temperature=temperature, floor=floor
-        )
-
-    return jax.vmap(one, in_axes=(0, 0, 0, 0, None))(weights, passable, start_xy, target_xy, scale)
-
-
-def distances(cost, target_ij, *, cell: float = 0.2, method: str = "jacobi"):
-    """Cost-to-go to ``target_ij``, by the chosen relaxation. -> (dist [H, W], count [] int32).
-
-    ``method="jacobi"``: ``distance_to_target`` (Bellman-Ford sweeps; count = sweeps).
-    ``method="sweeping"``: ``path.sweeping.sweeping_distance_to_target`` (Gauss-Seidel
-    fast sweeping; count = rounds of a downward + upward pass). Both converge to the same
-    shortest distances (up to float rounding of path sums, relative ~1e-7) and both are
-    jittable and vmappable.
-    """
-    if method == "jacobi":
-        return distance_to_target(cost, target_ij, cell=cell)
-    if method == "sweeping":
-        return sweeping_distance_to_target(cost, target_ij, cell=cell)
-    raise DataError(f"unknown method {method!r} (expected one of {', '.join(RELAXATIONS)})")
-
+@functools.partial(jax.jit, static_argnames=("grid", "p", "shortcut", "temperature", "floor"))
+def shortest_path_predict(weights, passable, start_xy, target_xy, grid: GridConfig, p: int, scale=1.0, *,
+                          shortcut: bool = False, temperature: float = DEFAULT_TEMPERATURE,
+                          floor: float = DEFAULT_FLOOR) -> PathResult:
+    """``solve`` for one agent: weights, passable [H, W], start_xy, target_xy [2] ->
+    ``PathResult(traj [p, 2], reached [], iterations [])``."""
+    one = jax.tree.map(lambda x: jnp.asarray(x)[None], (weights, passable, start_xy, target_xy))
+    out = solve(*one, grid, p, scale, shortcut=shortcut, temperature=temperature, floor=floor)
+    return jax.tree.map(lambda x: x[0], out)
