@@ -19,7 +19,7 @@ from jax import lax
 
 from pfmap_jax.grid import GridConfig
 from pfmap_jax.path.batch_walk import T_CELLS, cell_vertices, descend, resample
-from pfmap_jax.path.smoothing import shortcut_walk
+from pfmap_jax.path.smoothing import SHORTCUT_RTOL, sample_taps, shortcut_walk, tap_cost
 from pfmap_jax.path.walk import extract_path
 
 
@@ -32,12 +32,10 @@ def _materialise(x):
 
 
 def _segment_cost(a, b, lookup, grid: GridConfig, samples: int):
-    """``smoothing.segment_cost`` with the cost map read through ``lookup(i, j)`` (a flat
+    """``smoothing.segment_cost`` with the cost map read through ``lookup(flat)`` (a flat
     1-D gather instead of a batched 2-D one); the same arithmetic, the same bits."""
-    t = (jnp.arange(samples, dtype=jnp.float32) + 0.5) / samples  # [S]
-    pts = a[..., None, :] + (b - a)[..., None, :] * t[:, None]  # [..., S, 2]
-    i, j, _ = grid.cell_of(pts)
-    c = lookup(i, j)  # [..., S]
+    cells, w = sample_taps(a, b, grid, samples)
+    c = tap_cost(lookup(cells), w)  # [..., S]
     return jnp.linalg.norm(b - a, axis=-1) * jnp.mean(c, axis=-1)
 
 
@@ -46,7 +44,7 @@ def _edge_prefix(verts, n, lookup, grid: GridConfig, samples: int):
     V = verts.shape[0]
     edge = _segment_cost(verts[:-1], verts[1:], lookup, grid, samples)  # [V-1]
     ei, ej, _ = grid.cell_of(verts[1:])
-    entered = jnp.linalg.norm(verts[1:] - verts[:-1], axis=-1) * lookup(ei, ej)
+    entered = jnp.linalg.norm(verts[1:] - verts[:-1], axis=-1) * lookup(ei * grid.cols + ej)
     edge = jnp.where(jnp.isfinite(edge), edge, entered)
     edge = jnp.where(jnp.arange(V - 1) < n - 1, edge, 0.0)
     return jnp.concatenate([jnp.zeros(1, edge.dtype), jnp.cumsum(edge)])  # [V]
@@ -59,21 +57,13 @@ def _lookahead(cur, verts, window: int):
     return verts[cur][None, :], verts[j], j
 
 
-def _sample_cells(a, b, grid: GridConfig, samples: int):
-    """Per row: the flat cells of ``segment_cost``'s sample points on a -> b. [..., S] int32."""
-    t = (jnp.arange(samples, dtype=jnp.float32) + 0.5) / samples  # [S]
-    pts = a[..., None, :] + (b - a)[..., None, :] * t[:, None]  # [..., S, 2]
-    i, j, _ = grid.cell_of(pts)
-    return i * grid.cols + j
-
-
-def _far_from_costs(cur, a, b, j, c, prefix, n, window: int):
-    """Per row: ``far[cur]`` of ``smoothing._shortcut_pass`` from the sampled costs c
-    [window, S] of cur's look-aheads (the old [V, window] table's row ``cur``)."""
+def _far_from_costs(cur, a, b, j, c, w, prefix, n, window: int):
+    """Per row: ``far[cur]`` of ``smoothing._shortcut_pass`` from the taps' costs c
+    [window, S, 5] and weights w [window, S, 4] of cur's look-aheads (``sample_taps``)."""
     o = jnp.arange(1, window + 1)
-    direct = jnp.linalg.norm(b - a, axis=-1) * jnp.mean(c, axis=-1)  # [window]
+    direct = jnp.linalg.norm(b - a, axis=-1) * jnp.mean(tap_cost(c, w), axis=-1)  # [window]
     run = prefix[j] - prefix[cur]
-    ok = (cur + o <= n - 1) & jnp.isfinite(direct) & (direct <= run * (1 + 1e-5) + 1e-6)
+    ok = (cur + o <= n - 1) & jnp.isfinite(direct) & (direct <= run * (1 + SHORTCUT_RTOL) + 1e-6)
     ok = ok | (o == 1)
     return jnp.minimum(cur + jnp.max(jnp.where(ok, o, 1)), n - 1)
 
@@ -115,16 +105,16 @@ def shortcut_pass(verts, n, cost, grid: GridConfig, window: int = 24, samples: i
 
     def lookup_for(b0):
         # the flat indices as their own (vectorised) kernel, the gather a plain indexed load
-        return lambda i, j: flat_cost.at[_materialise(b0 + i * grid.cols + j)].get(mode="promise_in_bounds")
+        return lambda flat: flat_cost.at[_materialise(b0 + flat)].get(mode="promise_in_bounds")
 
     prefix = jax.vmap(lambda v, nn, b0: _edge_prefix(v, nn, lookup_for(b0), grid, samples))(verts, n, base)
 
     def far(cur):
         a, b, j = jax.vmap(lambda cu, v: _lookahead(cu, v, window))(cur, verts)
-        idx = base[:, None, None] + jax.vmap(lambda aa, bb: _sample_cells(aa, bb, grid, samples))(a, b)
-        c = _gather_apart(flat_cost, idx, live)  # [B, window, S]
-        return jax.vmap(lambda cu, aa, bb, jj, cc, pr, nn: _far_from_costs(cu, aa, bb, jj, cc, pr, nn, window))(
-            cur, a, b, j, c, prefix, n)
+        cells, w = jax.vmap(lambda aa, bb: sample_taps(aa, bb, grid, samples))(a, b)
+        c = _gather_apart(flat_cost, base[:, None, None, None] + cells, live)  # [B, window, S, 5]
+        return jax.vmap(lambda cu, aa, bb, jj, cc, ww, pr, nn: _far_from_costs(cu, aa, bb, jj, cc, ww, pr, nn,
+                                                                               window))(cur, a, b, j, c, w, prefix, n)
     last = jnp.take_along_axis(verts, (n - 1)[:, None, None], axis=1)  # [B, 1, 2]
     kept0 = jnp.broadcast_to(last, (B, V, 2))
     rows = jnp.arange(B)

@@ -19,6 +19,11 @@ from jax import lax
 from pfmap_jax.grid import GridConfig
 from pfmap_jax.path.walk import resample_polyline, walk_path
 
+# a shortcut is taken when it costs at most this much more than the run it replaces: nearly
+# collinear runs price within float rounding of their chord, and a tighter bound lets a
+# 10 um change of the input decide between two polylines decimetres apart
+SHORTCUT_RTOL = 1e-3
+
 
 def path_vertices(path_cells, length, start_xy, end_xy, grid: GridConfig, n_max: int):
     """Polyline of a path: exact start, centres of the inner cells, exact end.
@@ -36,13 +41,43 @@ def path_vertices(path_cells, length, start_xy, end_xy, grid: GridConfig, n_max:
     return verts, n, n <= n_max
 
 
-def segment_cost(a, b, cost, grid: GridConfig, samples: int):
-    """Cost of the straight segment a -> b: its length times the mean cell cost at
-    ``samples`` evenly spaced points. a, b [..., 2] -> [...] (inf if it crosses a blocked cell)."""
+def sample_taps(a, b, grid: GridConfig, samples: int):
+    """The cost reads of ``samples`` evenly spaced points on each segment a -> b.
+
+    a, b [..., 2] -> (cells [..., S, 5] int32 flat cell indices: the cell holding the point,
+    then the four cells whose centres surround it; weights [..., S, 4] of those four, bilinear
+    in the point's position, so that a segment's price moves continuously with its ends)."""
     t = (jnp.arange(samples, dtype=jnp.float32) + 0.5) / samples  # [S]
     pts = a[..., None, :] + (b - a)[..., None, :] * t[:, None]  # [..., S, 2]
     i, j, _ = grid.cell_of(pts)
-    c = cost[i, j]  # [..., S]
+    u = (pts[..., 0] - grid.x_min) / grid.cell - 0.5
+    v = (pts[..., 1] - grid.y_min) / grid.cell - 0.5
+    i0, j0 = jnp.floor(u), jnp.floor(v)
+    fu, fv = u - i0, v - j0
+    i0 = i0.astype(jnp.int32)
+    j0 = j0.astype(jnp.int32)
+    ii = jnp.clip(jnp.stack([i0, i0, i0 + 1, i0 + 1], -1), 0, grid.rows - 1)
+    jj = jnp.clip(jnp.stack([j0, j0 + 1, j0, j0 + 1], -1), 0, grid.cols - 1)
+    w = jnp.stack([(1 - fu) * (1 - fv), (1 - fu) * fv, fu * (1 - fv), fu * fv], -1)
+    cells = jnp.concatenate([(i * grid.cols + j)[..., None], ii * grid.cols + jj], -1)
+    return cells, w
+
+
+def tap_cost(c, w):
+    """Cost at sample points from their taps' costs c [..., 5] and weights w [..., 4] ->
+    [...]: +inf where the point's own cell is impassable (a shortcut never enters one), else
+    the bilinear blend, an impassable corner read as the point's own cell."""
+    near = c[..., 0]
+    corners = jnp.where(jnp.isfinite(c[..., 1:]), c[..., 1:], near[..., None])
+    return jnp.where(jnp.isfinite(near), jnp.sum(w * corners, -1), jnp.inf)
+
+
+def segment_cost(a, b, cost, grid: GridConfig, samples: int):
+    """Cost of the straight segment a -> b: its length times the mean cost at ``samples``
+    evenly spaced points (``sample_taps``, ``tap_cost``). a, b [..., 2] -> [...] (inf if it
+    crosses a blocked cell)."""
+    cells, w = sample_taps(a, b, grid, samples)
+    c = tap_cost(cost.reshape(-1)[cells], w)  # [..., S]
     return jnp.linalg.norm(b - a, axis=-1) * jnp.mean(c, axis=-1)
 
 
@@ -74,7 +109,7 @@ def _shortcut_pass(verts, n, cost, grid: GridConfig, window: int, samples: int):
     j = jnp.minimum(i + o, V - 1)  # [V, window]
     direct = segment_cost(verts[i[:, 0]][:, None, :], verts[j], cost, grid, samples)  # [V, window]
     run = prefix[j] - prefix[i]
-    ok = (i + o <= n - 1) & jnp.isfinite(direct) & (direct <= run * (1 + 1e-5) + 1e-6)
+    ok = (i + o <= n - 1) & jnp.isfinite(direct) & (direct <= run * (1 + SHORTCUT_RTOL) + 1e-6)
     ok = ok | (o == 1)  # the path's own edge is always allowed
     far = jnp.minimum(i[:, 0] + jnp.max(jnp.where(ok, o, 1), axis=1), n - 1)  # [V]
 

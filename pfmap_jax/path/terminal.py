@@ -124,6 +124,9 @@ def relax_from(cost, init, *, cell: float = 0.2, sub_block: int = SUB_BLOCK):
     return _relaxer(float(cell), int(sub_block))(cost, init)
 
 
+TIE_RTOL = 1e-4  # relative gap under which two moves of the descent count as tied
+
+
 class _DescentCarry(NamedTuple):
     buf: jax.Array  # [n_max, 2] int32 cells so far
     k: jax.Array  # [] int32 cells written
@@ -153,8 +156,15 @@ def descend(value, cost, init, start_ij, *, cell: float = 0.2, n_max: int = 64) 
         inside = (nbr[:, 0] >= 0) & (nbr[:, 0] < h) & (nbr[:, 1] >= 0) & (nbr[:, 1] < w)
         ni, nj = jnp.clip(nbr[:, 0], 0, h - 1), jnp.clip(nbr[:, 1], 0, w - 1)
         vals = jnp.where(inside, lengths * cost[ni, nj] + value[ni, nj], jnp.inf)  # [8]
-        b = jnp.argmin(vals)
-        return nbr[b], vals[b] < init[cur[0], cur[1]]
+        best = jnp.min(vals)
+        # moves within TIE_RTOL of the best are tied (equal-cost staircases differ only by
+        # float rounding); the first tied move in OFFSETS order is taken
+        b = jnp.argmax(vals <= best + TIE_RTOL * jnp.abs(jnp.where(jnp.isfinite(best), best, 0.0)))
+        stop = init[cur[0], cur[1]]
+        # moving must beat stopping by more than the tie gap (an infinite terminal cost: any
+        # finite move beats it)
+        stop = stop - TIE_RTOL * jnp.abs(jnp.where(jnp.isfinite(stop), stop, 0.0))
+        return nbr[b], vals[b] < stop
 
     def body(c: _DescentCarry):
         nxt, go = moves(c.nxt)
