@@ -40,7 +40,7 @@ from pfmap_jax.maps.personality import personality
 from pfmap_jax.maps.query import query_map
 from pfmap_jax.methods import Context
 from pfmap_jax.methods.pfmap import PLUS_OPTIONS, model_from_context
-from pfmap_jax.model import predict_chunk, predict_one
+from pfmap_jax.models.pfmap import predict_chunk, predict_one
 from pfmap_jax.path.batch_shortcut import batch_shortcut_paths, per_agent_shortcut_paths
 from pfmap_jax.path.batch_walk import batch_paths, per_agent_paths
 from pfmap_jax.path.cost import cell_cost

@@ -53,7 +53,7 @@ from pfmap_jax.tune.batches import loo_candidates
 from pfmap_jax.methods import make as make_method
 from pfmap_jax.methods.pfmap import MAP_SAMPLER, model_from_context
 from pfmap_jax.types import to_local
-from pfmap_jax.model import SamplerConfig
+from pfmap_jax.models.pfmap import SamplerConfig
 
 OUT = Path(__file__).resolve().parents[1] / "results"
 HORIZON = 12

@@ -32,7 +32,7 @@ from pfmap_jax.harness import bench as b
 from pfmap_jax.matching import build_matcher, matcher_for
 from pfmap_jax.methods import Context
 from pfmap_jax.methods.pfmap import model_from_context
-from pfmap_jax.model import PFMap
+from pfmap_jax.models.pfmap import PFMap
 from pfmap_jax.types import Database
 
 SCENE = "univ"

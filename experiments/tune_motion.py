@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
-from pfmap_jax import motion_model as mm
+from pfmap_jax.models import plus as mm
 from pfmap_jax.data.windows import WindowConfig, scene_batch
 from pfmap_jax.harness.metrics import summarize
 from pfmap_jax.methods import Context

@@ -101,7 +101,7 @@ def to_markdown(res: dict) -> str:
         f"- second process / warm in-process = {ratio:.2f} wall, {ratio_cpu:.2f} CPU (target <= {TARGET:g}: {ok}).",
         f"- first process / second process = {p1['wall_s'] / p2['wall_s']:.2f} wall, "
         f"{p1['cpu_s'] / p2['cpu_s']:.2f} CPU: what the two caches save.",
-        f"- second process without / with the kernels' executables (`aot/`, `pfmap_jax.aot`) = "
+        f"- second process without / with the kernels' executables (`aot/`, `pfmap_jax.executables`) = "
         f"{p3['wall_s'] / p2['wall_s']:.2f} wall, {p3['cpu_s'] / p2['cpu_s']:.2f} CPU: what skipping tracing and "
         "lowering saves beyond JAX's cache.",
         f"- a disk cache of databases and matchers could save at most their build time in a warm process: "

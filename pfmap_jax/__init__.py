@@ -9,7 +9,7 @@ The names a user needs::
     world_pred = predict(batch)                              # [B, p, 2]
 
 Everything else lives in a namespace per pipeline stage (``docs/architecture.md``):
-``pf.maps``, ``pf.path``, ``pf.matching`` (kernels), ``pfmap_jax.model``, ``pf.data``,
+``pf.maps``, ``pf.path``, ``pf.matching`` (kernels), ``pfmap_jax.models``, ``pf.data``,
 ``pf.methods``, ``pf.tune`` and ``pf.harness``.
 """
 from pfmap_jax import data, harness, maps, matching, methods, path, tune  # noqa: F401  (the namespaces)
@@ -20,14 +20,14 @@ from pfmap_jax.grid import GridConfig
 from pfmap_jax.harness.evaluate import evaluate
 from pfmap_jax.harness.metrics import summarize
 from pfmap_jax.methods import Context, available as available_methods, make as make_method
-from pfmap_jax.model import ModelConfig, PFMap, params_from_json, params_to_json
+from pfmap_jax.models.pfmap import ModelConfig, PFMap, params_from_json, params_to_json
 from pfmap_jax.params import MapConfig, MapParams, default_params
 from pfmap_jax.path import distance_to_target, relax_batch
 from pfmap_jax.types import Batch, to_local, to_world
 
 # Kept importable under their old top-level names, but not part of the user API: they
-# live in their stages' namespaces (``pfmap_jax.threads``, ``pfmap_jax.model``).
-from pfmap_jax.model import predict_chunk  # noqa: F401  (pfmap_jax.model.predict_chunk)
+# live in their stages' namespaces (``pfmap_jax.threads``, ``pfmap_jax.models``).
+from pfmap_jax.models.pfmap import predict_chunk  # noqa: F401  (pfmap_jax.models.pfmap.predict_chunk)
 from pfmap_jax.threads import map_chunks  # noqa: F401  (pfmap_jax.threads.map_chunks)
 
 __all__ = [

@@ -25,7 +25,7 @@ import numpy as np
 from pfmap_jax.data.windows import WindowConfig, scene_batch
 from pfmap_jax.methods import Context
 from pfmap_jax.methods.pfmap import PLUS_OPTIONS, model_from_context
-from pfmap_jax.model import ModelConfig
+from pfmap_jax.models.pfmap import ModelConfig
 from pfmap_jax.params import MapConfig, default_params
 from pfmap_jax.types import Query, query_arrays
 

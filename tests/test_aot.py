@@ -1,4 +1,4 @@
-"""The kernels' executable cache (``pfmap_jax.aot``): off by default; once enabled, a call
+"""The kernels' executable cache (``pfmap_jax.executables``): off by default; once enabled, a call
 compiles once per signature, writes the executable, and a fresh cache (a new process) loads
 it without tracing; results equal plain ``jax.jit`` bit for bit; keys follow shapes, dtypes
 and static arguments, and are the same in every process; tracers, bad entries and threads."""
@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from pfmap_jax import aot
+from pfmap_jax import executables
 
 ROOT = Path(__file__).resolve().parents[1]
 TRACES = []
@@ -28,14 +28,14 @@ def _body(x, w, *, n: int, tag: str = "a"):
 
 def _fresh():
     """A new wrapper of the same function: what a new process starts with."""
-    return aot.CachedJit(_body, static_argnames=("n", "tag"))
+    return executables.CachedJit(_body, static_argnames=("n", "tag"))
 
 
 @pytest.fixture
 def enabled(tmp_path):
-    aot.enable(tmp_path / "aot")
+    executables.enable(tmp_path / "aot")
     yield tmp_path / "aot"
-    aot.disable()
+    executables.disable()
 
 
 def _args(rows=5):
@@ -44,7 +44,7 @@ def _args(rows=5):
 
 
 def test_disabled_is_plain_jit(tmp_path):
-    assert aot.folder() is None
+    assert executables.folder() is None
     x, w = _args()
     got = _fresh()(x, w, n=2)
     want = jax.jit(_body, static_argnames=("n", "tag"))(x, w, n=2)
@@ -121,8 +121,8 @@ def test_threads_asking_at_once_compile_once(enabled):
 
 
 def test_static_keys_are_the_same_in_every_process():
-    code = ("from pfmap_jax import aot; from pfmap_jax.model import ModelConfig; "
-            "print(aot.stable_repr({'cfg': ModelConfig(), 's': frozenset('abcdefgh')}))")
+    code = ("from pfmap_jax import executables; from pfmap_jax.models.pfmap import ModelConfig; "
+            "print(executables.stable_repr({'cfg': ModelConfig(), 's': frozenset('abcdefgh')}))")
     outs = {subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                            env={**os.environ, "PYTHONPATH": str(ROOT), "PYTHONHASHSEED": seed}).stdout
             for seed in ("1", "2", "3")}
@@ -131,7 +131,7 @@ def test_static_keys_are_the_same_in_every_process():
 
 def test_no_star_arguments():
     with pytest.raises(TypeError, match="args or"):
-        aot.CachedJit(lambda *a: a[0])
+        executables.CachedJit(lambda *a: a[0])
 
 
 _SCRIPT = r"""
@@ -139,19 +139,19 @@ import pickle, sys
 from pathlib import Path
 import jax, jax.numpy as jnp, numpy as np
 from jax.experimental import serialize_executable
-from pfmap_jax import aot
+from pfmap_jax import executables
 mode, root = sys.argv[1], Path(sys.argv[2])
 jax.config.update("jax_compilation_cache_dir", str(root / "jax"))
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
-aot.enable(root / "aot")
+executables.enable(root / "aot")
 
 def f(x):
     return {"y": jnp.tanh(x) / (1.0 + jnp.sum(x * x))}
 
 x = np.linspace(-1, 1, 12, dtype=np.float32).reshape(3, 4)
 want = np.tanh(x) / (1.0 + np.sum(x * x))
-got = aot.CachedJit(f)(x)["y"]
+got = executables.CachedJit(f)(x)["y"]
 np.testing.assert_allclose(np.asarray(got), want, rtol=1e-6)
 entries = sorted(p.name for p in (root / "aot").iterdir())
 if mode == "spoil":  # an executable JAX's cache handed back, serialized: it loads but cannot run

@@ -50,7 +50,7 @@ def test_internals_left_all_but_still_resolve():
     for name in OLD_NAMES:
         assert hasattr(pf, name), name
     assert pf.map_chunks is importlib.import_module("pfmap_jax.threads").map_chunks
-    assert pf.predict_chunk is importlib.import_module("pfmap_jax.model").predict_chunk
+    assert pf.predict_chunk is importlib.import_module("pfmap_jax.models.pfmap").predict_chunk
 
 
 def test_no_public_name_equals_a_module_name():

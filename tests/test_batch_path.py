@@ -19,7 +19,7 @@ import pytest
 
 import stage_queries as SQ
 from pfmap_jax.grid import GridConfig
-from pfmap_jax.model import maps_chunk, predict_one
+from pfmap_jax.models.pfmap import maps_chunk, predict_one
 from pfmap_jax.path.batch_shortcut import batch_shortcut_paths, per_agent_shortcut_paths
 from pfmap_jax.path.batch_walk import T_CELLS, batch_paths, descend, lower_bound, per_agent_paths, resample
 from pfmap_jax.path.relax import distance_to_target

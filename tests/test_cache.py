@@ -1,5 +1,5 @@
 """The warm-start caches: JAX's persistent compilation cache and the kernels' executables
-(``pfmap_jax.aot``) in PFMAP_CACHE_DIR (a temporary folder here, never the user's), written by
+(``pfmap_jax.executables``) in PFMAP_CACHE_DIR (a temporary folder here, never the user's), written by
 a first process, reused by the second, off with --no-cache or PFMAP_NO_CACHE=1."""
 from __future__ import annotations
 
@@ -42,7 +42,7 @@ def test_second_process_reuses_the_first_ones_entries(tmp_path):
     assert first.returncode == 0, first.stderr
     entries = sorted(p.name for p in (tmp_path / "cache" / "jax").iterdir())
     assert any(name.startswith("jit_linear") for name in entries), entries
-    kernels = sorted(p.name for p in (tmp_path / "cache" / "aot").iterdir())  # pfmap_jax.aot's executables
+    kernels = sorted(p.name for p in (tmp_path / "cache" / "aot").iterdir())  # pfmap_jax.executables's executables
     assert any(name.startswith("linear-") for name in kernels), kernels
     written = (tmp_path / "p.csv").read_bytes()
     second = _pfmap(args, env)
@@ -56,7 +56,7 @@ def test_second_process_reuses_the_first_ones_entries(tmp_path):
 
 
 def test_no_aot_keeps_jax_cache_alone(tmp_path):
-    code = "from pfmap_jax.cli import cache; from pfmap_jax import aot; print(cache.enable(), aot.folder())"
+    code = "from pfmap_jax.cli import cache; from pfmap_jax import executables; print(cache.enable(), executables.folder())"
     env = {**os.environ, "PYTHONPATH": str(ROOT), "PFMAP_CACHE_DIR": str(tmp_path), "PFMAP_NO_CACHE": ""}
     both = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
     assert both.stdout.split() == [str(tmp_path / "jax"), str(tmp_path / "aot")]

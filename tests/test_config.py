@@ -8,7 +8,7 @@ from pfmap_jax import methods
 from pfmap_jax.data.windows import WindowConfig
 from pfmap_jax.errors import DataError
 from pfmap_jax.matching.similarity import DescriptorConfig
-from pfmap_jax.model import ModelConfig
+from pfmap_jax.models.pfmap import ModelConfig
 from pfmap_jax.params import MapConfig
 from pfmap_jax.tune import TuneConfig
 

@@ -18,17 +18,14 @@ STAGES = {
     "pfmap_jax.grid": ("base", 0),
     "pfmap_jax.params": ("base", 0),
     "pfmap_jax.threads": ("base", 0),
-    "pfmap_jax.aot": ("base", 0),
+    "pfmap_jax.executables": ("base", 0),
     "pfmap_jax.memo": ("base", 0),
     "pfmap_jax.maps": ("maps", 1),
     "pfmap_jax.path": ("path", 1),
     "pfmap_jax.matching": ("matching", 1),
     "pfmap_jax.motion": ("motion", 1),
-    "pfmap_jax.model": ("model", 2),
-    "pfmap_jax.motion_model": ("motion_model", 2),
-    "pfmap_jax.motion_params": ("motion_model", 2),
+    "pfmap_jax.models": ("models", 2),
     "pfmap_jax.data": ("data", 2),
-    "pfmap_jax.sharding": ("sharding", 3),
     "pfmap_jax.methods": ("methods", 3),
     "pfmap_jax.tune": ("tune", 3),
     "pfmap_jax.harness": ("harness", 4),
@@ -38,7 +35,6 @@ STAGES = {
 # imports between two different stages of the same rank that the design allows
 SAME_RANK = {
     ("matching", "maps"),  # Res weighs neighbours by the map's Imp (eqs. 1-2)
-    ("motion_model", "model"),  # pfmap_plus reuses the paper model's cvm_fallback
 }
 # the only imports not at the top of a module, each with its measured reason beside it
 LAZY = {
@@ -56,7 +52,7 @@ CONFINED = {
     "tqdm": {"tune", "harness"},
 }
 MAX_LINES = 400
-MAX_TOP_LEVEL = 20
+MAX_TOP_LEVEL = 8
 
 
 def _modules() -> dict[str, Path]:

@@ -158,25 +158,25 @@ def test_threaded_chunks_give_the_one_thread_answer(hotel, monkeypatch):
 
 
 def test_kernel_executables_from_disk_give_the_same_answers(hotel, tmp_path, monkeypatch):
-    """With ``pfmap_jax.aot`` on (what the CLI runs), the matching kernels are compiled ahead of
+    """With ``pfmap_jax.executables`` on (what the CLI runs), the matching kernels are compiled ahead of
     time, written, and read back by a fresh wrapper (a new process's view): the same arrays as
     plain ``jax.jit``."""
-    from pfmap_jax import aot
+    from pfmap_jax import executables
     from pfmap_jax.matching import brute, ranges
 
     m, q = hotel
     q = q[:200]
     plain = {mode: matching.match(m, q, K, mode) for mode in ("exact", "fast")}
-    aot.enable(tmp_path)
+    executables.enable(tmp_path)
     try:
         for round_ in ("compiled", "loaded"):
             if round_ == "loaded":  # fresh wrappers: nothing in memory, every executable read from disk
                 for mod, name in ((ranges, "slab_kernel"), (ranges, "gather_kernel"), (brute, "exact_kernel")):
-                    monkeypatch.setattr(mod, name, aot.CachedJit(getattr(mod, name)._fn, getattr(mod, name)._static))
+                    monkeypatch.setattr(mod, name, executables.CachedJit(getattr(mod, name)._fn, getattr(mod, name)._static))
             for mode, ref in plain.items():
                 got = matching.match(m, q, K, mode)
                 _assert_same(got, ref)
                 np.testing.assert_array_equal(got.scored, ref.scored)
         assert any(p.name.startswith("slab_kernel-") for p in tmp_path.iterdir())
     finally:
-        aot.disable()
+        executables.disable()

@@ -12,7 +12,7 @@ import pandas as pd
 import pytest
 
 from pfmap_jax import methods
-from pfmap_jax import motion_model as mm
+from pfmap_jax.models import plus as mm
 from pfmap_jax.data.readers import SCENES, file_stem, split_files
 from pfmap_jax.data.windows import WindowConfig, scene_batch
 from pfmap_jax.errors import DataError

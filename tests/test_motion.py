@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from pfmap_jax import motion_model as mm
+from pfmap_jax.models import plus as mm
 from pfmap_jax.data.windows import WindowConfig, scene_batch
 from pfmap_jax.errors import DataError
 from pfmap_jax.maps.feature_map import build_map

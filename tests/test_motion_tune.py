@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from pfmap_jax import motion_model as mm
+from pfmap_jax.models import plus as mm
 from pfmap_jax.grid import GridConfig
 from pfmap_jax.path.soft import UNREACHED
 from pfmap_jax.path.soft_goal import soft_relax_from, soft_rollout

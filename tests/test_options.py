@@ -11,7 +11,7 @@ from pfmap_jax.errors import DataError
 from pfmap_jax.methods import options as O
 from pfmap_jax.methods.pfmap import PLUS_OPTIONS
 from pfmap_jax.methods.plus import PLUS_DEFAULTS
-from pfmap_jax.model import ModelConfig
+from pfmap_jax.models.pfmap import ModelConfig
 from pfmap_jax.params import MapConfig
 
 # the settings of the configurations the options feed, written out here (not read from the table)

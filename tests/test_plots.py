@@ -15,7 +15,7 @@ from pfmap_jax.data.database import from_batch  # noqa: E402
 from pfmap_jax.data.windows import WindowConfig, scene_batch  # noqa: E402
 from pfmap_jax.harness import plots  # noqa: E402
 from pfmap_jax.matching.candidates import matcher_for  # noqa: E402
-from pfmap_jax.model import PFMap  # noqa: E402
+from pfmap_jax.models.pfmap import PFMap  # noqa: E402
 from pfmap_jax.types import to_local  # noqa: E402
 
 WINDOW = WindowConfig(pred_len=12)

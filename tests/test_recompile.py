@@ -7,7 +7,7 @@ import numpy as np
 from pfmap_jax.data.database import from_batch
 from pfmap_jax.data.windows import WindowConfig, scene_batch
 from pfmap_jax.matching.candidates import matcher_for
-from pfmap_jax.model import ModelConfig, PFMap, predict_chunk
+from pfmap_jax.models.pfmap import ModelConfig, PFMap, predict_chunk
 from pfmap_jax.params import MapConfig
 
 

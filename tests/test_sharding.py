@@ -13,12 +13,12 @@ SCRIPT = textwrap.dedent(
     import json
     import jax
     import numpy as np
-    from pfmap_jax import sharding
+    from pfmap_jax.models import sharding
     from pfmap_jax.data import database
     from pfmap_jax.data.readers import split_files
     from pfmap_jax.data.windows import WindowConfig, load_file
     from pfmap_jax.matching.candidates import matcher_for
-    from pfmap_jax.model import ModelConfig, PFMap
+    from pfmap_jax.models.pfmap import ModelConfig, PFMap
     from pfmap_jax.params import MapConfig
     from pfmap_jax.types import query_arrays
 

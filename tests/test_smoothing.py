@@ -6,7 +6,7 @@ from hypothesis import given, settings, strategies as st
 
 from pfmap_jax.grid import GridConfig
 from pfmap_jax.maps.destination import recent_velocity_point
-from pfmap_jax.model import speed_matched
+from pfmap_jax.models.pfmap import speed_matched
 from pfmap_jax.path import cell_cost, distance_to_target, extract_path, walk_path
 from pfmap_jax.path.smoothing import path_vertices, segment_cost, shortcut, shortcut_walk
 

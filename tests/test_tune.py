@@ -16,7 +16,7 @@ from pfmap_jax.data import database as dbmod
 from pfmap_jax.data import readers as iomod
 from pfmap_jax.data import windows as winmod
 from pfmap_jax.tune import batches as tune_batches
-from pfmap_jax.model import ModelConfig, maps_chunk, params_from_json
+from pfmap_jax.models.pfmap import ModelConfig, maps_chunk, params_from_json
 from pfmap_jax.params import MapParams, default_params
 
 CFG = ModelConfig()

@@ -8,7 +8,7 @@ Where: ``$PFMAP_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/pfmap_jax``, else
   compile options, the JAX version and the device, so a changed code path compiles afresh
   and never reuses a stale entry. It saves XLA's compilation, not the tracing and lowering
   that come before it.
-* ``aot/``: the compiled executables of the package's kernels (``pfmap_jax.aot``), keyed by
+* ``aot/``: the compiled executables of the package's kernels (``pfmap_jax.executables``), keyed by
   the package's source, the JAX build, the machine and the call's signature; a hit skips
   tracing, lowering and compilation. ``PFMAP_NO_AOT=1`` keeps ``jax/`` alone (what
   ``experiments/warm_start.py`` uses to measure what ``aot/`` saves).
@@ -27,7 +27,7 @@ from pathlib import Path
 
 import jax
 
-from pfmap_jax import aot
+from pfmap_jax import executables
 
 
 def cache_dir() -> Path:
@@ -63,5 +63,5 @@ def enable(path: Path | None = None) -> Path | None:
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     if not _set("PFMAP_NO_AOT"):
-        aot.enable(folder.parent / "aot")
+        executables.enable(folder.parent / "aot")
     return folder

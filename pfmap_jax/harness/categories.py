@@ -11,7 +11,7 @@ import math
 import jax
 import jax.numpy as jnp
 
-from pfmap_jax.aot import cached_jit
+from pfmap_jax.executables import cached_jit
 from pfmap_jax.harness.checks import as_float, check_xy, need
 
 TYPE_NAMES = {1: "static", 2: "linear", 3: "interacting", 4: "non-linear"}

@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from pfmap_jax.aot import cached_jit
+from pfmap_jax.executables import cached_jit
 from pfmap_jax.harness.checks import as_float, check_xy, need
 
 PERSON_RADIUS = 0.1  # metres: TrajNet++ collision(person_radius=0.1)

@@ -33,7 +33,7 @@ from matplotlib.patches import Circle, Patch  # noqa: E402
 
 from pfmap_jax.grid import GridConfig  # noqa: E402
 from pfmap_jax.harness.distribution import kde_density  # noqa: E402
-from pfmap_jax.model import cvm_fallback  # noqa: E402
+from pfmap_jax.models.pfmap import cvm_fallback  # noqa: E402
 from pfmap_jax.types import Batch, to_local, to_world  # noqa: E402
 
 # One colour per method, shared by both figures.

@@ -38,7 +38,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from pfmap_jax.aot import cached_jit
+from pfmap_jax.executables import cached_jit
 from pfmap_jax.errors import DataError, check_choice
 from pfmap_jax.matching import brute, pruned, ranges
 from pfmap_jax.matching.pruned import Blocks

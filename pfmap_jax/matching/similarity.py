@@ -51,7 +51,7 @@ import functools
 import jax
 import jax.numpy as jnp
 
-from pfmap_jax.aot import cached_jit
+from pfmap_jax.executables import cached_jit
 from pfmap_jax.errors import DataError
 from pfmap_jax.maps import influence
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from pfmap_jax.aot import cached_jit
+from pfmap_jax.executables import cached_jit
 from pfmap_jax.methods.base import Context, Predictor, local_predictor
 from pfmap_jax.methods.noisy_cv import cvm_noise, noisy_constant_velocity
 from pfmap_jax.methods.options import resolve

@@ -40,7 +40,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from pfmap_jax.aot import cached_jit
+from pfmap_jax.executables import cached_jit
 from pfmap_jax.errors import DataError
 from pfmap_jax.methods.base import LocalFn, SampleFn
 from pfmap_jax.methods.noisy_steps import step_note, step_sampler

@@ -23,7 +23,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from pfmap_jax.aot import cached_jit
+from pfmap_jax.executables import cached_jit
 from pfmap_jax.errors import DataError, check_choice
 
 VARIANTS = ("constant", "walk")

@@ -33,7 +33,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from pfmap_jax.aot import cached_jit
+from pfmap_jax.executables import cached_jit
 from pfmap_jax.errors import DataError, check_choice
 from pfmap_jax.methods.base import LocalFn, SampleFn
 from pfmap_jax.methods.noisy_cv import VARIANTS

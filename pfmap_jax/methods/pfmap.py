@@ -25,7 +25,7 @@ from pfmap_jax.matching.candidates import matcher_for
 from pfmap_jax.methods.base import Context, Predictor
 from pfmap_jax.methods.noisy_cv import VARIANTS
 from pfmap_jax.methods.options import BY_KEY, resolve
-from pfmap_jax.model import ModelConfig, PFMap, SamplerConfig, params_from_json
+from pfmap_jax.models.pfmap import ModelConfig, PFMap, SamplerConfig, params_from_json
 from pfmap_jax.params import ALL_TERMS, K_MAX, MapConfig, default_params
 
 

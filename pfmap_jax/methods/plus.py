@@ -54,7 +54,7 @@ from pfmap_jax.methods.base import Context, Predictor, local_predictor
 from pfmap_jax.methods.mixture import MIX, mixture_note, mixture_sampler
 from pfmap_jax.methods.noisy_steps import step_noise
 from pfmap_jax.methods.options import resolve
-from pfmap_jax.motion_model import (MotionConfig, MotionModel, MotionParams, kinematic_local,
+from pfmap_jax.models.plus import (MotionConfig, MotionModel, MotionParams, kinematic_local,
                                     motion_map_config, motion_params, params_from_json)
 from pfmap_jax.params import ALL_TERMS, default_params
 

@@ -36,7 +36,7 @@ from pfmap_jax.errors import DataError, check_choice
 from pfmap_jax.matching import similarity
 from pfmap_jax.matching.candidates import matcher_for, rows_without
 from pfmap_jax.matching.index import match
-from pfmap_jax.model import ModelConfig
+from pfmap_jax.models.pfmap import ModelConfig
 from pfmap_jax.types import Batch, Database, Query, query_arrays
 
 POOLED = tuple(SCENES)

@@ -32,7 +32,7 @@ from pfmap_jax.maps.region import region_distance, region_mask
 from pfmap_jax.maps.scaled import scaled_map
 from pfmap_jax.motion.goal import grid_scale
 from pfmap_jax.motion.walk import walk_at_profile
-from pfmap_jax.motion_model import MotionConfig, MotionParams, speed_model
+from pfmap_jax.models.plus import MotionConfig, MotionParams, speed_model
 from pfmap_jax.path.cost import cell_cost
 from pfmap_jax.path.soft import BLOCKED_COST, UNREACHED
 from pfmap_jax.path.soft_goal import soft_relax_from, soft_rollout

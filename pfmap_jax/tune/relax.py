@@ -42,7 +42,7 @@ import optax
 
 from pfmap_jax.errors import DataError
 from pfmap_jax.maps.query import query_map
-from pfmap_jax.model import ModelConfig
+from pfmap_jax.models.pfmap import ModelConfig
 from pfmap_jax.params import MapParams
 from pfmap_jax.path.soft import SoftPathResult, soft_path_predict
 from pfmap_jax.tune.batches import TuneBatch

@@ -39,7 +39,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from pfmap_jax.aot import cached_jit
+from pfmap_jax.executables import cached_jit
 from pfmap_jax.errors import DataError, check_choice
 from pfmap_jax.grid import GridConfig
 from pfmap_jax.maps.batch import batch_personality
@@ -47,8 +47,8 @@ from pfmap_jax.maps.feature_map import FeatureMap
 from pfmap_jax.maps.personality import personality
 from pfmap_jax.maps.region import region_distance, region_mask
 from pfmap_jax.maps.scaled import batch_scaled_map, scaled_map
-from pfmap_jax.model import cvm_fallback
-from pfmap_jax.motion_params import (POSITIVE, MotionParams, motion_map_params, motion_params,  # noqa: F401
+from pfmap_jax.models.pfmap import cvm_fallback
+from pfmap_jax.models.plus_params import (POSITIVE, MotionParams, motion_map_params, motion_params,  # noqa: F401
                                      params_from_json, params_to_json)
 from pfmap_jax.motion.goal import GOAL_MODES, grid_scale, pinned_cost, terminal_cost
 from pfmap_jax.motion.kinematics import blended_velocity, kinematic_profile

@@ -36,7 +36,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from pfmap_jax.aot import cached_jit
+from pfmap_jax.executables import cached_jit
 from pfmap_jax.errors import DataError, check_choice
 from pfmap_jax.maps.batch import batch_query_map
 from pfmap_jax.maps.feature_map import FeatureMap

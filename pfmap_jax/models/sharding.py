@@ -28,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
-from pfmap_jax.model import ModelConfig, Prediction, cvm_fallback, predict_chunk
+from pfmap_jax.models.pfmap import ModelConfig, Prediction, cvm_fallback, predict_chunk
 from pfmap_jax.threads import pad_rows
 from pfmap_jax.types import Batch, query_arrays
 
