@@ -7,12 +7,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pfmap_jax import methods
+from pfmap_jax import memo, methods
 from pfmap_jax.data import database
 from pfmap_jax.data.readers import SCENES, bundled_obstacles, file_stem, read_trajectories, split_files
+from pfmap_jax.matching import similarity
 from pfmap_jax.matching.similarity import DescriptorConfig
 from pfmap_jax.data.windows import WindowConfig, concat, empty_batch, scene_batch, windows_from_frame
-from pfmap_jax.types import Query, query_arrays
+from pfmap_jax.types import Batch, Query, query_arrays
 
 K_SAMPLES = 5
 
@@ -48,19 +49,70 @@ def test_query_never_holds_a_future():
         np.testing.assert_array_equal(a, b)
 
 
+def _with_other_futures(batch, seed):
+    """``batch`` with every future field replaced (the truth, whether it is known, the
+    neighbours' and where they are seen) and every other field a fresh copy: no array of it is
+    an object of ``batch``, so no cache keyed by array identity (``memo.IdentityCache``:
+    descriptors, matches) can serve it ``batch``'s values."""
+    rng = np.random.default_rng(seed)
+    fresh = Batch(*(np.array(a, copy=True) for a in batch))
+    return fresh._replace(fut=rng.normal(scale=5.0, size=batch.fut.shape),
+                          fut_known=~batch.fut_known,
+                          nbr_fut=rng.normal(scale=5.0, size=batch.nbr_fut.shape),
+                          nbr_fut_mask=~batch.nbr_fut_mask)
+
+
+def _check_ignores_futures(predictor, batch):
+    """Raises AssertionError when ``predictor``'s outputs change with the futures of ``batch``."""
+    clean = _outputs(predictor, batch)
+    other = _with_other_futures(batch, 0)
+    for a, b in zip(batch, other):
+        assert a is not b and not np.shares_memory(a, b)
+    _same(_outputs(predictor, other), clean)
+    assert np.isfinite(clean[0]).all()
+    assert clean[1] is None or np.isfinite(clean[1]).all()
+
+
 @pytest.mark.parametrize("name", sorted(methods.available()))
 def test_futures_are_never_read(name):
     window = WindowConfig(pred_len=8)
     batch = _hotel(window)
-    predictor = methods.make(name, methods.Context(window=window, scene="hotel"))
-    clean = _outputs(predictor, batch)
-    rng = np.random.default_rng(0)
-    noisy = batch._replace(fut=rng.normal(scale=5.0, size=batch.fut.shape),
-                           nbr_fut=rng.normal(scale=5.0, size=batch.nbr_fut.shape),
-                           nbr_fut_mask=~batch.nbr_fut_mask)
-    _same(_outputs(predictor, noisy), clean)
-    assert np.isfinite(clean[0]).all()
-    assert clean[1] is None or np.isfinite(clean[1]).all()
+    assert batch.fut_known.all() and batch.nbr_fut_mask.any()
+    _check_ignores_futures(methods.make(name, methods.Context(window=window, scene="hotel")), batch)
+
+
+class _ReadsKnown:
+    """Constant velocity, but a window whose future is known moves 1 cm: reads ``fut_known``."""
+
+    can_sample = False
+
+    def __init__(self, inner):
+        self.inner = inner
+
+    def __call__(self, batch):
+        return np.asarray(self.inner(batch)) + 0.01 * np.asarray(batch.fut_known, float)[:, None, None]
+
+
+def _leaky_descriptors(batch, cfg=DescriptorConfig()):
+    """The matching descriptors of a query that had seen its own last future position."""
+    seen = batch.obs + 0.3 * np.asarray(batch.fut, np.float32)[:, -1:]
+    return similarity.descriptors(seen, batch.nbr, batch.nbr_mask, cfg=cfg)
+
+
+def test_the_future_check_catches_a_leak(monkeypatch):
+    """The check above fails for a method that reads a future: through ``fut_known``, and
+    through the (cached) matching descriptors of Sim-1."""
+    window = WindowConfig(pred_len=8)
+    batch = _hotel(window)
+    ctx = methods.Context(window=window, scene="hotel")
+    with pytest.raises(AssertionError):
+        _check_ignores_futures(_ReadsKnown(methods.make("cvm", ctx)), batch)
+    sim1 = methods.make("sim1", ctx)
+    _check_ignores_futures(sim1, batch)  # the same batch, matched honestly first: its entries are cached
+    monkeypatch.setattr(similarity, "batch_descriptors", _leaky_descriptors)
+    memo.clear_all()
+    with pytest.raises(AssertionError):
+        _check_ignores_futures(sim1, batch)
 
 
 def _truncated_rows(batch, window):
