@@ -205,6 +205,10 @@ def fitted():
         reads.append(str(path))
         return real_read(path, *a, **kw)
 
+    # the per-file and per-split caches between the fit and the reader: emptied, so that every
+    # file the fit uses is read again, through the recorder (whatever ran before in this process)
+    for cached in (dbmod._windows, dbmod._build, winmod.scene_batch, winmod.scene_others):
+        cached.cache_clear()
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(iomod, "split_files", split)
         mp.setattr(dbmod, "split_files", split)
@@ -217,6 +221,9 @@ def fitted():
                             exclude="structure")
         result = T.fit(SCENE, 12, steps=2, tcfg=tcfg, progress=False)
     assert not test_files & set(reads)
+    # the recorder saw the fit's reads: every training and validation file of the scene, read
+    # from disk (the caches above the reader were emptied first), and nothing else
+    assert set(reads) == {str(p) for part in ("train", "val") for p in real_split(SCENE, part)}, sorted(reads)
     return result
 
 
