@@ -6,7 +6,7 @@ from hypothesis import given, settings, strategies as st
 
 from pfmap_jax.grid import GridConfig
 from pfmap_jax.maps.destination import recent_velocity_point
-from pfmap_jax.model import speed_matched
+from pfmap_jax.models.pfmap import speed_matched
 from pfmap_jax.path import cell_cost, distance_to_target
 from pfmap_jax.path.shortcut import N_MAX, batch_shortcut, batch_shortcut_paths, segment_cost
 from pfmap_jax.path.walk import batch_paths, cell_vertices, descend
@@ -17,7 +17,7 @@ GRID = GridConfig()
 # their bodies compiles on its own for each new shape, hundreds of small compilations per test.
 _paths = jax.jit(lambda *a: (batch_shortcut_paths(*a, GRID, 12)[0], batch_paths(*a, GRID, 12)[0]))
 _shortcut = jax.jit(lambda v, n, c: batch_shortcut(v, n, c, GRID))
-_segment_cost = jax.jit(lambda a, b, c: segment_cost(a, b, lambda i, j: c[i, j], GRID, 12))
+_segment_cost = jax.jit(lambda a, b, c: segment_cost(a, b, lambda f: c.reshape(-1)[f], GRID, 12))
 
 
 @jax.jit

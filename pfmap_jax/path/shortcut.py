@@ -5,7 +5,7 @@ path to a destination 20 degrees off the heading walks diagonally, then straight
 a few decimetres off the straight line, all of it displacement error. Shortcutting
 replaces a run of path vertices by the straight segment between its ends whenever that
 segment costs no more on the same map than the run it replaces (both measured the same
-way, by sampling the cell cost along the segment). It never enters an impassable cell,
+way, by sampling the cost along the segment, bilinear between cell centres). It never enters an impassable cell,
 never raises the path's cost, and on a flat map gives the straight line.
 ``ModelConfig.path_smoothing = "none"`` keeps the paper's path (cell centres).
 
@@ -30,6 +30,10 @@ from pfmap_jax.grid import GridConfig
 from pfmap_jax.path.walk import T_CELLS, cell_vertices, descend, resample, walk_cells
 
 N_MAX = 96  # vertices a shortcut path may have (a longer one keeps its cell-centre polyline)
+# a shortcut is taken when it costs at most this much more than the run it replaces: nearly
+# collinear runs price within float rounding of their chord, and a tighter bound lets a
+# 10 um change of the input decide between two polylines decimetres apart
+SHORTCUT_RTOL = 1e-3
 
 
 def _materialise(x):
@@ -40,18 +44,43 @@ def _materialise(x):
     return jnp.prod(jnp.stack([x, jnp.ones_like(x)], axis=0), axis=0)
 
 
-def _sample_points(a, b, samples: int):
-    """``samples`` evenly spaced points on a -> b: a, b [..., 2] -> [..., S, 2]."""
+def sample_taps(a, b, grid: GridConfig, samples: int):
+    """The cost reads of ``samples`` evenly spaced points on each segment a -> b.
+
+    a, b [..., 2] -> (cells [..., S, 5] int32 flat cell indices: the cell holding the point,
+    then the four cells whose centres surround it; weights [..., S, 4] of those four, bilinear
+    in the point's position, so that a segment's price moves continuously with its ends)."""
     t = (jnp.arange(samples, dtype=jnp.float32) + 0.5) / samples  # [S]
-    return a[..., None, :] + (b - a)[..., None, :] * t[:, None]
+    pts = a[..., None, :] + (b - a)[..., None, :] * t[:, None]  # [..., S, 2]
+    i, j, _ = grid.cell_of(pts)
+    u = (pts[..., 0] - grid.x_min) / grid.cell - 0.5
+    v = (pts[..., 1] - grid.y_min) / grid.cell - 0.5
+    i0, j0 = jnp.floor(u), jnp.floor(v)
+    fu, fv = u - i0, v - j0
+    i0 = i0.astype(jnp.int32)
+    j0 = j0.astype(jnp.int32)
+    ii = jnp.clip(jnp.stack([i0, i0, i0 + 1, i0 + 1], -1), 0, grid.rows - 1)
+    jj = jnp.clip(jnp.stack([j0, j0 + 1, j0, j0 + 1], -1), 0, grid.cols - 1)
+    w = jnp.stack([(1 - fu) * (1 - fv), (1 - fu) * fv, fu * (1 - fv), fu * fv], -1)
+    cells = jnp.concatenate([(i * grid.cols + j)[..., None], ii * grid.cols + jj], -1)
+    return cells, w
+
+
+def tap_cost(c, w):
+    """Cost at sample points from their taps' costs c [..., 5] and weights w [..., 4] ->
+    [...]: +inf where the point's own cell is impassable (a shortcut never enters one), else
+    the bilinear blend, an impassable corner read as the point's own cell."""
+    near = c[..., 0]
+    corners = jnp.where(jnp.isfinite(c[..., 1:]), c[..., 1:], near[..., None])
+    return jnp.where(jnp.isfinite(near), jnp.sum(w * corners, -1), jnp.inf)
 
 
 def segment_cost(a, b, lookup, grid: GridConfig, samples: int):
-    """Cost of the straight segments a -> b: their length times the mean cell cost at
-    ``samples`` evenly spaced points, the cost read through ``lookup(i, j)``. a, b [..., 2]
-    -> [...] (inf if a segment crosses a blocked cell)."""
-    i, j, _ = grid.cell_of(_sample_points(a, b, samples))
-    return jnp.linalg.norm(b - a, axis=-1) * jnp.mean(lookup(i, j), axis=-1)
+    """Cost of the straight segments a -> b: their length times the mean cost at ``samples``
+    evenly spaced points (``sample_taps``, ``tap_cost``), the cost map read through
+    ``lookup(flat cell index)``. a, b [..., 2] -> [...] (inf if a segment crosses a blocked cell)."""
+    cells, w = sample_taps(a, b, grid, samples)
+    return jnp.linalg.norm(b - a, axis=-1) * jnp.mean(tap_cost(lookup(cells), w), axis=-1)
 
 
 def _edge_prefix(verts, n, lookup, grid: GridConfig, samples: int):
@@ -62,7 +91,7 @@ def _edge_prefix(verts, n, lookup, grid: GridConfig, samples: int):
     # cell border); price such an edge as the grid path does (length x cost of the cell it
     # enters), so a run containing it keeps a finite cost to compare shortcuts against.
     ei, ej, _ = grid.cell_of(verts[1:])
-    entered = jnp.linalg.norm(verts[1:] - verts[:-1], axis=-1) * lookup(ei, ej)
+    entered = jnp.linalg.norm(verts[1:] - verts[:-1], axis=-1) * lookup(ei * grid.cols + ej)
     edge = jnp.where(jnp.isfinite(edge), edge, entered)
     edge = jnp.where(jnp.arange(V - 1) < n - 1, edge, 0.0)
     return jnp.concatenate([jnp.zeros(1, edge.dtype), jnp.cumsum(edge)])  # [V]
@@ -75,20 +104,14 @@ def _lookahead(cur, verts, window: int):
     return verts[cur][None, :], verts[j], j
 
 
-def _sample_cells(a, b, grid: GridConfig, samples: int):
-    """Per row: the flat cells of ``segment_cost``'s sample points on a -> b. [..., S] int32."""
-    i, j, _ = grid.cell_of(_sample_points(a, b, samples))
-    return i * grid.cols + j
-
-
-def _far_from_costs(cur, a, b, j, c, prefix, n, window: int):
-    """Per row: the farthest allowed look-ahead of ``cur`` from the sampled costs c
-    [window, S] of its look-aheads: the path's own edge always, a shortcut when it costs no
-    more than the run it replaces."""
+def _far_from_costs(cur, a, b, j, c, w, prefix, n, window: int):
+    """Per row: the farthest allowed look-ahead of ``cur`` from the taps' costs c [window, S, 5]
+    and weights w [window, S, 4] of its look-aheads (``sample_taps``): the path's own edge
+    always, a shortcut when it costs no more than the run it replaces (within ``SHORTCUT_RTOL``)."""
     o = jnp.arange(1, window + 1)
-    direct = jnp.linalg.norm(b - a, axis=-1) * jnp.mean(c, axis=-1)  # [window]
+    direct = jnp.linalg.norm(b - a, axis=-1) * jnp.mean(tap_cost(c, w), axis=-1)  # [window]
     run = prefix[j] - prefix[cur]
-    ok = (cur + o <= n - 1) & jnp.isfinite(direct) & (direct <= run * (1 + 1e-5) + 1e-6)
+    ok = (cur + o <= n - 1) & jnp.isfinite(direct) & (direct <= run * (1 + SHORTCUT_RTOL) + 1e-6)
     ok = ok | (o == 1)
     return jnp.minimum(cur + jnp.max(jnp.where(ok, o, 1)), n - 1)
 
@@ -128,16 +151,16 @@ def shortcut_pass(verts, n, cost, grid: GridConfig, window: int = 24, samples: i
 
     def lookup_for(b0):
         # the flat indices as their own (vectorised) kernel, the gather a plain indexed load
-        return lambda i, j: flat_cost.at[_materialise(b0 + i * grid.cols + j)].get(mode="promise_in_bounds")
+        return lambda flat: flat_cost.at[_materialise(b0 + flat)].get(mode="promise_in_bounds")
 
     prefix = jax.vmap(lambda v, nn, b0: _edge_prefix(v, nn, lookup_for(b0), grid, samples))(verts, n, base)
 
     def far(cur):
         a, b, j = jax.vmap(lambda cu, v: _lookahead(cu, v, window))(cur, verts)
-        idx = base[:, None, None] + jax.vmap(lambda aa, bb: _sample_cells(aa, bb, grid, samples))(a, b)
-        c = _gather_apart(flat_cost, idx, live)  # [B, window, S]
-        return jax.vmap(lambda cu, aa, bb, jj, cc, pr, nn: _far_from_costs(cu, aa, bb, jj, cc, pr, nn, window))(
-            cur, a, b, j, c, prefix, n)
+        cells, w = jax.vmap(lambda aa, bb: sample_taps(aa, bb, grid, samples))(a, b)
+        c = _gather_apart(flat_cost, base[:, None, None, None] + cells, live)  # [B, window, S, 5]
+        return jax.vmap(lambda cu, aa, bb, jj, cc, ww, pr, nn: _far_from_costs(cu, aa, bb, jj, cc, ww, pr, nn,
+                                                                               window))(cur, a, b, j, c, w, prefix, n)
     last = jnp.take_along_axis(verts, (n - 1)[:, None, None], axis=1)  # [B, 1, 2]
     kept0 = jnp.broadcast_to(last, (B, V, 2))
     rows = jnp.arange(B)
