@@ -11,12 +11,14 @@ import pytest
 from pfmap_jax import methods
 from pfmap_jax.cli import main
 from pfmap_jax.data.readers import data_root, read_trajectories, split_files
-from pfmap_jax.data.windows import WindowConfig, fingerprint, scene_batch, windows_from_frame
+from pfmap_jax.data.windows import WindowConfig, fingerprint, scene_batch, scene_others, windows_from_frame
 from pfmap_jax.data.writers import write_ndjson, write_predictions_csv
 from pfmap_jax.errors import DataError
 from pfmap_jax.harness.evaluate import evaluate, world_future
 from pfmap_jax.harness.predict import predict_file
+from pfmap_jax.harness.metrics import summarize
 from pfmap_jax.harness.score import score_file
+from pfmap_jax.harness.scoring import score_rows
 
 HOTEL = data_root() / "all" / "biwi_hotel.txt"
 ZARA01 = data_root() / "all" / "crowds_zara01.txt"
@@ -28,37 +30,108 @@ def _write_text(path, df):
     return path
 
 
+K = 3  # samples per window of the k > 1 files
+SAMPLED = ("cvm", "pfmap")  # methods whose k > 1 file is scored
+# score vs evaluate's scoring on the same values: float64 both, but score's best-of-k in float32
+TIGHT = {"n": 0, "ade": 1e-9, "fde": 1e-9, "success_1_2s": 0, "success_final": 0, "min_ade_k": 1e-6,
+         "min_fde_k": 1e-6, "col_gt": 0}
+
+
 @pytest.fixture(scope="module")
 def hotel_runs(tmp_path_factory):
-    """predict (cvm and simk) on the bundled hotel test file, and evaluate on the same scene."""
+    """predict (cvm, simk, pfmap, pfmap_plus; and K samples per window of cvm and pfmap) on the
+    bundled hotel test file, and evaluate on the same scene (pfmap_plus: ``_reference_row``)."""
     d = tmp_path_factory.mktemp("hotel")
-    reps = {m: predict_file(HOTEL, d / f"{m}.csv", method=m) for m in ("cvm", "simk")}
-    ev = evaluate(["cvm", "simk"], ["hotel"], [12], progress=False)
+    # evaluate's windows carry hotel's bundled obstacle map; predict reads a map only from --obstacles
+    obst = data_root() / "obstacles" / "biwi_hotel.map.xml"
+    reps = {m: predict_file(HOTEL, d / f"{m}.csv", method=m, obstacles=obst)
+            for m in ("cvm", "simk", "pfmap", "pfmap_plus")}
+    for m in SAMPLED:
+        predict_file(HOTEL, d / f"{m}_k{K}.csv", method=m, samples=K, seed=0, obstacles=obst)
+    ev = evaluate(["cvm", "simk", "pfmap"], ["hotel"], [12], progress=False)
     return d, reps, ev
+
+
+def _reference_row(ev, m, batch, window):
+    """evaluate's row of method ``m`` on hotel. pfmap_plus takes the leave-one-scene-out values of
+    the scene it is evaluated on, and with no scene (predict on a file) the pooled ones: its row
+    is evaluate's scoring of the pooled model's predictions of hotel's test windows."""
+    if m != "pfmap_plus":
+        return ev.table[(ev.table.scene == "hotel") & (ev.table.method == m)].iloc[0]
+    world = methods.make(m, methods.Context(window=window)).predict(batch).world
+    return _evaluate_scores(batch, world[:, None], window)
+
+
+def _read_back(path, batch, k):
+    """The predictions of ``path`` (predict's CSV) for the windows of ``batch``, in its order:
+    [B, k, p, 2] (the file's 4-decimal values)."""
+    df = pd.read_csv(path)
+    if "sample" not in df:
+        df = df.assign(sample=0)
+    df = df.sort_values(["agent_id", "start_frame", "sample", "step"])
+    keys = df[["agent_id", "start_frame"]].drop_duplicates().reset_index(drop=True)
+    where = {(a, f): i for i, (a, f) in enumerate(zip(keys["agent_id"], keys["start_frame"]))}
+    p = int(df["step"].max())
+    xy = df[["x", "y"]].to_numpy().reshape(len(keys), k, p, 2)
+    return xy[[where[(a, f)] for a, f in zip(batch.agent_id, batch.start_frame)]]
+
+
+def _evaluate_scores(batch, pred, window):
+    """Every column of ``score`` computed by evaluate's own scoring (``score_rows``) from the
+    predictions ``pred [B, k, p, 2]`` (prediction 0 the single one)."""
+    k = pred.shape[1]
+    rows = score_rows(batch, pred[:, 0], pred, k=k, s=k, others=scene_others("hotel", "test", window))
+    out = summarize(pred[:, 0], world_future(batch))
+    out.update(min_ade_k=rows.min_ade_k.mean(), min_fde_k=rows.min_fde_k.mean(), col_gt=rows.col_gt.mean())
+    return out
 
 
 def test_score_of_predict_equals_evaluate(hotel_runs):
     """Required: scoring predict's output on a bundled test file gives evaluate's numbers on the
-    same windows. The self-matching guard took biwi_hotel out of predict's database, which
-    leaves every bundled training file but biwi_hotel's: exactly hotel's leave-one-out training
-    split (tests/test_leakage.py checks the file lists), so simk matches against the same database."""
+    same windows, every column, for the baselines and both models. The self-matching guard
+    took biwi_hotel out of predict's database, which leaves every bundled training file but
+    biwi_hotel's: exactly hotel's leave-one-out training split (tests/test_leakage.py checks the
+    file lists), so the matching methods match against the same database. The file's 4 decimals
+    move a point by at most ROUND (and may move a 0.8 m success or a 0.2 m collision test): on
+    the values read back from the file, score and evaluate's scoring agree to float rounding."""
     d, reps, ev = hotel_runs
     window = WindowConfig(pred_len=12)
+    batch = scene_batch("hotel", "test", window)
     for m, rep in reps.items():
-        assert rep.excluded == (("biwi_hotel",) if m == "simk" else ())
+        assert rep.excluded == (("biwi_hotel",) if m in ("simk", "pfmap") else ()), m  # the matching methods
         sc = score_file(d / f"{m}.csv", HOTEL)
-        row = ev.table[(ev.table.scene == "hotel") & (ev.table.method == m)].iloc[0]
-        assert sc.scored == sc.truth_windows == row["n"] == ev.samples[("hotel", 12)]
-        assert sc.fingerprint == ev.fingerprints[("hotel", 12)] == fingerprint(scene_batch("hotel", "test", window),
-                                                                               window)
+        row = _reference_row(ev, m, batch, window)
+        assert sc.k == 1 and sc.scored == sc.truth_windows == row["n"] == ev.samples[("hotel", 12)]
+        assert sc.fingerprint == ev.fingerprints[("hotel", 12)] == fingerprint(batch, window)
         assert sc.no_truth == rep.windows - sc.scored and sc.unpredicted == 0
-        for c in ("ade", "fde"):
-            assert abs(sc.metrics[c] - row[c]) <= ROUND, (m, c)
-        for c in ("success_1_2s", "success_final"):
-            assert abs(sc.metrics[c] - row[c]) <= 2 / row["n"], (m, c)  # a 0.8 m threshold moved by rounding
-        assert sc.metrics["min_ade_k"] == pytest.approx(sc.metrics["ade"], rel=1e-6)  # k = 1 (float32 in JAX)
-        # one rule for both (every agent seen in the observed frames); rounding may move a 0.2 m test
-        assert abs(sc.metrics["col_gt"] - row["col_gt"]) <= 2 / row["n"] and row["col_gt"] > 0, m
+        assert set(sc.metrics) == {"n", "ade", "fde", "success_1_2s", "success_final", "min_ade_k", "min_fde_k",
+                                   "col_gt"}
+        for c, ref in (("ade", "ade"), ("fde", "fde"), ("min_ade_k", "ade"), ("min_fde_k", "fde")):
+            assert abs(sc.metrics[c] - row[ref]) <= ROUND, (m, c)  # best of k = 1 is the prediction
+        for c in ("success_1_2s", "success_final", "col_gt"):
+            assert abs(sc.metrics[c] - row[c]) <= 2 / row["n"], (m, c)
+        assert row["col_gt"] > 0, m
+        read = _read_back(d / f"{m}.csv", batch, 1)
+        for c, v in _evaluate_scores(batch, read, window).items():
+            assert sc.metrics[c] == pytest.approx(v, rel=TIGHT[c], abs=1e-12), (m, c)
+
+
+@pytest.mark.parametrize("m", SAMPLED)
+def test_score_of_predict_with_samples_equals_evaluate(hotel_runs, m):
+    """A file of K samples per window (prediction 0 is the one written without samples,
+    predict's documented rule): score's every column equals evaluate's scoring of the file's
+    values (best of K, Col-II over the K)."""
+    d, _, _ = hotel_runs
+    window = WindowConfig(pred_len=12)
+    batch = scene_batch("hotel", "test", window)
+    sc = score_file(d / f"{m}_k{K}.csv", HOTEL)
+    assert sc.k == K and sc.scored == batch.size
+    read = _read_back(d / f"{m}_k{K}.csv", batch, K)
+    np.testing.assert_array_equal(read[:, 0], _read_back(d / f"{m}.csv", batch, 1)[:, 0])
+    ref = _evaluate_scores(batch, read, window)
+    assert ref["min_ade_k"] < ref["ade"] - 0.01  # the samples do spread: best of K is not prediction 0
+    for c, v in ref.items():
+        assert sc.metrics[c] == pytest.approx(v, rel=TIGHT[c], abs=1e-12), (m, c)
 
 
 def test_ndjson_copy_predicts_the_same(hotel_runs, tmp_path):
