@@ -5,10 +5,11 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import pytest
 
 from pfmap_jax.data.windows import WindowConfig, scene_batch
 from pfmap_jax.harness import bench, bench_matching, bench_report
-from pfmap_jax.matching import build_matcher
+from pfmap_jax.matching import build_matcher, match
 from pfmap_jax.methods import Context
 from pfmap_jax.methods.pfmap import model_from_context
 
@@ -33,15 +34,32 @@ def test_bench_batch_runs_every_stage_and_checks_the_references():
     assert md.startswith("# Benchmark") and "| 8 |" in md and "not run" in md  # no SciPy pool here
 
 
+def _numpy_top_k(q, db, k):
+    """Independent reference: the k nearest database rows of each query by float64 Euclidean
+    distance (stable order), and those distances."""
+    d = np.sqrt(((q.astype(np.float64)[:, None] - db.astype(np.float64)[None]) ** 2).sum(-1))  # [B, N]
+    idx = np.argsort(d, axis=1, kind="stable")[:, :k]
+    return idx, np.take_along_axis(d, idx, axis=1)
+
+
 def test_matching_bench_times_every_mode_on_the_same_queries():
     rng = np.random.default_rng(0)
     db = rng.normal(0, 2, (500, 6)).astype(np.float32)
     q = rng.normal(0, 2, (60, 6)).astype(np.float32)
-    res = bench_matching.time_modes(build_matcher(db, n_reps=6), q, repeats=1)
+    matcher = build_matcher(db, n_reps=6)
+    res = bench_matching.time_modes(matcher, q, repeats=1)
     assert set(bench_matching.MODES) <= set(res)
-    assert res["brute"]["ratio_to_brute"] == 1.0 and res["brute"]["exact_equal"]
-    assert res["exact_pruned"]["exact_equal"] and res["exact_pruned"]["recall_at_k"] == 1.0
-    assert 0.0 <= res["fast"]["recall_at_k"] <= 1.0 and res["fast"]["fraction_scored"] < 1.0
+    # the bench's reference, brute force (what every mode's exact_equal and recall_at_k are
+    # relative to), is the true top-k
+    ref_idx, ref_res = _numpy_top_k(q, db, 3)
+    brute = match(matcher, q, 3, bench_matching._MODE["brute"])
+    np.testing.assert_array_equal(brute.idx, ref_idx)
+    np.testing.assert_allclose(brute.res, ref_res, rtol=1e-5)
+    assert res["exact_pruned"]["exact_equal"]
+    assert res["exact_pruned"]["recall_at_k"] == 1.0
+    fast = match(matcher, q, 3, "fast", delta=2.0)
+    assert res["fast"]["recall_at_k"] == pytest.approx(bench_matching.recall_at_k(fast.idx, ref_idx))
+    assert 0.0 < res["fast"]["recall_at_k"] <= 1.0 and res["fast"]["fraction_scored"] < 1.0
     assert all(r["s_per_query"] > 0 for k, r in res.items() if k != "_wall_s")
     res.pop("_wall_s")
     md = "\n".join(bench_report.matching_lines({"matching": dict(scene="toy", n_structures=500, n_queries=60, k=3,
