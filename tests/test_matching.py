@@ -186,8 +186,28 @@ def test_neighbour_order_does_not_matter():
     a = similarity.descriptors(obs, nbr, mask)
     b = similarity.descriptors(obs, nbr[:, perm], mask[:, perm])
     np.testing.assert_allclose(np.asarray(a), np.asarray(b), atol=1e-6)
-    # only the J most influential count: a far extra neighbour changes nothing
-    assert similarity.DescriptorConfig().n_neighbours < K
+
+
+def test_only_the_most_influential_neighbours_count():
+    """J = 4 neighbours 1-1.5 m from the agent, and a fifth 3 m away (less influential, not
+    negligible: its block moves the descriptor by 0.015 Res, 1e4 times the tolerance): with the
+    J near ones the far one changes nothing, wherever it sits in the list; with only J - 1 near
+    ones it counts."""
+    J = similarity.DescriptorConfig().n_neighbours
+    assert J == 4
+    f = 8
+    obs = _walker(0.45)[None]
+    near = np.array([[1.0, 0.3], [0.2, -1.2], [-0.8, 1.0], [1.1, -0.9]])  # offsets at every step
+
+    def desc(offsets):
+        nbr = (obs[0][None] + np.asarray(offsets)[:, None, :])[None].astype(np.float32)  # [1, n, f, 2]
+        return np.asarray(similarity.descriptors(obs, nbr, np.ones(nbr.shape[:3], bool)))[0]
+
+    far = [3.0, 0.5]
+    base = desc(near)
+    for at in range(J + 1):
+        np.testing.assert_allclose(desc(np.insert(near, at, far, axis=0)), base, atol=1e-6, err_msg=str(at))
+    assert np.linalg.norm(desc(np.insert(near[1:], 0, far, axis=0)) - desc(near[1:])) > 0.01
 
 
 def test_matrix_product_equals_direct():
