@@ -1,4 +1,4 @@
-"""Geometry of the feature-map grid (static configuration, no arrays to tune).
+"""Geometry of the feature-map grid (static configuration, no arrays to tune), and ``safe_norm``.
 
 The paper's map covers the ``2w x w = 7 m x 3.5 m`` rectangle ahead of the agent with
 0.2 m cells. In the agent frame (x along the heading) row ``i`` spans
@@ -13,6 +13,13 @@ import dataclasses
 
 import jax.numpy as jnp
 import numpy as np
+
+
+def safe_norm(x, axis: int = -1):
+    """Euclidean norm over ``axis``, 0 with a finite (zero) gradient at 0. x [..., 2] -> [...]."""
+    sq = jnp.sum(x * x, axis=axis)
+    pos = sq > 0
+    return jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1.0)), 0.0)
 
 
 @dataclasses.dataclass(frozen=True)

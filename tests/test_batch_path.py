@@ -16,7 +16,7 @@ import pytest
 from pfmap_jax.grid import GridConfig
 from pfmap_jax.path.relax import distance_to_target
 from pfmap_jax.path.shortcut import batch_shortcut_paths
-from pfmap_jax.path.walk import T_CELLS, batch_paths, descend, lower_bound, resample
+from pfmap_jax.path.walk import T_CELLS, batch_paths, descend_points, lower_bound, resample
 
 G = GridConfig()
 
@@ -73,7 +73,7 @@ def test_fallback_long_unreachable_blocked(shortcut):
     """Paths longer than T_CELLS send the batch to the full length; unreachable targets and
     blocked starts give the straight-line fallback; the short layout is the full length's bits."""
     dist, cost, start, dest = _walled()
-    long = jax.jit(lambda *a: descend(*a, G)[3])
+    long = jax.jit(lambda *a: descend_points(*a, G)[3])
     assert bool(long(dist, cost, start, dest))  # the serpentine rows are longer than 64 cells
     full = _full(dist, cost, start, dest, shortcut=shortcut)
     for got, want in zip(_paths(dist, cost, start, dest, shortcut), full):

@@ -1,5 +1,5 @@
-"""The soft path with a stop action (path/soft_goal.py) and pfmap_plus's optax tuning
-(tune/motion.py): the soft cost-to-go tends to the hard one (path.terminal.relax_from) as
+"""The soft path with a stop action (path/soft.py) and pfmap_plus's optax tuning
+(tune/motion.py): the soft cost-to-go tends to the hard one (path.relax.relax_from) as
 tau -> 0, the Boltzmann walk ends in the bowl's cell, the reparametrisation round-trips;
 under -m slow, on real queries: soft close to hard, finite gradients for every tuned leaf,
 and optax steps that lower the loss."""
@@ -13,8 +13,8 @@ import pytest
 from pfmap_jax.models import plus as mm
 from pfmap_jax.grid import GridConfig
 from pfmap_jax.path.soft import UNREACHED
-from pfmap_jax.path.soft_goal import soft_relax_from, soft_rollout
-from pfmap_jax.path.terminal import relax_from
+from pfmap_jax.path.relax import relax_from
+from pfmap_jax.path.soft import soft_relax_from, soft_rollout
 from pfmap_jax.tune import motion as tm
 
 G = GridConfig(x_min=-0.1, width=1.0)  # a small grid: rows x cols of 0.2 m

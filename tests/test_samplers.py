@@ -23,8 +23,8 @@ from pfmap_jax.methods.pfmap import MAP_SAMPLER
 from pfmap_jax.methods.sim import top_modes
 from pfmap_jax.path.cost import cell_cost
 from pfmap_jax.path.relax import distance_to_target
-from pfmap_jax.path.sample import boltzmann_walk, resample_at, reversed_cells
-from pfmap_jax.path.walk import cell_path, resample_polyline
+from pfmap_jax.path.sample import boltzmann_walk, reversed_cells
+from pfmap_jax.path.walk import cell_path, resample_at, resample_polyline
 
 CALIBRATION = Path(__file__).resolve().parents[1] / "results" / "calibration.csv"
 SAMPLING = ["cvm", "pfmap", "simk"]  # the methods with a sampler (pfmap_plus, kinematic: deterministic so far)

@@ -9,7 +9,7 @@ from pfmap_jax.maps.destination import recent_velocity_point
 from pfmap_jax.models.pfmap import speed_matched
 from pfmap_jax.path import cell_cost, distance_to_target
 from pfmap_jax.path.shortcut import N_MAX, batch_shortcut, batch_shortcut_paths, segment_cost
-from pfmap_jax.path.walk import batch_paths, cell_vertices, descend
+from pfmap_jax.path.walk import batch_paths, cell_vertices, descend_points
 
 GRID = GridConfig()
 
@@ -27,7 +27,7 @@ def _path(weights, passable, start, end):
     cost = cell_cost(weights, passable, 1.0)[None]
     ti, tj, _ = GRID.cell_of(end)
     dist, _ = distance_to_target(cost[0], jnp.stack([ti, tj]), cell=GRID.cell)
-    cells, length, reached, _ = descend(dist[None], cost, start[None], end[None], GRID, GRID.rows * GRID.cols)
+    cells, length, reached, _ = descend_points(dist[None], cost, start[None], end[None], GRID, GRID.rows * GRID.cols)
     n = jnp.maximum(length, 2)
     return cost, dist[None], cell_vertices(cells, length, start[None], end[None], GRID, N_MAX), n, n <= N_MAX, reached
 

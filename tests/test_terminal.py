@@ -1,4 +1,4 @@
-"""Relaxation from a terminal cost and the descent that stops (path/terminal.py): against
+"""Relaxation from a terminal cost and the descent that stops (path/relax.py, path/walk.py): against
 the heapq reference extended to terminal costs, the batch rule bit for bit against the
 plain vmapped loop, the pinned special case against distance_to_target / the greedy descent, and
 edge cases under debug_nans."""
@@ -14,7 +14,8 @@ from hypothesis import strategies as st
 
 from pfmap_jax import path as sp
 from pfmap_jax.path import reference as ref
-from pfmap_jax.path import terminal as tm
+from pfmap_jax.path import relax as tm
+from pfmap_jax.path.walk import stopping_descent
 
 CELL = 0.2
 SMALL_SHAPES = [(3, 4), (5, 5), (6, 3), (7, 6)]
@@ -85,7 +86,7 @@ def test_pinned_terminal_is_distance_to_target_and_the_greedy_descent():
     d, it2 = jax.jit(jax.vmap(lambda c, t: sp.distance_to_target(c, t)))(cost, tgt)
     np.testing.assert_array_equal(np.asarray(v), np.asarray(d))
     np.testing.assert_array_equal(np.asarray(it), np.asarray(it2))
-    des = jax.jit(jax.vmap(lambda a, c, t, s: tm.descend(a, c, t, s, cell=CELL, n_max=35 * 19)))(v, cost, init, start)
+    des = jax.jit(jax.vmap(lambda a, c, t, s: stopping_descent(a, c, t, s, cell=CELL, n_max=35 * 19)))(v, cost, init, start)
     cells, length, reached = jax.jit(sp.cell_path)(d, cost, start, tgt)
     for b in range(16):
         if bool(reached[b]):
@@ -98,7 +99,7 @@ def test_descent_ends_where_path_plus_terminal_is_least():
     cost, init = _maps(np.random.default_rng(3), 24)
     v, _ = jax.jit(jax.vmap(lambda c, t: tm.relax_from(c, t, cell=CELL)))(cost, init)
     start = jnp.tile(jnp.array([[0, 9]], jnp.int32), (24, 1))
-    des = jax.jit(jax.vmap(lambda a, c, t, s: tm.descend(a, c, t, s, cell=CELL, n_max=200)))(v, cost, init, start)
+    des = jax.jit(jax.vmap(lambda a, c, t, s: stopping_descent(a, c, t, s, cell=CELL, n_max=200)))(v, cost, init, start)
     checked = 0
     for b in range(24):
         c_np = np.asarray(cost[b], np.float64)
@@ -124,7 +125,7 @@ def test_edge_cases_never_nan():
         cost = jnp.full((h, w), jnp.inf)  # every cell blocked
         v, it = relax(cost, jnp.full((h, w), jnp.inf))
         assert np.isinf(np.asarray(v)).all() and int(it) == 1
-        d = tm.descend(v, cost, jnp.full((h, w), jnp.inf), jnp.array([0, 9]), cell=CELL, n_max=8)
+        d = stopping_descent(v, cost, jnp.full((h, w), jnp.inf), jnp.array([0, 9]), cell=CELL, n_max=8)
         assert int(d.length) == 1 and not bool(d.truncated)
         cost = jnp.full((h, w), 0.5).at[0, 9].set(jnp.inf)  # blocked start: it may still leave
         init = jnp.zeros((h, w)).at[0, 9].set(jnp.inf) + 1.0
@@ -132,5 +133,5 @@ def test_edge_cases_never_nan():
         assert np.isfinite(np.asarray(v)).all()
         flat = jnp.full((h, w), 0.5)
         v, _ = relax(flat, jnp.zeros((h, w)))  # stopping everywhere is free: nobody moves
-        d = tm.descend(v, flat, jnp.zeros((h, w)), jnp.array([3, 4]), cell=CELL, n_max=8)
+        d = stopping_descent(v, flat, jnp.zeros((h, w)), jnp.array([3, 4]), cell=CELL, n_max=8)
         assert int(d.length) == 1

@@ -64,7 +64,7 @@ from pfmap_jax.methods import Context
 from pfmap_jax.methods.pfmap import model_from_context
 from pfmap_jax.path import reference
 from pfmap_jax.path.cost import cell_cost
-from pfmap_jax.path.host import relax_batch
+from pfmap_jax.path.relax import relax_batch
 from pfmap_jax.path.relax import distance_one, distance_to_target
 from pfmap_jax.path.walk import batch_paths
 from pfmap_jax.threads import default_workers

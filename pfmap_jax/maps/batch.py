@@ -6,10 +6,10 @@ the tests compare this module with it on every field (``tests/test_batch_maps.py
 predictor (``model.predict_chunk``) runs ``batch_query_map``. What differs is only how the
 work is laid out (the grid kernels are in ``maps.batch_terms``); here:
 
-* personality: the old kernel argsorted the 64-step history mask (a sort per query) to pack
+* personality: the per-agent kernel argsorts the 64-step history mask (a sort per query) to pack
   the valid points at the end; the stable order of a boolean mask is a closed form (prefix
   counts), applied by one flat scatter (``pack_history``). The segments' linearity is the
-  old ``segment_linearity`` on the packed points. (Closed forms of its first/last valid
+  per-agent ``segment_linearity`` on the packed points. (Closed forms of its first/last valid
   point, which a packed segment allows, changed XLA's fusion of the chord arithmetic and
   moved l by an ulp on partial segments: measured on random gapped histories.)
 * every term of eq. 13 is computed once for the batch, not vmapped per agent.
@@ -24,6 +24,7 @@ import functools
 import jax
 import jax.numpy as jnp
 
+from pfmap_jax.grid import safe_norm
 from pfmap_jax.maps.batch_terms import (blocked_cells, near_neighbour_cells, neighbour_imp, prefix_count,
                                         scatter_cells, speed_cells)
 from pfmap_jax.maps.destination import predict_destination
@@ -71,15 +72,9 @@ def personality_l(pts, msk, *, f: int = 8, min_points: int = 3, still_eps: float
     return l.astype(pts.dtype)
 
 
-def _safe_norm(x):
-    sq = jnp.sum(x * x, axis=-1)
-    pos = sq > 0
-    return jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1.0)), 0.0)
-
-
 def personality_v(hist, hist_mask):
     """``personality(...).v``: mean step length over consecutive valid pairs. -> []."""
-    steps = _safe_norm(hist[1:] - hist[:-1])
+    steps = safe_norm(hist[1:] - hist[:-1])
     pair = hist_mask[1:] & hist_mask[:-1]
     n_pair = jnp.sum(pair)
     v = jnp.where(n_pair > 0, jnp.sum(jnp.where(pair, steps, 0.0)) / jnp.maximum(n_pair, 1), 0.0)

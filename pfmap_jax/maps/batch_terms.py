@@ -3,7 +3,7 @@ each with the same bits as the per-agent kernel of ``maps.feature_map`` vmapped.
 
 Why they are faster (XLA:CPU, batch 4096; measured):
 
-* phi_v / phi_dmin: the old kernel broadcast the cell centres against every neighbour,
+* phi_v / phi_dmin: the per-agent kernel broadcasts the cell centres against every neighbour,
   ``[B, H, W, K, 2]``, and took a square root per (cell, neighbour). The squared offsets are
   separable (``dx^2`` depends on the row, ``dy^2`` on the column), so only ``[K, H]`` and
   ``[K, W]`` are computed, and ``sqrt(sq) <= r`` becomes ``sq <= T(r)`` with ``T(r)`` the
@@ -11,7 +11,7 @@ Why they are faster (XLA:CPU, batch 4096; measured):
   one add and one compare per (neighbour, cell).
 * obstacles: every (cell, slot) pair of all 16 + 8 segment and circle slots was evaluated,
   real or padding; here a loop runs over the slots up to the last real one in the batch
-  (zero trips in a scene without obstacles), with the old per-cell expression.
+  (zero trips in a scene without obstacles), with the per-agent per-cell expression.
 * the scatter-adds of phi_in / phi_c: a vmapped 2-D scatter is a serial loop with a batch
   index per update on XLA:CPU; one flat 1-D scatter into ``[B * H * W]`` applies the same
   updates in the same order (the same bits), about 4x faster.
@@ -20,10 +20,10 @@ Why they are faster (XLA:CPU, batch 4096; measured):
 
 Why the bits are the same: every value comes from the same float32 operations in the same
 order. Two rules of XLA:CPU matter. (1) A loop fusion contracts ``a * b + c`` into one FMA
-(one rounding), while the old ``jnp.sum(x * x, -1)`` over an axis of 2 adds separately
-rounded products; where the old code did that, the products here are materialised by a
+(one rounding), while the per-agent ``jnp.sum(x * x, -1)`` over an axis of 2 adds separately
+rounded products; where the per-agent code does that, the products here are materialised by a
 product reduction with 1 (``_squares``, ``_materialise``: exact, and a fusion root, so no
-consumer can contract them). (2) Sums over longer axes keep their old shapes and calls.
+consumer can contract them). (2) Sums over longer axes keep the per-agent shapes and calls.
 
 Dtypes: float32 everywhere a value is (the map's dtype, ``params.w0.dtype``; the bit
 equality is with the float32 per-agent kernel), int32 for cell indices: a flat index
@@ -73,7 +73,7 @@ def _squares(x):
 
     A consumer must read the rounded product from memory: computed inside the consumer's
     loop fusion, ``x * x + y`` may be contracted into one FMA (one rounding), unlike the
-    old kernels' sum of squares over a trailing axis of 2 (separately rounded products).
+    per-agent kernels' sum of squares over a trailing axis of 2 (separately rounded products).
     A product reduction over ``(x * x, 1)`` is its own kernel on XLA:CPU (a fusion root,
     not the slow YNN path of a sum), exact (``1 * x^2 * 1``), and cheap on these small
     ``[..., K, H]`` arrays. (``lax.optimization_barrier`` does not survive XLA:CPU's
@@ -131,7 +131,7 @@ def neighbour_imp(obs, nbr, nbr_mask, *, dt: float = 0.4, v_floor: float = 1e-3)
     """``maps.influence.neighbour_influence`` of one agent, the same bits: obs [f, 2], nbr [K, f, 2],
     nbr_mask [K, f] -> [K, f] (0 where masked).
 
-    The old kernel summed ``rel * rel`` and ``rel * heading`` over a trailing axis of 2 in
+    The per-agent kernel sums ``rel * rel`` and ``rel * heading`` over a trailing axis of 2 in
     two YNN reductions (separately rounded products); here the two products are added in
     the elementwise kernel, each behind a select on the neighbour mask so that no FMA can
     form (masked entries are zeroed at the end anyway). (Not two exponentials instead of
@@ -160,7 +160,7 @@ def _axes(grid: GridConfig, dtype=np.float32):
     ``grid.centres()``, computed with the same float32 operations on the host.
 
     Constants on purpose: computed inside a fusion, ``(i + 0.5) * cell - p`` would be
-    contracted into an FMA and round differently from the old map (which materialises
+    contracted into an FMA and round differently from the per-agent map (which materialises
     ``centres`` once, then subtracts).
     """
     dt = np.dtype(dtype)
@@ -178,7 +178,7 @@ def within_cells(grid: GridConfig, pts, thr, dtype=np.float32):
     """Cells whose centre lies within some point's radius: ``any_k dist(centre, pts[k]) <=
     r_k``, with ``thr = sqrt_threshold(r)`` [K] (-1 drops a point). pts [K, 2] -> [H, W].
 
-    ``dist = _norm(centre - p)`` as the old kernels take it (``sqrt`` of separately rounded
+    ``dist = _norm(centre - p)`` as the per-agent kernels take it (``sqrt`` of separately rounded
     squares summed) and ``sqrt(sq) <= r  <=>  sq <= T(r)``, so each (point, cell) costs one
     add and one compare: the squared offsets are separable, ``dx^2[k, i] + dy^2[k, j]``.
     """
@@ -203,7 +203,7 @@ def near_neighbour_cells(grid: GridConfig, pos, seen, d, dtype=np.float32):
 
 
 def _segment_hit(cfg: MapConfig, s, c, dtype):
-    """Cells hit by one segment s [4] (the old per-(cell, segment) expression). -> [H, W]."""
+    """Cells hit by one segment s [4] (the per-agent per-(cell, segment) expression). -> [H, W]."""
     g = cfg.grid
     cx, cy = c[..., 0], c[..., 1]
     ax, ay, bx, by = s[0], s[1], s[2], s[3]
@@ -241,11 +241,11 @@ def blocked_cells(cfg: MapConfig, seg, seg_mask, circ, circ_mask, dtype=jnp.floa
     circ_mask [B, C] -> [B, H, W] bool.
 
     A loop over the slots up to the last real one anywhere in the batch (none: no trips);
-    each trip evaluates one slot for the whole batch with the old per-cell expression.
+    each trip evaluates one slot for the whole batch with the per-agent per-cell expression.
     """
     g = cfg.grid
     B = seg.shape[0]
-    c = g.centres()  # [H, W, 2] as the old kernel builds it
+    c = g.centres()  # [H, W, 2] as the per-agent kernel builds it
 
     def count(mask):  # slots up to the last real one in the batch
         n = mask.shape[1]

@@ -32,6 +32,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from pfmap_jax.grid import safe_norm
+
 
 class Personality(NamedTuple):
     """PEN features of one agent (or ``[B]`` each when batched)."""
@@ -39,12 +41,6 @@ class Personality(NamedTuple):
     l: jax.Array  # []  linearity (P-factor), percent; -1 for a stationary agent
     v: jax.Array  # []  mean step length (E-factor), metres per step
     d: jax.Array  # []  mean nearest-neighbour distance (N-factor), metres
-
-
-def _safe_norm(x, axis=-1):
-    sq = jnp.sum(x * x, axis=axis)
-    pos = sq > 0
-    return jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1.0)), 0.0)
 
 
 def segment_linearity(pts, mask, *, still_eps: float = 1e-4):
@@ -58,14 +54,14 @@ def segment_linearity(pts, mask, *, still_eps: float = 1e-4):
     last = n - 1 - jnp.argmax(mask[::-1])
     a, b = pts[first], pts[last]
     chord = b - a
-    dx = _safe_norm(chord)
+    dx = safe_norm(chord)
     long_enough = dx > still_eps
     u = chord / jnp.where(long_enough, dx, 1.0)
     rel = pts - a  # [n, 2]
     lateral = jnp.abs(u[0] * rel[:, 1] - u[1] * rel[:, 0])  # [n]  |y - y'| in the chord frame
     in_seg = mask & (idx >= first) & (idx <= last)
     lin = jnp.max(jnp.where(in_seg, lateral, 0.0)) / jnp.where(long_enough, dx, 1.0) * 100.0
-    moved = jnp.max(jnp.where(in_seg, _safe_norm(rel), 0.0)) > still_eps
+    moved = jnp.max(jnp.where(in_seg, safe_norm(rel), 0.0)) > still_eps
     return jnp.where(long_enough, lin, jnp.where(moved, 0.0, -1.0))
 
 
@@ -108,7 +104,7 @@ def personality(
     l = jnp.where(n_counted > 0, jnp.sum(jnp.where(counted, lin, 0.0)) / jnp.maximum(n_counted, 1), 0.0)
 
     # -- v: consecutive valid pairs in the original indexing (a gap is not a step).
-    steps = _safe_norm(hist[1:] - hist[:-1])  # [L-1]
+    steps = safe_norm(hist[1:] - hist[:-1])  # [L-1]
     pair = hist_mask[1:] & hist_mask[:-1]
     n_pair = jnp.sum(pair)
     v = jnp.where(n_pair > 0, jnp.sum(jnp.where(pair, steps, 0.0)) / jnp.maximum(n_pair, 1), 0.0)

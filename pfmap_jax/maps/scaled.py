@@ -1,7 +1,7 @@
 """Eq. 13's map on a grid whose metres per cell are scaled per agent (``pfmap_plus``).
 
 The grid stays H x W cells; its cells are ``scale`` times the configured size, so a fast
-walker's destination and the obstacles beyond 7 m reach the map (issue 11, item 5a). Every
+walker's destination and the obstacles beyond 7 m reach the map. Every
 length the map reads is divided by ``scale`` (positions, candidate futures, destination,
 obstacle segments and circles, the speed radius ``v p`` and the personal distance ``d``),
 which is the same map in units of the scaled cell. Only the neighbour influence ``Imp``

@@ -25,7 +25,7 @@ from pfmap_jax.matching.index import MATCH_MODES
 from pfmap_jax.methods.noisy_cv import VARIANTS
 from pfmap_jax.models.pfmap import PATH_SMOOTHINGS, ModelConfig
 from pfmap_jax.motion.goal import GOAL_MODES
-from pfmap_jax.motion.walk import EXTEND_RULES
+from pfmap_jax.motion.pace import EXTEND_RULES
 from pfmap_jax.params import (DCS_RULES, DMIN_REFERENCES, K_MAX, LINEARITY_RULES, NEIGHBOUR_REGIONS, OBSTACLE_RULES,
                               TERM_NAMES, MapConfig)
 

@@ -45,9 +45,9 @@ from pfmap_jax.matching.index import MATCH_MODES
 from pfmap_jax.params import MapConfig, MapParams, default_params
 from pfmap_jax.path.cost import DEFAULT_FLOOR, DEFAULT_TEMPERATURE, cell_cost
 from pfmap_jax.path.relax import distance_to_target
-from pfmap_jax.path.sample import boltzmann_walk, resample_at, reversed_cells
+from pfmap_jax.path.sample import boltzmann_walk, reversed_cells
 from pfmap_jax.path.shortcut import batch_shortcut, batch_shortcut_paths
-from pfmap_jax.path.walk import batch_paths, cell_vertices, padded_index
+from pfmap_jax.path.walk import batch_paths, cell_vertices, padded_index, resample_at
 from pfmap_jax.threads import map_chunks
 from pfmap_jax.types import Batch, Database, Query, query_arrays
 

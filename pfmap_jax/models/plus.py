@@ -13,9 +13,9 @@ Per query (one agent, agent frame), every piece a named kernel of a lower stage:
    (``scale_grid``; ``motion.goal.grid_scale``).
 4. **Goal term** (``motion.goal``): the relaxation starts from the goal bowl
    ``w_goal |c - D|^2 / (2 sigma^2)`` (``goal="region"``) or the old pinned end
-   (``goal="pinned"``); ``path.terminal.relax_from`` then ``descend``, which stops where moving
+   (``goal="pinned"``); ``path.relax.relax_from`` then ``path.walk.stopping_descent``, which stops where moving
    no longer beats the terminal cost, so every map term can move the end point.
-5. **Timing** (``motion.walk``): the path (exact start, cell centres, D exact when the path
+5. **Timing** (``motion.pace``): the path (exact start, cell centres, D exact when the path
    ends in D's cell; any-angle shortcut, ``smoothing``) walked at ``s(t)``; past its end the
    walk stops (``extend="stop"``) or continues (``"path"``, ``"kinematic"``).
 
@@ -52,11 +52,12 @@ from pfmap_jax.models.plus_params import (POSITIVE, MotionParams, motion_map_par
                                      params_from_json, params_to_json)
 from pfmap_jax.motion.goal import GOAL_MODES, grid_scale, pinned_cost, terminal_cost
 from pfmap_jax.motion.kinematics import blended_velocity, kinematic_profile
-from pfmap_jax.motion.walk import EXTEND_RULES, walk_at_profile
+from pfmap_jax.motion.pace import EXTEND_RULES, walk_at_profile
 from pfmap_jax.params import ALL_TERMS, MapConfig
 from pfmap_jax.path.shortcut import batch_shortcut, own_buffer
 from pfmap_jax.path.cost import DEFAULT_FLOOR, DEFAULT_TEMPERATURE, cell_cost
-from pfmap_jax.path.terminal import descend, relax_from
+from pfmap_jax.path.relax import relax_from
+from pfmap_jax.path.walk import stopping_descent
 from pfmap_jax.threads import map_chunks
 from pfmap_jax.types import Batch, Query, query_arrays
 
@@ -221,7 +222,7 @@ def raw_polyline(cfg: MotionConfig, field: MotionField, cells, length, start_xy)
 def _descended(cfg: MotionConfig, q: Query, field: MotionField):
     """The descent on one query's field and its raw polyline: -> (Descent, verts [n_path, 2],
     n [], at_d [])."""
-    des = descend(field.value, field.step_cost, field.terminal, field.start_ij, cell=cfg.map.grid.cell,
+    des = stopping_descent(field.value, field.step_cost, field.terminal, field.start_ij, cell=cfg.map.grid.cell,
                   n_max=cfg.n_path)
     verts, n, at_d = raw_polyline(cfg, field, des.cells, des.length, q.obs[-1])
     return des, verts, n, at_d

@@ -8,7 +8,7 @@ passable cell instead of 0 at one target cell::
 so the relaxation gives ``V(a) = min_e [path cost(a -> e) + T(e)]`` and the descent ends
 where path cost plus terminal cost is least: at D when nothing is in the way, at the best
 reachable cell when D lies behind a wall (the pinned end had no answer there). For a
-quadratic bowl only ``w_goal / sigma^2`` matters. ``pinned_cost`` is the old hard end
+quadratic bowl only ``w_goal / sigma^2`` matters. ``pinned_cost`` is the hard end
 (0 at D's cell, +inf elsewhere), kept by name (``goal="pinned"``).
 
 **Grid scale** (``grid_scale``). The grid is fixed in cells (H x W); its metres per cell are
@@ -46,7 +46,7 @@ def terminal_cost(grid: GridConfig, passable, dest, scale, w_goal, sigma):
 
 
 def pinned_cost(grid: GridConfig, target_ij, dtype=jnp.float32):
-    """The old hard end: 0 at ``target_ij`` [2], +inf elsewhere -> [H, W]."""
+    """The hard end (the paper's single destination cell): 0 at ``target_ij`` [2], +inf elsewhere -> [H, W]."""
     i = jnp.arange(grid.rows)[:, None]
     j = jnp.arange(grid.cols)[None, :]
     hit = (i == target_ij[0]) & (j == target_ij[1])

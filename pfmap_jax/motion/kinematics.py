@@ -25,12 +25,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-
-def safe_norm(x):
-    """Euclidean norm over the last axis, 0 at 0 with a finite (zero) gradient there."""
-    sq = jnp.sum(x * x, axis=-1)
-    pos = sq > 0
-    return jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1.0)), 0.0)
+from pfmap_jax.grid import safe_norm
 
 
 def straightness(obs, m: int):

@@ -3,40 +3,25 @@
 One module per concept, imported in this order (each only imports those above it):
 
   ``cost``       the 8-neighbourhood, step lengths, the cell cost transform
-  ``relax``      Bellman-Ford cost-to-go (``distance_to_target``) and its vmap batch rule
-  ``sweeping``   Gauss-Seidel fast sweeping (same fixed point; reuses relax's batch rule)
-  ``walk``       greedy descent (``extract_path``) and the arc-length walk
-  ``solve``      one agent end to end (``shortest_path_predict``), ``distances(method=)``
-  ``terminal``   the cost-to-go from a terminal cost (``relax_from``, with its batch rule) and
-                 the descent that stops where moving no longer pays (``descend``; ``pfmap_plus``)
-  ``smoothing``  any-angle shortcutting of a cell path (``pfmap_plus``)
-  ``batch_walk``      descent + walk for a batch (the predictor's; same bits as walk vmapped)
-  ``batch_shortcut``  the shortcut for a batch (the predictor's; same bits as smoothing vmapped)
-  ``soft``       the differentiable relaxation used by ``tune``
-  ``host``       ``relax_batch``: a batch of grids from concurrent threads (host-side)
+  ``relax``      Bellman-Ford cost-to-go: to a target (``distance_to_target``) or from a
+                 terminal cost (``relax_from``), their batch rule, ``relax_batch`` on every CPU
+  ``walk``       the greedy descent and the arc-length walk for a batch (``batch_paths``),
+                 and the descent that stops where moving no longer pays (``stopping_descent``)
+  ``shortcut``   any-angle shortcutting of a batch of paths (``batch_shortcut_paths``)
+  ``solve``      weights to trajectories for a batch (``shortest_paths``; one agent: ``shortest_path_predict``)
+  ``sample``     paths drawn from the Boltzmann policy of a cost-to-go (the map sampler)
+  ``soft``       the differentiable relaxation used by ``tune`` (to a target, and with a stop action)
   ``reference``  NumPy heapq and SciPy Dijkstra references (host-side, not imported here)
 
-Every kernel is written for ONE grid and vmapped at the stage boundary, except the two
-``batch_*`` modules: the predictor's layout of the same work for a whole batch.
+Shapes: one grid is [H, W] (``grid.GridConfig``: 35 x 18 cells of 0.2 m by default); a
+batch [B, H, W]; trajectories [B, p, 2] in the agent frame.
 """
-from pfmap_jax.path.cost import (
-    DEFAULT_FLOOR,
-    DEFAULT_TEMPERATURE,
-    OFFSETS,
-    STEP_UNITS,
-    cell_cost,
-    impassable_mask,
-    neighbour_step_values,
-    shift_from,
-    step_lengths,
-)
-from pfmap_jax.path.host import relax_batch
-from pfmap_jax.path.relax import SUB_BLOCK, distance_one, distance_to_target, relax_once, with_batch_rule
+from pfmap_jax.path.cost import DEFAULT_FLOOR, DEFAULT_TEMPERATURE, OFFSETS, cell_cost, step_lengths
+from pfmap_jax.path.relax import distance_to_target, relax_batch, relax_from, relax_once
 from pfmap_jax.path.shortcut import batch_shortcut_paths
-from pfmap_jax.path.soft import SoftPathResult, batched_soft_path, soft_path_predict
-from pfmap_jax.path.solve import PathResult, shortest_path_predict, solve
-from pfmap_jax.path.terminal import Descent, descend, relax_from, relax_from_one
-from pfmap_jax.path.walk import T_CELLS, batch_paths, cell_path, resample_polyline
+from pfmap_jax.path.soft import SoftPathResult, soft_path_predict
+from pfmap_jax.path.solve import PathResult, shortest_path_predict, shortest_paths
+from pfmap_jax.path.walk import Descent, batch_paths, cell_path, resample_polyline, stopping_descent
 
 __all__ = [
     "DEFAULT_FLOOR",
@@ -44,29 +29,19 @@ __all__ = [
     "Descent",
     "OFFSETS",
     "PathResult",
-    "STEP_UNITS",
-    "SUB_BLOCK",
     "SoftPathResult",
-    "T_CELLS",
     "batch_paths",
     "batch_shortcut_paths",
-    "batched_soft_path",
     "cell_cost",
     "cell_path",
-    "descend",
-    "distance_one",
     "distance_to_target",
-    "impassable_mask",
-    "neighbour_step_values",
     "relax_batch",
     "relax_from",
-    "relax_from_one",
     "relax_once",
     "resample_polyline",
-    "shift_from",
     "shortest_path_predict",
+    "shortest_paths",
     "soft_path_predict",
-    "solve",
     "step_lengths",
-    "with_batch_rule",
+    "stopping_descent",
 ]

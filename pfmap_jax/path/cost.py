@@ -1,6 +1,6 @@
 """The path stage's cost model: the 8-neighbourhood, step lengths and the cell cost transform.
 
-Every other module of ``path/`` (relaxation, sweeping, walk, soft path) prices a step the
+Every other module of ``path/`` (relaxation, walk, shortcut, samples, soft path) prices a step the
 same way, so the definitions live here, once (METHOD.md s.5).
 
 Cost transform (``cell_cost``)
@@ -24,7 +24,7 @@ and the step from cell ``a`` into its 8-neighbour ``b`` costs ``|a - b| * c(w_b)
   ``scale`` is the single array leaf to tune; ``temperature`` and ``floor`` are keywords.
 
 Impassable cells (``passable`` False, weight ``-inf`` or NaN) cost ``+inf``: they cannot be
-entered. A path may still *leave* such a cell, but ``walk.extract_path`` reports
+entered. A path may still *leave* such a cell, but ``walk.greedy_descent`` reports
 ``reached=False`` when the start cell is impassable (the caller decides what to do).
 """
 from __future__ import annotations

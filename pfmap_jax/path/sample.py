@@ -1,6 +1,6 @@
-"""Stochastic descent: cell paths drawn from the Boltzmann policy of a cost-to-go (issue 12).
+"""Stochastic descent: cell paths drawn from the Boltzmann policy of a cost-to-go.
 
-``extract_path`` follows the cheapest neighbour down converged distances; ``boltzmann_walk``
+``walk.greedy_descent`` follows the cheapest neighbour down converged distances; ``boltzmann_walk``
 draws the neighbour instead. At cell ``a`` with cost-to-go ``dist`` (to ``to_ij``) the step
 to its 8-neighbour ``b = a + d`` has the advantage::
 
@@ -8,12 +8,12 @@ to its 8-neighbour ``b = a + d`` has the advantage::
 
 and is taken with probability ``exp(-A / tau) / sum_d' exp(-A(a, d') / tau)``: every step
 a choice among near-optimal moves, ``tau`` (cost units, > 0) saying how near. As
-``tau -> 0`` the walk is ``extract_path``'s greedy descent (ties aside). The walk stops at
+``tau -> 0`` the walk is the greedy descent (ties aside). The walk stops at
 ``to_ij`` or after ``n_steps`` steps. Written for ONE grid and ONE walk; vmapped by the
-caller (``model.sample_one``).
+caller (``models.pfmap.sample_one``).
 
 ``reversed_cells`` turns a walk from B down to A into the cell path from A to B (the
-layout ``walk.walk_path`` reads), so that one cost-to-go *to the start* serves paths to
+layout ``walk.cell_vertices`` reads, as (i, j) cells), so that one cost-to-go *to the start* serves paths to
 any number of sampled destinations (the walk runs from each destination to the start).
 """
 from __future__ import annotations
@@ -87,20 +87,3 @@ def reversed_cells(cells, length):
     m = cells.shape[0]
     idx = jnp.maximum(length - 1 - jnp.arange(m), 0)
     return cells[idx]
-
-
-def resample_at(verts, frac):
-    """Points at arc-length fractions ``frac`` [p] (in [0, 1], ascending) along a polyline
-    verts [M, 2] (zero-length segments allowed) -> [p, 2]. ``walk.resample_polyline`` is
-    the case ``frac = (1 .. p) / p``; a fraction of 1 gives ``verts[-1]`` exactly."""
-    d = verts[1:] - verts[:-1]
-    sq = jnp.sum(d * d, axis=-1)
-    seg = jnp.where(sq > 0, jnp.sqrt(jnp.where(sq > 0, sq, 1.0)), 0.0)  # [M-1]
-    s = jnp.concatenate([jnp.zeros((1,), verts.dtype), jnp.cumsum(seg)])  # [M]
-    t = s[-1] * frac
-    idx = jnp.clip(jnp.searchsorted(s, t, side="left"), 1, verts.shape[0] - 1)
-    s0, s1 = s[idx - 1], s[idx]
-    span = s1 - s0
-    w = jnp.where(span > 0, (t - s0) / jnp.where(span > 0, span, 1.0), 1.0)[:, None]
-    pts = (1.0 - w) * verts[idx - 1] + w * verts[idx]
-    return jnp.where((frac >= 1.0)[:, None], verts[-1], pts)

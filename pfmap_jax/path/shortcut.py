@@ -27,7 +27,7 @@ import jax.numpy as jnp
 from jax import lax
 
 from pfmap_jax.grid import GridConfig
-from pfmap_jax.path.walk import T_CELLS, cell_vertices, descend, resample, walk_cells
+from pfmap_jax.path.walk import T_CELLS, cell_vertices, descend_points, resample, walk_cells
 
 N_MAX = 96  # vertices a shortcut path may have (a longer one keeps its cell-centre polyline)
 # a shortcut is taken when it costs at most this much more than the run it replaces: nearly
@@ -207,6 +207,6 @@ def batch_shortcut_paths(dist, cost, start_xy, target_xy, grid: GridConfig, p: i
         smooth = resample(batch_shortcut(verts, jnp.where(fits, n, 2), cost, grid), p)
         return jnp.where(fits[:, None, None], smooth, walk_cells(cells, length, start_xy, target_xy, grid, p)), reached
 
-    cells, length, reached, long = descend(dist, cost, start_xy, target_xy, grid, t_cells)
-    full = lambda: walked(*descend(dist, cost, start_xy, target_xy, grid, grid.rows * grid.cols)[:3])  # noqa: E731
+    cells, length, reached, long = descend_points(dist, cost, start_xy, target_xy, grid, t_cells)
+    full = lambda: walked(*descend_points(dist, cost, start_xy, target_xy, grid, grid.rows * grid.cols)[:3])  # noqa: E731
     return lax.cond(long, full, lambda: walked(cells, length, reached))

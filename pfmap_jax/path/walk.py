@@ -30,11 +30,13 @@ of them, see ``successors``); length [B] int32; reached [B] bool; trajectories [
 """
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
 from jax import lax
 
-from pfmap_jax.grid import GridConfig
+from pfmap_jax.grid import GridConfig, safe_norm
 from pfmap_jax.path.cost import OFFSETS, step_lengths
 
 T_CELLS = 64  # cells kept per path by the short layout (a longer path runs the full length)
@@ -150,21 +152,6 @@ def cell_path(dist, cost, start_ij, target_ij, *, cell: float = 0.2):
 # ----------------------------------------------------------------------------- walk
 
 
-def _squares(x):
-    """``x * x`` rounded alone and materialised: a product reduction over ``(x * x, 1)``, so
-    that XLA does not contract the squares into the following sum."""
-    return jnp.prod(jnp.stack([x * x, jnp.ones_like(x)], axis=-1), axis=-1)
-
-
-def _safe_norm(v):
-    """Euclidean norm over the last axis of 2 (the sum of two separately rounded squares),
-    0 with a finite gradient at 0."""
-    sq2 = _squares(v)
-    sq = sq2[..., 0] + sq2[..., 1]
-    pos = sq > 0
-    return jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1.0)), 0.0)
-
-
 def _before(a, b):
     """``a < b`` in the order of ``jnp.searchsorted``: NaN after every number."""
     return (a < b) | (jnp.isnan(b) & ~jnp.isnan(a))
@@ -185,24 +172,29 @@ def lower_bound(s, t):
     return base + _before(s[base], t).astype(jnp.int32)
 
 
-def resample_polyline(verts, p: int):
-    """Points at arc fractions 1/p .. p/p along a polyline. verts [M, 2] -> [p, 2].
+def resample_at(verts, frac):
+    """Points at arc-length fractions ``frac`` [p] (in [0, 1], ascending) along a polyline
+    verts [M, 2] -> [p, 2].
 
     Zero-length segments are allowed (padding): rows that only repeat the last vertex do not
-    change the result. The last point is ``verts[-1]`` exactly; a zero-length polyline gives
-    ``verts[0]`` everywhere. Differentiable in ``verts`` almost everywhere.
+    change the result. A fraction of 1 gives ``verts[-1]`` exactly; a zero-length polyline
+    gives ``verts[0]`` everywhere. Differentiable in ``verts`` almost everywhere.
     """
-    seg = _safe_norm(verts[1:] - verts[:-1])  # [M-1]
+    seg = safe_norm(verts[1:] - verts[:-1])  # [M-1]
     s = jnp.concatenate([jnp.zeros((1,), verts.dtype), jnp.cumsum(seg)])  # [M]
-    total = s[-1]
-    t = total * (jnp.arange(1, p + 1, dtype=verts.dtype) / p)  # [p]
+    t = s[-1] * frac  # [p]
     # First vertex with s >= t: then s[idx-1] < t <= s[idx], a segment of positive length.
     idx = jnp.clip(lower_bound(s, t), 1, verts.shape[0] - 1)
     s0, s1 = s[idx - 1], s[idx]
     span = s1 - s0
-    frac = jnp.where(span > 0, (t - s0) / jnp.where(span > 0, span, 1.0), 1.0)[:, None]
-    pts = (1.0 - frac) * verts[idx - 1] + frac * verts[idx]
-    return pts.at[-1].set(verts[-1])
+    w = jnp.where(span > 0, (t - s0) / jnp.where(span > 0, span, 1.0), 1.0)[:, None]
+    pts = (1.0 - w) * verts[idx - 1] + w * verts[idx]
+    return jnp.where((frac >= 1.0)[:, None], verts[-1], pts)
+
+
+def resample_polyline(verts, p: int):
+    """``resample_at`` the fractions 1/p .. p/p: verts [M, 2] -> [p, 2], the last point ``verts[-1]``."""
+    return resample_at(verts, jnp.arange(1, p + 1, dtype=verts.dtype) / p)
 
 
 def resample(verts, p: int):
@@ -231,10 +223,70 @@ def walk_cells(cells, length, start_xy, end_xy, grid: GridConfig, p: int):
     return resample(verts, p)
 
 
+# ----------------------------------------------------------------------------- descent that stops
+
+
+TIE_RTOL = 1e-4  # relative gap under which two moves of the descent count as tied
+
+
+class _DescentCarry(NamedTuple):
+    buf: jax.Array  # [n_max, 2] int32 cells so far
+    k: jax.Array  # [] int32 cells written
+    nxt: jax.Array  # [2] int32 the best neighbour of the last cell
+    go: jax.Array  # [] bool moving there beats stopping
+
+
+class Descent(NamedTuple):
+    """Output of ``stopping_descent`` (leading [B] when batched)."""
+
+    cells: jax.Array  # [n_max, 2] int32, padded with the last cell
+    length: jax.Array  # [] int32 cells of the path (start included)
+    truncated: jax.Array  # [] bool: still descending after n_max cells
+
+
+def stopping_descent(value, cost, init, start_ij, *, cell: float = 0.2, n_max: int = 64) -> Descent:
+    """Greedy descent on V [H, W] from start_ij [2] while moving beats stopping: the best
+    neighbour's ``|d| cost + V`` is below the terminal cost ``init`` of the current cell (ties
+    stop). cost [H, W] per metre. A start with V = +inf does not move. With a pinned ``init``
+    (0 at the target, +inf elsewhere) it is ``greedy_descent`` (tested). Written for one grid;
+    vmapped by the caller. Returns ``Descent(cells [n_max, 2], length [], truncated [])``."""
+    h, w = value.shape
+    offsets = jnp.asarray(OFFSETS)
+    lengths = jnp.asarray(step_lengths(cell))
+
+    def moves(cur):
+        nbr = cur + offsets
+        inside = (nbr[:, 0] >= 0) & (nbr[:, 0] < h) & (nbr[:, 1] >= 0) & (nbr[:, 1] < w)
+        ni, nj = jnp.clip(nbr[:, 0], 0, h - 1), jnp.clip(nbr[:, 1], 0, w - 1)
+        vals = jnp.where(inside, lengths * cost[ni, nj] + value[ni, nj], jnp.inf)  # [8]
+        best = jnp.min(vals)
+        # moves within TIE_RTOL of the best are tied (equal-cost staircases differ only by
+        # float rounding); the first tied move in OFFSETS order is taken
+        b = jnp.argmax(vals <= best + TIE_RTOL * jnp.abs(jnp.where(jnp.isfinite(best), best, 0.0)))
+        stop = init[cur[0], cur[1]]
+        # moving must beat stopping by more than the tie gap (an infinite terminal cost: any
+        # finite move beats it)
+        stop = stop - TIE_RTOL * jnp.abs(jnp.where(jnp.isfinite(stop), stop, 0.0))
+        return nbr[b], vals[b] < stop
+
+    def body(c: _DescentCarry):
+        nxt, go = moves(c.nxt)
+        return _DescentCarry(c.buf.at[c.k].set(c.nxt), c.k + 1, nxt, go)
+
+    start_ij = jnp.asarray(start_ij, jnp.int32)
+    nxt0, go0 = moves(start_ij)
+    c0 = _DescentCarry(jnp.broadcast_to(start_ij, (n_max, 2)).astype(jnp.int32), jnp.array(1, jnp.int32), nxt0,
+                       go0 & jnp.isfinite(value[start_ij[0], start_ij[1]]))
+    out = lax.while_loop(lambda c: c.go & (c.k < n_max), body, c0)
+    buf, k, go = out.buf, out.k, out.go
+    last = buf[k - 1]
+    return Descent(jnp.where((jnp.arange(n_max) < k)[:, None], buf, last), k, go)
+
+
 # ----------------------------------------------------------------------------- the stage
 
 
-def descend(dist, cost, start_xy, target_xy, grid: GridConfig, t_cells: int = T_CELLS):
+def descend_points(dist, cost, start_xy, target_xy, grid: GridConfig, t_cells: int = T_CELLS):
     """``greedy_descent`` from the cells of points: start_xy, target_xy [B, 2] (``grid.cell_of``,
     clipped into the grid). Returns (cells [B, t_cells], length [B], reached [B], long []:
     the batch needs the full length, a path over ``t_cells`` cells or a non-finite point)."""
@@ -249,10 +301,10 @@ def descend(dist, cost, start_xy, target_xy, grid: GridConfig, t_cells: int = T_
 def batch_paths(dist, cost, start_xy, target_xy, grid: GridConfig, p: int, t_cells: int = T_CELLS):
     """Greedy descent + walk for a batch: dist, cost [B, H, W], start_xy, target_xy [B, 2]
     -> (traj [B, p, 2], reached [B]). A batch with a path over ``t_cells`` cells runs at full length."""
-    cells, length, reached, long = descend(dist, cost, start_xy, target_xy, grid, t_cells)
+    cells, length, reached, long = descend_points(dist, cost, start_xy, target_xy, grid, t_cells)
 
     def full():
-        c, n, r, _ = descend(dist, cost, start_xy, target_xy, grid, grid.rows * grid.cols)
+        c, n, r, _ = descend_points(dist, cost, start_xy, target_xy, grid, grid.rows * grid.cols)
         return walk_cells(c, n, start_xy, target_xy, grid, p), r
 
     return lax.cond(long, full, lambda: (walk_cells(cells, length, start_xy, target_xy, grid, p), reached))

@@ -2,7 +2,7 @@
 
 ``soft_predict_one`` keeps the model's speed model (and group blend), METHOD.md's neighbour
 region, the scaled map and the goal bowl, and replaces the hard path by
-``path.soft_goal``: a soft relaxation with the goal bowl as a stop action (temperature
+``path.soft``'s ``soft_relax_from``: a soft relaxation with the goal bowl as a stop action (temperature
 ``tau``), the expected positions of the Boltzmann walk, walked at ``s(t)`` by the same
 ``walk_at_profile``. The grid scale only sizes the grid (``stop_gradient``). Impassable
 cells cost ``path.soft.BLOCKED_COST`` per metre and cannot be stopped in (``UNREACHED``),
@@ -31,11 +31,11 @@ from pfmap_jax.maps.personality import personality
 from pfmap_jax.maps.region import region_distance, region_mask
 from pfmap_jax.maps.scaled import scaled_map
 from pfmap_jax.motion.goal import grid_scale
-from pfmap_jax.motion.walk import walk_at_profile
+from pfmap_jax.motion.pace import walk_at_profile
 from pfmap_jax.models.plus import MotionConfig, MotionParams, speed_model
 from pfmap_jax.path.cost import cell_cost
 from pfmap_jax.path.soft import BLOCKED_COST, UNREACHED
-from pfmap_jax.path.soft_goal import soft_relax_from, soft_rollout
+from pfmap_jax.path.soft import soft_relax_from, soft_rollout
 from pfmap_jax.types import Query
 
 TUNED = ("decel", "kappa", "social_w", "social_sx", "social_sv", "w_goal")

@@ -126,7 +126,8 @@ def check_supported(cfg: ModelConfig) -> None:
 
 
 
-def _safe_norm(x):
+def _smooth_norm(x):
+    """``sqrt(|x|^2 + 1e-12)``: the loss's distance, smooth everywhere (not ``grid.safe_norm``)."""
     return jnp.sqrt(jnp.sum(x * x, axis=-1) + 1e-12)
 
 
@@ -140,7 +141,7 @@ def make_loss(cfg: ModelConfig, tau=DEFAULT_TAU, *, fde_weight: float = 0.0,
         res = jax.vmap(
             lambda qq, c, m: predict_one_soft(params, cfg, qq, c, m, tau, n_iter=n_iter, n_steps=n_steps)
         )(batch.q, batch.cand, batch.cand_mask)
-        err = _safe_norm(res.traj - batch.fut)  # [B, p]
+        err = _smooth_norm(res.traj - batch.fut)  # [B, p]
         return jnp.mean(err.mean(axis=-1) + fde_weight * err[:, -1])
 
     return loss

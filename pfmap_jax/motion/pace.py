@@ -1,7 +1,7 @@
 """A polyline walked at a cumulative-distance profile (the timing of ``pfmap_plus``).
 
-The old model walked its path at uniform arc length, so its speed came from |D - start|
-and no map term could move the timing. Here the position after step t is the point at arc
+The paper's model walks its path at uniform arc length, so its speed comes from |D - start|
+and no map term can move the timing. Here the position after step t is the point at arc
 length ``s(t)`` (the speed model's distances) along the map's path. Past the path's end:
 
 ``stop``       (default) stay at the end: the map decides where the walk ends
@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from pfmap_jax.motion.kinematics import safe_norm
+from pfmap_jax.grid import safe_norm
 
 EXTEND_RULES = ("stop", "path", "kinematic")
 
