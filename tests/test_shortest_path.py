@@ -150,7 +150,7 @@ def test_batch_independence():
     # Element 3's target is boxed in by obstacles: unreachable.
     passable[3, 9:12, 8:11] = False
     passable[3, 10, 9] = True
-    out = jax.jit(lambda *a: sp.solve(*a, GRID, 8, jnp.asarray(1.0)))(
+    out = jax.jit(lambda *a: sp.shortest_paths(*a, GRID, 8, jnp.asarray(1.0)))(
         jnp.asarray(weights), jnp.asarray(passable), jnp.asarray(start), jnp.asarray(target))
     assert out.traj.shape == (b, 8, 2) and out.reached.shape == (b,)
     for k in range(b):

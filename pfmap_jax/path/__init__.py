@@ -1,23 +1,18 @@
 """Stage: the shortest path through a feature map (paper section 3.3, METHOD.md s.5).
 
-One module per concept, imported in this order (each only imports those above it):
+One module per concept:
 
   ``cost``       the 8-neighbourhood, step lengths, the cell cost transform
   ``relax``      Bellman-Ford cost-to-go (``distance_to_target``) and its vmap batch rule
-  ``sweeping``   Gauss-Seidel fast sweeping (same fixed point; reuses relax's batch rule)
-  ``walk``       greedy descent (``extract_path``) and the arc-length walk
-  ``solve``      one agent end to end (``shortest_path_predict``), ``distances(method=)``
+  ``walk``       the greedy descent and the arc-length walk for a batch (``batch_paths``)
+  ``shortcut``   any-angle shortcutting of a batch of paths (``batch_shortcut_paths``)
+  ``solve``      weights to trajectories for a batch (``shortest_paths``; one agent: ``shortest_path_predict``)
   ``terminal``   the cost-to-go from a terminal cost (``relax_from``, with its batch rule) and
                  the descent that stops where moving no longer pays (``descend``; ``pfmap_plus``)
-  ``smoothing``  any-angle shortcutting of a cell path (``pfmap_plus``)
-  ``batch_walk``      descent + walk for a batch (the predictor's; same bits as walk vmapped)
-  ``batch_shortcut``  the shortcut for a batch (the predictor's; same bits as smoothing vmapped)
+  ``sample``     paths drawn from the Boltzmann policy of a cost-to-go (the map sampler)
   ``soft``       the differentiable relaxation used by ``tune``
   ``host``       ``relax_batch``: a batch of grids from concurrent threads (host-side)
   ``reference``  NumPy heapq and SciPy Dijkstra references (host-side, not imported here)
-
-Every kernel is written for ONE grid and vmapped at the stage boundary, except the two
-``batch_*`` modules: the predictor's layout of the same work for a whole batch.
 """
 from pfmap_jax.path.cost import (
     DEFAULT_FLOOR,
@@ -34,7 +29,7 @@ from pfmap_jax.path.host import relax_batch
 from pfmap_jax.path.relax import SUB_BLOCK, distance_one, distance_to_target, relax_once, with_batch_rule
 from pfmap_jax.path.shortcut import batch_shortcut_paths
 from pfmap_jax.path.soft import SoftPathResult, batched_soft_path, soft_path_predict
-from pfmap_jax.path.solve import PathResult, shortest_path_predict, solve
+from pfmap_jax.path.solve import PathResult, shortest_path_predict, shortest_paths
 from pfmap_jax.path.terminal import Descent, descend, relax_from, relax_from_one
 from pfmap_jax.path.walk import T_CELLS, batch_paths, cell_path, resample_polyline
 
@@ -65,8 +60,8 @@ __all__ = [
     "resample_polyline",
     "shift_from",
     "shortest_path_predict",
+    "shortest_paths",
     "soft_path_predict",
-    "solve",
     "step_lengths",
     "with_batch_rule",
 ]

@@ -25,14 +25,14 @@ from pfmap_jax.path.walk import batch_paths
 
 
 class PathResult(NamedTuple):
-    """Output of ``solve`` ([B] leading; none for ``shortest_path_predict``)."""
+    """Output of ``shortest_paths`` ([B] leading; none for ``shortest_path_predict``)."""
 
     traj: jax.Array  # [B, p, 2] predicted positions, agent frame
     reached: jax.Array  # [B] bool  the path reached the target (False: straight-line fallback)
     iterations: jax.Array  # [B] int32  Bellman-Ford sweeps until convergence
 
 
-def solve(weights, passable, start_xy, target_xy, grid: GridConfig, p: int, scale=1.0, *, shortcut: bool = False,
+def shortest_paths(weights, passable, start_xy, target_xy, grid: GridConfig, p: int, scale=1.0, *, shortcut: bool = False,
           temperature: float = DEFAULT_TEMPERATURE, floor: float = DEFAULT_FLOOR) -> PathResult:
     """Cheapest paths from start to target walked in p steps, for a batch (module docstring).
 
@@ -51,8 +51,8 @@ def solve(weights, passable, start_xy, target_xy, grid: GridConfig, p: int, scal
 def shortest_path_predict(weights, passable, start_xy, target_xy, grid: GridConfig, p: int, scale=1.0, *,
                           shortcut: bool = False, temperature: float = DEFAULT_TEMPERATURE,
                           floor: float = DEFAULT_FLOOR) -> PathResult:
-    """``solve`` for one agent: weights, passable [H, W], start_xy, target_xy [2] ->
+    """``shortest_paths`` for one agent: weights, passable [H, W], start_xy, target_xy [2] ->
     ``PathResult(traj [p, 2], reached [], iterations [])``."""
     one = jax.tree.map(lambda x: jnp.asarray(x)[None], (weights, passable, start_xy, target_xy))
-    out = solve(*one, grid, p, scale, shortcut=shortcut, temperature=temperature, floor=floor)
+    out = shortest_paths(*one, grid, p, scale, shortcut=shortcut, temperature=temperature, floor=floor)
     return jax.tree.map(lambda x: x[0], out)
