@@ -51,7 +51,8 @@ from pfmap_jax.model import cvm_fallback
 from pfmap_jax.motion_params import (POSITIVE, MotionParams, motion_map_params, motion_params,  # noqa: F401
                                      params_from_json, params_to_json)
 from pfmap_jax.motion.goal import GOAL_MODES, grid_scale, pinned_cost, terminal_cost
-from pfmap_jax.motion.kinematics import blended_velocity, kinematic_profile
+from pfmap_jax.motion.kinematics import blended_velocity
+from pfmap_jax.motion.velocity import VELOCITY_RULES, robust_profile, velocity, with_velocity
 from pfmap_jax.motion.walk import EXTEND_RULES, walk_at_profile
 from pfmap_jax.params import ALL_TERMS, MapConfig
 from pfmap_jax.path.batch_shortcut import batch_shortcut, own_buffer
@@ -83,6 +84,11 @@ class MotionConfig:
     group: bool = True  # the neighbours term blends co-moving neighbours' velocities
     smoothing: str = "shortcut"  # any-angle shortcut of the cell path, or "none"
     straight_steps: int = 7  # observed steps the straightness r is measured over
+    velocity: str = "last"  # the agent's velocity estimator (motion.velocity.VELOCITY_RULES)
+    velocity_steps: int = 3  # the "ls" window, observed steps
+    velocity_bias: float = 1.0  # the "adaptive" rule's weight of the lag error
+    jitter_floor: float = 0.0  # metres: the "adaptive" rule's jitter of a clean track, taken out
+    jitter_debias: bool = False  # straightness measured net of the track's jitter
     cost_temperature: float = DEFAULT_TEMPERATURE
     cost_floor: float = DEFAULT_FLOOR
     n_path: int = 64  # longest descended path kept (cells; longer ones are cut and counted)
@@ -95,7 +101,11 @@ class MotionConfig:
         check_choice("goal", self.goal, GOAL_MODES)
         check_choice("extend", self.extend, EXTEND_RULES)
         check_choice("smoothing", self.smoothing, SMOOTHINGS)
-        for name in ("straight_steps", "n_path", "sc_window", "sc_samples", "sc_passes", "chunk"):
+        check_choice("velocity", self.velocity, VELOCITY_RULES)
+        if not (self.velocity_bias >= 0 and self.jitter_floor >= 0):
+            raise DataError(f"velocity_bias and jitter_floor must be >= 0, got {self.velocity_bias}, "
+                            f"{self.jitter_floor}")
+        for name in ("straight_steps", "velocity_steps", "n_path", "sc_window", "sc_samples", "sc_passes", "chunk"):
             if getattr(self, name) < 1:
                 raise DataError(f"{name} must be >= 1, got {getattr(self, name)}")
         if not self.scale_margin >= 0:
@@ -111,10 +121,22 @@ def speed_model(params: MotionParams, cfg: MotionConfig, q: Query, group: bool |
     """(s [p], heading [2]) of one query; the group blend when ``group`` (default: the
     config's, with the neighbours term on) and q's neighbour mask as given."""
     group = (cfg.group and cfg.map.on("neighbours")) if group is None else group
-    obs = q.obs
-    v = (blended_velocity(obs, q.nbr, q.nbr_mask, params.social_w, params.social_sx, params.social_sv)
-         if group else obs[-1] - obs[-2])
-    return kinematic_profile(obs, v, params.decel, params.kappa, p=cfg.map.horizon, m=cfg.straight_steps)
+    return own_speed_model(params, cfg, q.obs, (q.nbr, q.nbr_mask) if group else None)
+
+
+def own_speed_model(params: MotionParams, cfg: MotionConfig, obs, nbrs=None):
+    """(s [p], heading [2]) from the agent's observed track obs [f, 2], its velocity by
+    ``cfg.velocity`` (``motion.velocity``), blended with co-moving neighbours when ``nbrs``
+    = (nbr [K, f, 2], nbr_mask [K, f]) is given."""
+    if cfg.velocity != "last":
+        obs_v = with_velocity(obs, velocity(obs, cfg.velocity, cfg.velocity_steps, cfg.velocity_bias,
+                                                cfg.jitter_floor))
+    else:
+        obs_v = obs
+    v = (blended_velocity(obs_v, nbrs[0], nbrs[1], params.social_w, params.social_sx, params.social_sv)
+         if nbrs is not None else obs_v[-1] - obs_v[-2])
+    return robust_profile(obs, v, params.decel, params.kappa, p=cfg.map.horizon, m=cfg.straight_steps,
+                          debias=cfg.jitter_debias)
 
 
 class MotionField(NamedTuple):
@@ -285,11 +307,10 @@ def fields_chunk(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_m
 @cached_jit(static_argnames=("cfg",))
 def kinematic_chunk(params: MotionParams, cfg: MotionConfig, obs):
     """The kinematic baseline: the speed model without neighbours or map, walked straight.
-    obs [B, f, 2] -> [B, p, 2] (only decel, kappa and ``straight_steps`` are read)."""
+    obs [B, f, 2] -> [B, p, 2] (only decel, kappa, ``straight_steps`` and the velocity fields are read)."""
 
     def one(o):
-        v = o[-1] - o[-2]
-        s, head = kinematic_profile(o, v, params.decel, params.kappa, p=cfg.map.horizon, m=cfg.straight_steps)
+        s, head = own_speed_model(params, cfg, o)
         return o[-1] + s[:, None] * head
 
     return jax.vmap(one)(obs)

@@ -22,6 +22,9 @@ from pfmap_jax.data.windows import WindowConfig, scene_batch
 GOLDEN = Path(__file__).resolve().parent / "golden" / "predictions.json"
 SCENE, HORIZON, N_QUERIES = "hotel", 8, 20
 METHODS = ("cvm", "linear", "sim1", "simk", "pfmap", "pfmap_plus", "kinematic")
+# the speed model on the last displacement, reachable by option whatever the velocity table says
+LAST = (("velocity", "last"), ("jitter_debias", "0"))
+VARIANTS = {f"{m} velocity=last": (m, LAST) for m in ("pfmap_plus", "kinematic")}
 ATOL = 1e-4  # metres (see the module docstring)
 WRITE_SEED, REPLAY_SEED = 10, 11  # junk behind the masks: the file's, and the replay's
 
@@ -64,9 +67,12 @@ def golden_batch(junk_seed: int):
 
 
 def predict_all(window, batch) -> dict:
-    """Method name -> world-frame predictions [20, p, 2] of the golden batch."""
+    """Method name (and ``VARIANTS`` name) -> world-frame predictions [20, p, 2] of the golden batch."""
     ctx = methods.Context(window=window, scene=SCENE)
-    return {name: np.asarray(methods.make(name, ctx)(batch)) for name in METHODS}
+    out = {name: np.asarray(methods.make(name, ctx)(batch)) for name in METHODS}
+    for name, (method, opts) in VARIANTS.items():
+        out[name] = np.asarray(methods.make(method, methods.Context(window=window, scene=SCENE, options=opts))(batch))
+    return out
 
 
 @pytest.fixture(scope="module")
@@ -82,10 +88,10 @@ def test_golden_file_describes_this_replay():
     assert spec["junk_seed"] == WRITE_SEED != REPLAY_SEED
     assert spec["start_frame"] == batch.start_frame.tolist()
     assert spec["agent_id"] == batch.agent_id.tolist()
-    assert sorted(spec["predictions"]) == sorted(METHODS)
+    assert sorted(spec["predictions"]) == sorted(METHODS + tuple(VARIANTS))
 
 
-@pytest.mark.parametrize("name", METHODS)
+@pytest.mark.parametrize("name", METHODS + tuple(VARIANTS))
 def test_predictions_match_the_golden_file(replay, name):
     want = np.asarray(json.loads(GOLDEN.read_text())["predictions"][name])
     _, got = replay
@@ -98,5 +104,5 @@ def test_rows_do_not_depend_on_the_rest_of_the_batch(replay):
     batch, got = replay
     rev = np.arange(N_QUERIES)[::-1]
     back = predict_all(WindowConfig(pred_len=HORIZON), batch.take(rev))
-    for name in METHODS:
+    for name in METHODS + tuple(VARIANTS):
         np.testing.assert_allclose(back[name][::-1], got[name], rtol=0, atol=ATOL, err_msg=name)

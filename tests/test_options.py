@@ -11,6 +11,7 @@ from pfmap_jax.errors import DataError
 from pfmap_jax.methods import options as O
 from pfmap_jax.methods.pfmap import PLUS_OPTIONS
 from pfmap_jax.methods.plus import PLUS_DEFAULTS
+from pfmap_jax.methods.velocity_table import VELOCITY_KEYS
 from pfmap_jax.model import ModelConfig
 from pfmap_jax.params import MapConfig
 
@@ -35,7 +36,7 @@ def test_every_key_declared_once_with_help_and_methods():
     assert set(O.keys_of("cvm")) == {"noise", "sigma_heading", "sigma_speed"}  # its sampler only
     assert set(O.keys_of("cvm")) < set(O.keys_of("pfmap"))
     assert {k for k, _ in PLUS_OPTIONS} <= set(O.keys_of("pfmap"))  # the former pfmap_plus is pfmap + these
-    assert set(O.keys_of("kinematic")) == {"decel", "kappa"} < set(O.keys_of("pfmap_plus"))
+    assert set(O.keys_of("kinematic")) == {"decel", "kappa", *VELOCITY_KEYS} < set(O.keys_of("pfmap_plus"))
     assert {k for k, _ in PLUS_DEFAULTS} <= set(O.keys_of("pfmap_plus"))
     assert {"k", "weights", "eps", "temperature"} <= set(O.keys_of("simk")) - set(O.keys_of("sim1"))
 

@@ -12,6 +12,7 @@ from pfmap_jax.methods.mixture import MIX
 from pfmap_jax.methods.noisy_cv import CVM_NOISE
 from pfmap_jax.methods.noisy_steps import STEP_NOISE
 from pfmap_jax.methods.options import describe
+from pfmap_jax.methods.velocity_table import VELOCITY_KEYS, VELOCITY_LOSO, VELOCITY_POOLED
 from pfmap_jax.methods.pfmap import MAP_SAMPLER
 from pfmap_jax.methods.plus import CONTINUOUS, KINEMATIC_LOSO, KINEMATIC_POOLED, PLUS_DEFAULTS, PLUS_LOSO, PLUS_POOLED
 
@@ -52,6 +53,10 @@ def unset_defaults() -> dict:
         out[key] = f"the calibrated sampler table (results/calibration.md), {SCENE_TABLES}: {'; '.join(per)}"
     out["mix"] = (f"the calibrated table (methods/mixture.py, results/calibration.md), {SCENE_TABLES}: "
                   + "; ".join(f"{m}: {by_scene(t)}" for m, t in MIX.items()))
+    for key in VELOCITY_KEYS:
+        rows = {**{s: r[key] for s, r in VELOCITY_LOSO.items()}, None: VELOCITY_POOLED[key]}
+        out[key] = (f"the velocity table (methods/velocity_table.py, results/tracker_noise.md), {SCENE_TABLES}: "
+                    f"{by_scene({s: (int(v) if isinstance(v, bool) else v) for s, v in rows.items()})}")
     out["workers"] = "every CPU"
     out["dest_w"] = "the paper's 0.30, 0.15, 0.10 then wcs 0.80"
     return out

@@ -25,6 +25,7 @@ from pfmap_jax.matching.index import MATCH_MODES
 from pfmap_jax.methods.noisy_cv import VARIANTS
 from pfmap_jax.model import PATH_SMOOTHINGS, ModelConfig
 from pfmap_jax.motion.goal import GOAL_MODES
+from pfmap_jax.motion.velocity import VELOCITY_RULES
 from pfmap_jax.motion.walk import EXTEND_RULES
 from pfmap_jax.params import (DCS_RULES, DMIN_REFERENCES, K_MAX, LINEARITY_RULES, NEIGHBOUR_REGIONS, OBSTACLE_RULES,
                               TERM_NAMES, MapConfig)
@@ -177,6 +178,17 @@ OPTIONS: tuple[Option, ...] = (
     Option("social_sx", "float", None, "group term spatial spread, metres", PLUS, lo=0, lo_open=True),
     Option("social_sv", "float", None, "group term relative velocity spread", PLUS, lo=0, lo_open=True),
     Option("w_goal", "float", None, "goal bowl weight (w_goal / sigma^2 per m^2)", PLUS, lo=0),
+    # the speed model's velocity (motion/velocity.py); unset: the table of methods/velocity_table.py
+    Option("velocity", "choice", None, "speed model: the velocity estimator: the last displacement (last), the "
+           "least-squares slope of the last velocity_steps steps (ls), or that slope over a window chosen from the "
+           "track's own jitter (adaptive)", PLUS + KIN, choices=VELOCITY_RULES),
+    Option("velocity_steps", "int", None, "speed model: the ls window, observed steps", PLUS + KIN, lo=1, hi=7),
+    Option("velocity_bias", "float", None, "speed model: weight of the lag error in the adaptive window's choice",
+           PLUS + KIN, lo=0),
+    Option("jitter_floor", "float", None, "speed model: metres of jitter a clean track shows from its own motion, "
+           "taken out of the adaptive window's noise estimate", PLUS + KIN, lo=0),
+    Option("jitter_debias", "bool", None, "speed model: straightness measured net of the track's jitter",
+           PLUS + KIN),
     # the samplers (``evaluate --samples K``; unset: the calibrated table of the scene,
     # noisy_cv.CVM_NOISE for cvm, pfmap.MAP_SAMPLER for pfmap, noisy_steps.STEP_NOISE and mixture.MIX for pfmap_plus)
     Option("noise", "choice", None, "sampler noise: constant per sample or a random walk over the steps",

@@ -54,6 +54,7 @@ from pfmap_jax.methods.base import Context, Predictor, local_predictor
 from pfmap_jax.methods.mixture import MIX, mixture_note, mixture_sampler
 from pfmap_jax.methods.noisy_steps import step_noise
 from pfmap_jax.methods.options import resolve
+from pfmap_jax.methods.velocity_table import velocity_defaults
 from pfmap_jax.motion_model import (MotionConfig, MotionModel, MotionParams, kinematic_local,
                                     motion_map_config, motion_params, params_from_json)
 from pfmap_jax.params import ALL_TERMS, default_params
@@ -95,7 +96,7 @@ def table_row(table: dict, pooled: dict, scene: str | None) -> dict:
 def plus_options(ctx: Context) -> dict:
     """Typed options of ``pfmap_plus``: ``PLUS_DEFAULTS`` then the context's (``options.resolve``
     checks every key and value: one-line errors)."""
-    return resolve("pfmap_plus", PLUS_DEFAULTS + tuple(ctx.options))
+    return resolve("pfmap_plus", PLUS_DEFAULTS + velocity_defaults(ctx.scene) + tuple(ctx.options))
 
 
 def plus_config(ctx: Context, opts: dict) -> MotionConfig:
@@ -103,7 +104,14 @@ def plus_config(ctx: Context, opts: dict) -> MotionConfig:
     return MotionConfig(map=motion_map_config(ctx.window.pred_len, ALL_TERMS - opts["terms_off"],
                                               opts["neighbour_region"]),
                         goal=opts["goal"], extend=opts["extend"], smoothing=opts["smoothing"],
-                        scale_grid=opts["grid_scaling"], group=opts["group"])
+                        scale_grid=opts["grid_scaling"], group=opts["group"], **velocity_config(opts))
+
+
+def velocity_config(opts: dict) -> dict:
+    """The speed model's velocity fields of ``MotionConfig`` from typed options."""
+    return {"velocity": opts["velocity"], "velocity_steps": opts["velocity_steps"],
+            "velocity_bias": opts["velocity_bias"], "jitter_floor": opts["jitter_floor"],
+            "jitter_debias": opts["jitter_debias"]}
 
 
 def plus_params(ctx: Context, opts: dict) -> MotionParams:
@@ -174,9 +182,10 @@ def make_pfmap_plus(ctx: Context) -> Predictor:
 def make_kinematic(ctx: Context) -> Predictor:
     """``kinematic``: the speed model of ``pfmap_plus`` alone, walked straight (no map, no
     neighbours); its own leave-one-scene-out (decel, kappa)."""
-    opts = resolve("kinematic", ctx.options)
+    opts = resolve("kinematic", velocity_defaults(ctx.scene) + tuple(ctx.options))
     row = table_row(KINEMATIC_LOSO, KINEMATIC_POOLED, ctx.scene)
     row.update({k: opts[k] for k in ("decel", "kappa") if opts[k] is not None})
     params = motion_params(decel=row["decel"], kappa=row["kappa"])
-    cfg = dataclasses.replace(MotionConfig(map=motion_map_config(ctx.window.pred_len)), group=False)
+    cfg = dataclasses.replace(MotionConfig(map=motion_map_config(ctx.window.pred_len)), group=False,
+                              **velocity_config(opts))
     return local_predictor(lambda b: kinematic_local(params, cfg, b), sampler_note=DETERMINISTIC, context=False)

@@ -1,0 +1,63 @@
+"""Synthetic tracker noise: a split's windows with Gaussian noise on every position, scored
+against the clean positions.
+
+Every row (frame, agent) of each file of the split gets one draw of ``N(0, sigma^2)`` per
+coordinate (seeded per file and sigma), before windowing, so an agent's observed track, its
+neighbours and its history are noisy the way a tracker's output is. The windows of a
+protocol depend only on which agents are present in which frames, so the noisy file has
+exactly the clean file's windows (checked); the truth is the clean future.
+"""
+from __future__ import annotations
+
+import functools
+import zlib
+
+import numpy as np
+
+from pfmap_jax.data.readers import bundled_obstacles, file_stem, read_trajectories, split_files
+from pfmap_jax.data.windows import WindowConfig, concat, windows_from_frame
+from pfmap_jax.errors import DataError
+from pfmap_jax.harness.evaluate import world_future
+from pfmap_jax.types import Batch
+
+
+def noisy_frame(df, sigma: float, seed: int):
+    """``df`` (frame, agent_id, x, y) with independent Gaussian noise of ``sigma`` metres on x and y."""
+    if sigma == 0:
+        return df
+    rng = np.random.default_rng(seed)
+    out = df.copy()
+    noise = rng.normal(0.0, sigma, (len(df), 2))
+    out["x"] = df["x"].to_numpy() + noise[:, 0]
+    out["y"] = df["y"].to_numpy() + noise[:, 1]
+    return out
+
+
+def file_seed(stem: str, sigma: float, seed: int = 0) -> int:
+    """A seed fixed by the file, the noise level and ``seed`` (stable across runs and machines)."""
+    return zlib.crc32(f"{stem}:{sigma:.6f}:{seed}".encode())
+
+
+@functools.lru_cache(maxsize=48)
+def noisy_scene_batch(scene: str, part: str, window: WindowConfig, sigma: float, seed: int = 0):
+    """(noisy Batch, clean world futures [B, p, 2]) of one scene's split at noise ``sigma``."""
+    batches, truths = [], []
+    for path in split_files(scene, part):
+        stem = file_stem(path)
+        df = read_trajectories(path)
+        obst = bundled_obstacles(stem)
+        clean = windows_from_frame(df, window, name=stem, obstacles=obst)
+        noisy = windows_from_frame(noisy_frame(df, sigma, file_seed(stem, sigma, seed)), window, name=stem,
+                                   obstacles=obst)
+        if not (np.array_equal(clean.agent_id, noisy.agent_id) and np.array_equal(clean.start_frame,
+                                                                                   noisy.start_frame)):
+            raise DataError(f"{stem}: noisy windows differ from the clean ones")
+        batches.append(noisy)
+        truths.append(world_future(clean))
+    return concat(batches), np.concatenate(truths)
+
+
+def subsample(batch: Batch, truth, stride: int):
+    """Every ``stride``-th window of (batch, truth)."""
+    idx = np.arange(0, batch.size, stride)
+    return batch.take(idx), truth[idx]
