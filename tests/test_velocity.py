@@ -18,7 +18,7 @@ from pfmap_jax.harness.noise import noisy_frame, noisy_scene_batch
 from pfmap_jax.methods.velocity_table import VELOCITY_KEYS, VELOCITY_LOSO, VELOCITY_POOLED, velocity_defaults
 from pfmap_jax.motion import velocity as V
 from pfmap_jax.motion.kinematics import straightness
-from pfmap_jax.motion_model import MotionConfig, motion_params, own_speed_model
+from pfmap_jax.models.plus import MotionConfig, motion_params, own_speed_model
 from pfmap_jax.types import to_world
 
 SELECTION = Path(__file__).resolve().parents[1] / "results" / "velocity_selection.csv"

@@ -4,8 +4,10 @@ Per query (one agent, agent frame), every piece a named kernel of a lower stage:
 
 1. **Neighbours** from METHOD.md s.2's rectangle (``maps.region``; ``MapConfig.neighbour_region``,
    "centred" here), and the personal distance ``d`` from the same rectangle.
-2. **Speed model** (``motion.kinematics``): velocity = the last displacement, blended with the
-   co-moving neighbours' (the group part of the neighbours term; ``group``); heading its
+2. **Speed model** (``motion.kinematics``): the agent's velocity by ``velocity``
+   (``motion.velocity``: the last displacement, a least-squares slope, or that slope over a
+   window chosen from the track's jitter), blended with the co-moving neighbours' last
+   displacements (the group part of the neighbours term; ``group``); heading its
    direction; ``u_j = |v| r^kappa max(1 - decel j, 0)``; ``s(t)`` the distance after t steps.
    The goal centre is ``D = x_f + s(p) * heading``.
 3. **Map** (``maps.scaled``): eq. 13's terms on a 35 x 19 grid with the agent at the centre of
@@ -39,7 +41,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from pfmap_jax.aot import cached_jit
+from pfmap_jax.executables import cached_jit
 from pfmap_jax.errors import DataError, check_choice
 from pfmap_jax.grid import GridConfig
 from pfmap_jax.maps.batch import batch_personality
@@ -47,8 +49,8 @@ from pfmap_jax.maps.feature_map import FeatureMap
 from pfmap_jax.maps.personality import personality
 from pfmap_jax.maps.region import region_distance, region_mask
 from pfmap_jax.maps.scaled import batch_scaled_map, scaled_map
-from pfmap_jax.model import cvm_fallback
-from pfmap_jax.motion_params import (POSITIVE, MotionParams, motion_map_params, motion_params,  # noqa: F401
+from pfmap_jax.models.pfmap import cvm_fallback
+from pfmap_jax.models.plus_params import (POSITIVE, MotionParams, motion_map_params, motion_params,  # noqa: F401
                                      params_from_json, params_to_json)
 from pfmap_jax.motion.goal import GOAL_MODES, grid_scale, pinned_cost, terminal_cost
 from pfmap_jax.motion.kinematics import blended_velocity
