@@ -17,6 +17,7 @@ from pfmap_jax.data.readers import SCENES, file_stem, split_files
 from pfmap_jax.data.windows import WindowConfig, scene_batch
 from pfmap_jax.errors import DataError
 from pfmap_jax.methods import plus
+from pfmap_jax.methods.velocity_table import velocity_defaults
 from pfmap_jax.types import to_local
 
 SELECTION = Path(__file__).resolve().parents[1] / "results" / "motion_selection.csv"
@@ -67,7 +68,8 @@ def test_no_scene_predicts_with_the_pooled_values(hotel):
     model reads no database, so the scene only chooses the row)."""
     for name, pooled in (("pfmap_plus", plus.PLUS_POOLED), ("kinematic", plus.KINEMATIC_POOLED)):
         a = methods.make(name, methods.Context(window=W8))(hotel)
-        b = methods.make(name, methods.Context(window=W8, scene="zara2", options=_opts(pooled)))(hotel)
+        opts = _opts(pooled) + velocity_defaults(None)  # the pooled velocity row too
+        b = methods.make(name, methods.Context(window=W8, scene="zara2", options=opts))(hotel)
         np.testing.assert_array_equal(a, b)
 
 
@@ -110,7 +112,9 @@ def test_overrides_and_parameter_files_reach_the_model(hotel, tmp_path):
     assert np.abs(slower - base).max() > 0.05
     path = tmp_path / "p.json"
     mm.params_to_json(mm.motion_params(**row), path)
-    from_file = methods.make("pfmap_plus", methods.Context(window=W8, scene="eth", params=str(path)))(hotel)
+    # the file replaces the continuous values; the velocity estimator stays the scene's option
+    from_file = methods.make("pfmap_plus", methods.Context(window=W8, scene="eth", params=str(path),
+                                                           options=velocity_defaults("hotel")))(hotel)
     np.testing.assert_array_equal(from_file, base)
     path.write_text('{"decel": 0.01}')
     with pytest.raises(DataError, match="bad motion parameter file"):
