@@ -6,8 +6,27 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from pfmap_jax.data.windows import PROTOCOLS, WindowConfig, empty_batch
+from pfmap_jax.data.windows import WindowConfig
 from pfmap_jax.types import Batch
+
+# the fewest agents fully present in a window for it to be scored (docs/method.md: Social GAN's
+# windows need a second agent; "single" scores lone agents too)
+PROTOCOLS = {"sgan": 2, "single": 1}
+
+
+def empty_batch(cfg: WindowConfig) -> Batch:
+    """No samples, every field shaped as ``cfg`` fixes (obstacle slots: ``max_segments``,
+    ``max_circles``)."""
+    f, p, K, L = cfg.obs_len, cfg.pred_len, cfg.max_neighbours, cfg.history_len
+    S, C = cfg.max_segments, cfg.max_circles
+    z = np.zeros
+    return Batch(
+        obs=z((0, f, 2)), fut=z((0, p, 2)), fut_known=z(0, bool), nbr=z((0, K, f, 2)), nbr_mask=z((0, K, f), bool),
+        hist=z((0, L, 2)), hist_mask=z((0, L), bool), hist_nn=z((0, L)), seg=z((0, S, 4)), seg_mask=z((0, S), bool),
+        circ=z((0, C, 3)), circ_mask=z((0, C), bool), origin=z((0, 2)), rotation=z((0, 2, 2)),
+        scene=z(0, object), start_frame=z(0, np.int64), agent_id=z(0), obs_steps=z(0, np.int64),
+        nbr_fut=z((0, K, p, 2)), nbr_fut_mask=z((0, K, p), bool),
+    )
 
 
 def _dense(df: pd.DataFrame):
