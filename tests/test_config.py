@@ -5,12 +5,15 @@ from __future__ import annotations
 import pytest
 
 from pfmap_jax import methods
-from pfmap_jax.data.windows import WindowConfig
+from pfmap_jax.data.windows import PROTOCOLS, WindowConfig
 from pfmap_jax.errors import DataError
+from pfmap_jax.matching.index import MATCH_MODES
 from pfmap_jax.matching.similarity import DescriptorConfig
-from pfmap_jax.models.pfmap import ModelConfig
-from pfmap_jax.params import MapConfig
+from pfmap_jax.models.pfmap import PATH_SMOOTHINGS, ModelConfig
+from pfmap_jax.params import (ALL_TERMS, DCS_RULES, DMIN_REFERENCES, LINEARITY_RULES, NEIGHBOUR_REGIONS,
+                              OBSTACLE_RULES, MapConfig)
 from pfmap_jax.tune import TuneConfig
+from pfmap_jax.tune.batches import EXCLUDE_RULES
 
 BAD = [
     (ModelConfig, {"path_smoothing": "shortcutt"}, "path_smoothing"),
@@ -39,12 +42,25 @@ def test_bad_option_is_a_one_line_data_error(cls, kwargs, word):
 
 
 def test_defaults_and_every_allowed_value_are_accepted():
-    for smoothing in ("none", "shortcut"):
-        for mode in ("fast", "exact"):
-            ModelConfig(path_smoothing=smoothing, match_mode=mode)
-    MapConfig(obstacle_rule="centre", linearity_rule="cone", dmin_reference="agent", dcs_rule="recent")
-    WindowConfig(protocol="single")
-    TuneConfig(exclude="structure")
+    """Each allowed value of each string option makes a configuration that holds that value
+    (a check that silently swapped a value for another would fail here)."""
+    choices = [
+        (ModelConfig, "match_mode", MATCH_MODES), (ModelConfig, "path_smoothing", PATH_SMOOTHINGS),
+        (MapConfig, "obstacle_rule", OBSTACLE_RULES), (MapConfig, "linearity_rule", LINEARITY_RULES),
+        (MapConfig, "dmin_reference", DMIN_REFERENCES), (MapConfig, "dcs_rule", DCS_RULES),
+        (MapConfig, "neighbour_region", NEIGHBOUR_REGIONS), (WindowConfig, "protocol", tuple(PROTOCOLS)),
+        (TuneConfig, "exclude", EXCLUDE_RULES),
+    ]
+    for cls, field, allowed in choices:
+        assert getattr(cls(), field) in allowed, (cls.__name__, field)  # the default is one of them
+        assert len(allowed) >= 2, (cls.__name__, field)
+        for value in allowed:
+            assert getattr(cls(**{field: value}), field) == value, (cls.__name__, field, value)
+    for term in ALL_TERMS:
+        assert MapConfig(terms={term}).terms == {term}
+    assert MapConfig().terms == ALL_TERMS
+    both = ModelConfig(path_smoothing="none", match_mode="exact")
+    assert (both.path_smoothing, both.match_mode) == ("none", "exact")
 
 
 @pytest.mark.parametrize("name, option", [("sim1", ("match", "fastt")), ("simk", ("weights", "inverted")),
