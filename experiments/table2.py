@@ -75,7 +75,7 @@ def main():
     secs = time.perf_counter() - t0
     OUT.mkdir(exist_ok=True)
     ev.table.to_csv(OUT / "table2.csv", index=False, float_format="%.4f")
-    diag = {m: {f"{s}@{h}": d._asdict() for (s, h), d in per.items()} for m, per in ev.extra.items()}
+    diag = {m: {f"{s}@{h}": d.asdict() for (s, h), d in per.items()} for m, per in ev.extra.items()}
     (OUT / "table2_diagnostics.json").write_text(json.dumps(diag, indent=1))
     md = [
         "# Table 2: ADE / FDE on ETH/UCY (leave-one-out), ours",

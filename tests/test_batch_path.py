@@ -1,12 +1,6 @@
-"""The batch layout of the path stage (``path.batch_walk``, ``path.batch_shortcut``) and the
-whole per-query predictor (``model.predict_batch``, behind ``predict_chunk``) against the
-per-agent definitions (``extract_path`` + ``walk_path`` / ``shortcut_walk`` and
-``model.predict_one``, vmapped), bit for bit (``np.array_equal``).
-
-Default: hotel's test queries with synthetic candidates for both path settings, walled
-grids that force the fallback (paths over ``T_CELLS`` cells), unreachable targets and
-blocked starts, and the walk's own helpers. ``-m slow``: every test query of the five
-scenes with the shipped ``pfmap`` / ``pfmap_plus`` models' matched candidates.
+"""The batch layout of the path stage (``path.batch_walk``, ``path.batch_shortcut``) against the
+per-agent definitions, bit for bit (``np.array_equal``): walled grids that force the fallback
+(paths over ``T_CELLS`` cells), unreachable targets and blocked starts, and the walk's own helpers.
 """
 from __future__ import annotations
 
@@ -17,21 +11,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import stage_queries as SQ
 from pfmap_jax.grid import GridConfig
-from pfmap_jax.models.pfmap import maps_chunk, predict_one
 from pfmap_jax.path.batch_shortcut import batch_shortcut_paths, per_agent_shortcut_paths
 from pfmap_jax.path.batch_walk import T_CELLS, batch_paths, descend, lower_bound, per_agent_paths, resample
 from pfmap_jax.path.relax import distance_to_target
 from pfmap_jax.path.walk import resample_polyline
-from pfmap_jax.threads import map_chunks
 
 G = GridConfig()
-
-
-@functools.partial(jax.jit, static_argnames=("cfg",))
-def _per_agent_chunk(params, cfg, q, cand, cand_mask):
-    return jax.vmap(functools.partial(predict_one, params, cfg))(q, cand, cand_mask)
 
 
 def _assert_rows_equal(a, b, what):
@@ -40,27 +26,6 @@ def _assert_rows_equal(a, b, what):
     if not np.array_equal(a, b):
         rows = int((a != b).reshape(a.shape[0], -1).any(axis=1).sum())
         raise AssertionError(f"{what}: {rows} of {a.shape[0]} rows differ")
-
-
-def _assert_tree_equal(old, new):
-    lo, ln = jax.tree_util.tree_leaves_with_path(old), jax.tree.leaves(new)
-    assert len(lo) == len(ln)
-    for (path, a), b in zip(lo, ln):
-        _assert_rows_equal(a, b, jax.tree_util.keystr(path))
-
-
-@pytest.mark.parametrize("method", [pytest.param("pfmap", marks=pytest.mark.slow), "pfmap_plus"])
-def test_predictor_bit_identical_hotel(method):
-    """Prediction (traj, dest, reached, target_inside, iterations) and every FeatureMap field
-    of ``maps_chunk`` (``predict_batch`` jitted, as ``predict_chunk``). By default only
-    ``pfmap_plus`` (its map, descent and shortcut; the plain walk is checked on the walled
-    grids below): the compilations of the per-agent references dominate the suite's time."""
-    params, cfg, q, cand, mask = SQ.synthetic("hotel", method, n=256)
-    args = (jax.tree.map(jnp.asarray, params), cfg, q, cand, mask)
-    old = _per_agent_chunk(*args)
-    new = maps_chunk(*args)
-    _assert_tree_equal(old, new)
-    assert not np.asarray(new[1].passable).all() and not np.asarray(new[0].target_inside).all()
 
 
 # ----------------------------------------------------------------------------- edge cases
@@ -145,19 +110,3 @@ def test_resample_on_fewer_rows_is_exact():
     ref = jax.jit(jax.vmap(lambda v: resample_polyline(v, 12)))(verts)
     got = jax.jit(lambda v: resample(v, 12))(verts[:, :T_CELLS + 1])
     assert np.array_equal(np.asarray(ref), np.asarray(got))
-
-
-# ----------------------------------------------------------------------------- slow: the sweep
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("method", SQ.METHODS)
-@pytest.mark.parametrize("scene", SQ.SCENES)
-def test_predictor_bit_identical_on_every_test_query(scene, method):
-    """Every test query of the scene, in the shipped chunks (the last one padded)."""
-    params, cfg, q, cand, mask = SQ.matched(scene, method)
-    params = jax.tree.map(jnp.asarray, params)
-    tree = (q, cand, mask)
-    old = map_chunks(lambda a: _per_agent_chunk(params, cfg, *a), tree, cfg.chunk, 1)
-    new = map_chunks(lambda a: maps_chunk(params, cfg, *a), tree, cfg.chunk, 1)
-    _assert_tree_equal(old, new)

@@ -193,30 +193,10 @@ def test_edge_cases_never_nan(val_batch):
         f = mm.MotionModel(PARAMS, CFG16).forecast_local(b)
     assert np.isfinite(f.traj).all() and f.diagnostics.nonfinite_fallback == 0
     assert np.all(f.traj[0] == 0.0)  # standing
-    assert bool(pred.goal_reached[1]) and not bool(pred.goal_reached[2]) and f.traj[2, :, 0].max() < 2.0
+    assert bool(pred.reached[1]) and not bool(pred.reached[2]) and f.traj[2, :, 0].max() < 2.0
     assert not bool(pred.started[3]) and bool(pred.started[:3].all())
     np.testing.assert_allclose(f.traj[3], mm.kinematic_local(PARAMS, CFG16, b)[3], atol=1e-6)
     assert f.diagnostics.blocked_start == int((~np.asarray(pred.started)).sum()) >= 1
-
-
-def test_batch_prediction_is_the_per_query_definition_bit_for_bit(val_batch):
-    """``predict_batch`` (the batch map of ``maps.scaled.batch_scaled_map``, the batch shortcut of
-    ``path.batch_shortcut``) against ``jax.vmap`` of ``predict_one`` (the per-query map and
-    ``smoothing.shortcut``), on the edge cases and real queries, every output field. (The five
-    test splits at p = 8 and 12 were compared the same way when it was written: all equal.)"""
-    from pfmap_jax.data.windows import concat
-
-    wall = _lone()
-    seg = np.zeros_like(wall.seg)
-    seg[0, 0] = [2.0, -5.0, 2.0, 5.0]
-    wall = wall._replace(seg=seg, seg_mask=np.zeros_like(wall.seg_mask) | (np.arange(seg.shape[1]) == 0))
-    b = concat([_lone(0.0), _lone(), wall, val_batch.take(np.arange(13))])  # one chunk of CFG16 (compiled once per module)
-    args = mm.MotionModel(PARAMS, CFG16)._inputs(b)
-    ref = jax.jit(lambda q, c, m: jax.vmap(lambda a, bb, cc: mm.predict_one(PARAMS, CFG16, a, bb, cc)[0])(q, c, m))(*args)
-    got = mm.predict_chunk(PARAMS, CFG16, *args)
-    for f in ref._fields:
-        np.testing.assert_array_equal(np.asarray(getattr(got, f)), np.asarray(getattr(ref, f)), err_msg=f)
-    assert int(np.asarray(got.scale > 1.0).sum()) > 0  # scaled grids among the rows
 
 
 def test_config_is_checked():

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import re
-from typing import NamedTuple
 
 import numpy as np
 import pandas as pd
@@ -238,16 +237,11 @@ def test_score_with_no_matching_window_is_a_one_line_error_saying_why(tiny, caps
     assert "2 predicted window(s) have no ground truth: 2 are of agents the truth does not hold" in out.err
 
 
-class _Counts(NamedTuple):  # the fields of pfmap_plus's diagnostics, with made-up counts
-    n: int
-    blocked_start: int
-    goal_unreached: int
-    scaled: int
-    dest_outside_unscaled: int
-    dest_outside_grid: int
-    truncated: int
-    nonfinite_fallback: int
-    max_iterations: int
+def _counts(n):  # pfmap_plus's diagnostic fields, with made-up counts
+    from pfmap_jax.models.common import Diagnostics
+
+    return Diagnostics(n=n, blocked_start=0, goal_unreached=3, scaled=10, dest_outside_unscaled=4, dest_outside_grid=2,
+                       truncated=0, nonfinite_fallback=0, max_iterations=40)
 
 
 def test_predict_summarises_the_diagnostics_in_one_readable_line(tmp_path, monkeypatch, capsys):
@@ -264,7 +258,7 @@ def test_predict_summarises_the_diagnostics_in_one_readable_line(tmp_path, monke
             self.context = self.inner.context
 
         def predict(self, batch):
-            return self.inner.predict(batch)._replace(diagnostics=_Counts(batch.size, 0, 3, 10, 4, 2, 0, 0, 40))
+            return self.inner.predict(batch)._replace(diagnostics=_counts(batch.size))
 
     monkeypatch.setattr(hp, "make_method", lambda name, ctx: Reporting(ctx))
     part = read_trajectories(ZARA01).query("frame < 2000")

@@ -33,7 +33,7 @@ from matplotlib.patches import Circle, Patch  # noqa: E402
 
 from pfmap_jax.grid import GridConfig  # noqa: E402
 from pfmap_jax.harness.distribution import kde_density  # noqa: E402
-from pfmap_jax.models.pfmap import cvm_fallback  # noqa: E402
+from pfmap_jax.models.common import cvm_fallback  # noqa: E402
 from pfmap_jax.types import Batch, to_local, to_world  # noqa: E402
 
 # One colour per method, shared by both figures.
@@ -126,7 +126,7 @@ def _motion_outputs(one: Batch, model) -> dict:
         "scale": float(pred.scale[0]),
         "pfmap": traj[0],
         "dest": np.asarray(field.dest[0]),
-        "reached": bool(pred.goal_reached[0]),
+        "reached": bool(pred.reached[0]),
         **_map_fields(fm),
         "goal": np.asarray(field.terminal[0]),
         "path": verts[keep],

@@ -63,7 +63,7 @@ class PredictReport:
 
 
 def _sum_diagnostics(acc: dict | None, diag, n: int) -> dict:
-    d = diag._asdict()
+    d = diag.asdict()
     if acc is None:
         return d
     out = {}
@@ -77,7 +77,7 @@ def _sum_diagnostics(acc: dict | None, diag, n: int) -> dict:
     return out
 
 
-# the diagnostics' counts in words (pfmap's ``model.Diagnostics``, pfmap_plus's ``MotionDiagnostics``);
+# the diagnostics' counts in words (``models.common.Diagnostics``, both models' fields);
 # a field not named here is shown as ``name = value``
 _COUNTS = {  # field -> (its count in words, what none of them is called)
     "unreached": ("paths that did not reach their destination, a straight line instead", "unreached destinations"),

@@ -33,7 +33,7 @@ import numpy as np
 
 from pfmap_jax.data.windows import WindowConfig
 from pfmap_jax.errors import DataError
-from pfmap_jax.models.pfmap import Diagnostics
+from pfmap_jax.models.common import Diagnostics
 from pfmap_jax.types import Batch, to_world
 
 

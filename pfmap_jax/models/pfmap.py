@@ -1,35 +1,33 @@
-"""The full model: matching -> personality -> destination -> feature map -> shortest path.
+"""The paper's model: matching -> personality -> destination -> feature map -> shortest path.
 
-``PFMap`` binds a crowd database and its matcher (host-side, built once per scene) to the
-jitted, vmapped per-query stages (``predict_chunk``). ``forecast_local`` returns
-agent-frame trajectories with the ``Diagnostics`` a user needs to trust them (unreached
-destinations, destinations outside the grid, non-finite fallbacks, structures scored).
+``predict_batch`` is the model for B queries (agent frame): the map and path stages laid out
+for the batch (``maps.batch``, ``path.batch_walk``, ``path.batch_shortcut``); one query is a
+batch of one. ``PFMap`` binds a crowd database and its matcher (host-side, built once per
+scene) to the jitted chunks (``predict_chunk``). ``forecast_local`` returns agent-frame
+trajectories with the ``Diagnostics`` a user needs to trust them (unreached destinations,
+destinations outside the grid, non-finite fallbacks, structures scored).
 
 Ablations switch map terms off by name (``MapConfig.terms``); see ``maps.query``.
 
-Sampling (issue 12, the first map sampler): ``sample_local(batch, k, keys, sampler)``
-returns the deterministic trajectories, their diagnostics and k futures per agent
-(``sample_chunk``, jitted). Sample j applies the noisy constant-velocity rule of
-``methods.noisy_cv`` to the map's goal: the model's mean step ``v = (dest - start) / p``
-is turned by heading offsets ``sigma_heading * h_t`` and scaled by ``exp(sigma_speed *
-s_t)`` (``h, s`` standard normals held over the horizon, or random walks when ``walk``);
-the sum of the p steps is the sample's destination and their lengths its pace. The
-sample then walks from that destination back to the agent along the Boltzmann policy of
-the cost-to-go *to the agent* on the same map at temperature ``tau`` (``path.sample``):
-one extra relaxation per agent serves all k destinations. The reversed cell path (shortcut
-when ``path_smoothing`` says so) is walked at the sample's pace: at step t it has covered
-the fraction sum_{i<=t} |step_i| / sum_i |step_i| of its length. A sampled destination whose
-cell cannot be entered or reached gives the straight line to it. With a flat map, a
-straight path and ``dest`` the constant-velocity point, the ``constant`` samples are the
-noisy constant-velocity ones. ``SamplerConfig`` holds the numbers (array leaves: no
-recompilation).
+Sampling: ``sample_local(batch, k, keys, sampler)`` returns the deterministic trajectories,
+their diagnostics and k futures per agent (``sample_chunk``, jitted). Sample j applies the
+noisy constant-velocity rule of ``methods.noisy_cv`` to the map's goal: the model's mean step
+``v = (dest - start) / p`` is turned by heading offsets ``sigma_heading * h_t`` and scaled by
+``exp(sigma_speed * s_t)`` (``h, s`` standard normals held over the horizon, or random walks
+when ``walk``); the sum of the p steps is the sample's destination and their lengths its pace.
+The sample then walks from that destination back to the agent along the Boltzmann policy of
+the cost-to-go *to the agent* on the same map at temperature ``tau`` (``path.sample``): one
+extra relaxation per agent serves all k destinations. The reversed cell path (shortcut when
+``path_smoothing`` says so) is walked at the sample's pace: at step t it has covered the
+fraction sum_{i<=t} |step_i| / sum_i |step_i| of its length. A sampled destination whose cell
+cannot be entered or reached gives the straight line to it. With a flat map, a straight path
+and ``dest`` the constant-velocity point, the ``constant`` samples are the noisy
+constant-velocity ones. ``SamplerConfig`` holds the numbers (array leaves: no recompilation).
 """
 from __future__ import annotations
 
 import dataclasses
 import functools
-import json
-from pathlib import Path
 from typing import NamedTuple
 
 import jax
@@ -40,17 +38,17 @@ from pfmap_jax.executables import cached_jit
 from pfmap_jax.errors import DataError, check_choice
 from pfmap_jax.maps.batch import batch_query_map
 from pfmap_jax.maps.feature_map import FeatureMap
-from pfmap_jax.maps.query import query_map
 from pfmap_jax.matching.candidates import candidates as match_candidates
 from pfmap_jax.matching.index import MATCH_MODES
+from pfmap_jax.models import common
+from pfmap_jax.models.common import Diagnostics, LocalForecast, Prediction, cvm_fallback
 from pfmap_jax.params import MapConfig, MapParams, default_params
 from pfmap_jax.path.batch_shortcut import batch_shortcut_paths
 from pfmap_jax.path.batch_walk import batch_paths
 from pfmap_jax.path.cost import DEFAULT_FLOOR, DEFAULT_TEMPERATURE, cell_cost
 from pfmap_jax.path.relax import distance_to_target
 from pfmap_jax.path.sample import boltzmann_walk, resample_at, reversed_cells
-from pfmap_jax.path.smoothing import path_vertices, shortcut, shortcut_walk
-from pfmap_jax.path.solve import shortest_path_predict, solve_path
+from pfmap_jax.path.smoothing import path_vertices, shortcut
 from pfmap_jax.threads import map_chunks
 from pfmap_jax.types import Batch, Database, Query, query_arrays
 
@@ -89,34 +87,6 @@ class ModelConfig:
             raise DataError(f"cost_temperature must be > 0, got {self.cost_temperature}")
 
 
-class Prediction(NamedTuple):
-    """Output of the per-query stages for a chunk of B queries (agent frame)."""
-
-    traj: jax.Array  # [B, p, 2]
-    dest: jax.Array  # [B, 2]
-    reached: jax.Array  # [B] bool  the path reached the destination cell
-    target_inside: jax.Array  # [B] bool  the destination lies inside the grid
-    iterations: jax.Array  # [B] int  Bellman-Ford sweeps to convergence
-
-
-class Diagnostics(NamedTuple):
-    """Counts over one batch of full-model predictions (host-side Python numbers)."""
-
-    n: int  # queries
-    unreached: int  # paths that did not reach their destination (straight-line fallback)
-    dest_outside_grid: int  # destinations clipped into the grid
-    nonfinite_fallback: int  # non-finite trajectories replaced by constant velocity
-    mean_scored: float  # database structures whose Res was computed, per query
-    max_iterations: int  # most Bellman-Ford sweeps of any query
-
-
-class LocalForecast(NamedTuple):
-    """``PFMap.forecast_local``: trajectories and their diagnostics."""
-
-    traj: np.ndarray  # [B, p, 2] agent frame (constant velocity where non-finite)
-    diagnostics: Diagnostics
-
-
 class LocalMaps(NamedTuple):
     """``PFMap.maps_local``: everything a figure of the model draws (agent frame, NumPy)."""
 
@@ -127,37 +97,15 @@ class LocalMaps(NamedTuple):
     cand_mask: np.ndarray  # [B, k]
 
 
-def predict_one(params: MapParams, cfg: ModelConfig, q: Query, cand, cand_mask) -> tuple[Prediction, FeatureMap]:
-    """One query. q: one query's ``Query`` (fields without B); cand [k, p, 2], cand_mask [k].
-    Returns (Prediction fields for one query, FeatureMap). The definition of ``predict_batch``."""
-    mcfg = cfg.map
-    qm = query_map(params, mcfg, q, cand, cand_mask)
-    fm, dest = qm.fmap, qm.dest
-    start = q.obs[-1]
-    if cfg.path_smoothing == "shortcut":
-        traj, reached, iters = _shortcut_path(params, cfg, fm, start, dest)
-    else:
-        res = shortest_path_predict(
-            fm.weights, fm.passable, start, dest, mcfg.grid, mcfg.horizon, params.cost_scale,
-            temperature=cfg.cost_temperature, floor=cfg.cost_floor,
-        )
-        traj, reached, iters = res.traj, res.reached, res.iterations
-    return Prediction(traj, dest, reached, fm.target_inside, iters), fm
-
-
-def _shortcut_path(params: MapParams, cfg: ModelConfig, fm: FeatureMap, start, dest):
-    """The hard shortest path with any-angle shortcutting (same fallback when unreached)."""
-    g, p = cfg.map.grid, cfg.map.horizon
-    cost, cells, length, reached, iters = solve_path(fm.weights, fm.passable, start, dest, g, params.cost_scale,
-                                                     temperature=cfg.cost_temperature, floor=cfg.cost_floor)
-    traj = shortcut_walk(cells, length, start, dest, cost, g, p)
-    return traj, reached, iters
-
-
 def predict_batch(params: MapParams, cfg: ModelConfig, q: Query, cand, cand_mask) -> tuple[Prediction, FeatureMap]:
-    """``jax.vmap(predict_one)`` bit for bit (tested on every test query of the five scenes), with the
-    map and path stages laid out for the batch (``maps.batch``, ``path.batch_walk``, ``batch_shortcut``).
-    q fields [B, ...], cand [B, k, p, 2], cand_mask [B, k] -> (Prediction, FeatureMap), each [B, ...]."""
+    """The model for B queries (agent frame).
+
+    Args:
+      q: ``Query`` fields [B, ...]; cand [B, k, p, 2] matched futures; cand_mask [B, k].
+    Returns:
+      (Prediction, FeatureMap), each with leading axis B: traj [B, p, 2], dest [B, 2],
+      reached [B], target_inside [B], iterations [B]; the map of every query.
+    """
     g, p = cfg.map.grid, cfg.map.horizon
     fm, dest, _ = batch_query_map(params, cfg.map, q, cand, cand_mask)
     start = q.obs[:, -1]  # [B, 2]
@@ -171,7 +119,7 @@ def predict_batch(params: MapParams, cfg: ModelConfig, q: Query, cand, cand_mask
 
 @cached_jit(static_argnames=("cfg",))
 def predict_chunk(params: MapParams, cfg: ModelConfig, q: Query, cand, cand_mask) -> Prediction:
-    """Batched ``predict_one`` (``predict_batch``): q fields [B, ...], cand [B, k, p, 2], cand_mask [B, k]."""
+    """``predict_batch``'s Prediction, jitted: q fields [B, ...], cand [B, k, p, 2], cand_mask [B, k]."""
     pred, _ = predict_batch(params, cfg, q, cand, cand_mask)
     return pred
 
@@ -198,13 +146,11 @@ class SamplerConfig(NamedTuple):
     walk: jax.Array  # [] bool: the noise is a random walk over the steps (else held constant)
 
 
-def sample_one(params: MapParams, cfg: ModelConfig, k: int, q: Query, cand, cand_mask, key,
+def sample_one(params: MapParams, cfg: ModelConfig, k: int, q: Query, pred: Prediction, cost, key,
                sampler: SamplerConfig):
-    """One query: (samples [k, p, 2], reached [k] bool). key: one typed PRNG key."""
-    pred, fm = predict_one(params, cfg, q, cand, cand_mask)
+    """One query's k samples. q: its ``Query`` (fields without B); pred: its ``Prediction``
+    fields; cost [H, W] its cell cost; key: one typed PRNG key. -> (samples [k, p, 2], reached [k] bool)."""
     g, p = cfg.map.grid, cfg.map.horizon
-    cost = cell_cost(fm.weights, fm.passable, params.cost_scale, temperature=cfg.cost_temperature,
-                     floor=cfg.cost_floor)
     start = q.obs[-1]
     si, sj, _ = g.cell_of(start)
     start_ij = jnp.stack([si, sj])
@@ -242,11 +188,14 @@ def sample_one(params: MapParams, cfg: ModelConfig, k: int, q: Query, cand, cand
 @cached_jit(static_argnames=("cfg", "k"))
 def sample_chunk(params: MapParams, cfg: ModelConfig, k: int, q: Query, cand, cand_mask, key_data,
                  sampler: SamplerConfig):
-    """Batched ``sample_one``: key_data [B, 2] uint32 (``jax.random.key_data`` of the row keys).
-    -> (samples [B, k, p, 2], reached [B, k])."""
+    """k samples per query: q fields [B, ...], cand [B, k', p, 2], cand_mask [B, k'], key_data [B, 2]
+    uint32 (``jax.random.key_data`` of the row keys). -> (samples [B, k, p, 2], reached [B, k])."""
+    pred, fm = predict_batch(params, cfg, q, cand, cand_mask)
+    cost = jax.vmap(lambda w, ok: cell_cost(w, ok, params.cost_scale, temperature=cfg.cost_temperature,
+                                            floor=cfg.cost_floor))(fm.weights, fm.passable)  # [B, H, W]
     keys = jax.random.wrap_key_data(key_data)
     return jax.vmap(functools.partial(sample_one, params, cfg, k), in_axes=(0, 0, 0, 0, None))(
-        q, cand, cand_mask, keys, sampler)
+        q, pred, cost, keys, sampler)
 
 
 def speed_matched(cand, obs, m: int = 2, lo: float = 0.25, hi: float = 4.0):
@@ -263,44 +212,17 @@ def speed_matched(cand, obs, m: int = 2, lo: float = 0.25, hi: float = 4.0):
     return cand * ratio[..., None, None]
 
 
-def cvm_fallback(obs, traj):
-    """Never hand a NaN to a user: constant velocity wherever a trajectory is non-finite.
-
-    obs [B, f, 2], traj [B, p, 2] (host) -> (traj [B, p, 2], bad [B] bool)."""
-    bad = ~np.isfinite(traj).all(axis=(1, 2))
-    if bad.any():
-        p = traj.shape[1]
-        vel = obs[bad, -1] - obs[bad, -2]
-        traj = np.array(traj)
-        traj[bad] = obs[bad, -1:] + vel[:, None] * np.arange(1, p + 1)[None, :, None]
-    return traj, bad
-
-
 def params_to_json(params: MapParams, path) -> None:
-    Path(path).write_text(json.dumps({k: np.asarray(v).tolist() for k, v in params._asdict().items()}, indent=1))
+    """Write the map weights as JSON (``common.params_to_json``)."""
+    common.params_to_json(params, path)
 
 
 def params_from_json(path) -> MapParams:
     """Load weights written by ``params_to_json`` / ``pfmap tune``; one-line DataError if bad."""
-    path = Path(path)
-    if not path.is_file():
-        raise DataError(f"{path}: no such parameter file")
-    try:
-        raw = json.loads(path.read_text())
-        if "params" in raw:
-            raw = raw["params"]
-        ref = default_params()
-        leaves = {}
-        for name, default in ref._asdict().items():
-            val = jnp.asarray(raw[name], default.dtype)
-            if val.shape != default.shape:
-                raise ValueError(f"{name} has shape {val.shape}, expected {default.shape}")
-            if not bool(jnp.all(jnp.isfinite(val))):
-                raise ValueError(f"{name} is not finite")
-            leaves[name] = val
-    except (ValueError, KeyError, TypeError) as err:
-        raise DataError(f"{path}: bad parameter file ({err})") from None
-    return MapParams(**leaves)
+    return common.params_from_json(path, default_params())
+
+
+_NO_DIAGNOSTICS = Diagnostics(n=0, unreached=0, dest_outside_grid=0, mean_scored=0.0)
 
 
 class PFMap:
@@ -343,9 +265,9 @@ class PFMap:
         """Agent-frame trajectories [B, p, 2] of a batch and their ``Diagnostics``."""
         B, p = batch.size, self.cfg.map.horizon
         if B == 0:
-            return LocalForecast(np.zeros((0, p, 2)), Diagnostics(0, 0, 0, 0, 0.0, 0))
+            return LocalForecast(np.zeros((0, p, 2)), _NO_DIAGNOSTICS)
         pred, _, _, scored = self._run(batch, predict_chunk)
-        return LocalForecast(*self._finish(batch, Prediction(*(np.asarray(x) for x in pred)), scored))
+        return LocalForecast(*self._finish(batch, jax.tree.map(np.asarray, pred), scored))
 
     def sample_local(self, batch: Batch, k: int, keys, sampler: SamplerConfig):
         """(agent-frame trajectories [B, p, 2], Diagnostics, samples [B, k, p, 2], reached
@@ -355,7 +277,7 @@ class PFMap:
         the agent's constant velocity (never a NaN)."""
         B, p = batch.size, self.cfg.map.horizon
         if B == 0:
-            return np.zeros((0, p, 2)), Diagnostics(0, 0, 0, 0, 0.0, 0), np.zeros((0, k, p, 2)), np.zeros((0, k), bool)
+            return np.zeros((0, p, 2)), _NO_DIAGNOSTICS, np.zeros((0, k, p, 2)), np.zeros((0, k), bool)
         traj, diag = self.forecast_local(batch)
         samples, reached = self.draw_local(batch, k, keys, sampler)
         return traj, diag, samples, reached
@@ -394,6 +316,6 @@ class PFMap:
     def maps_local(self, batch: Batch) -> LocalMaps:
         """Trajectories, per-query outputs, maps and candidates of a (small) batch, for figures."""
         (pred, fmaps), cand, cand_mask, _ = self._run(batch, maps_chunk)
-        pred = Prediction(*(np.asarray(x) for x in pred))
+        pred = jax.tree.map(np.asarray, pred)
         traj, _ = cvm_fallback(batch.obs, pred.traj)
         return LocalMaps(traj, pred, fmaps, cand, cand_mask)

@@ -1,9 +1,10 @@
-"""``pfmap_plus``'s model (issue 11): the map decides where the agent goes, a speed model when.
+"""``pfmap_plus``: the map decides where the agent goes, a speed model when.
 
 Per query (one agent, agent frame), every piece a named kernel of a lower stage:
 
-1. **Neighbours** from METHOD.md s.2's rectangle (``maps.region``; ``MapConfig.neighbour_region``,
-   "centred" here), and the personal distance ``d`` from the same rectangle.
+1. **Neighbours** from docs/method.md s.2's rectangle (``maps.region``;
+   ``MapConfig.neighbour_region``, "centred" here), and the personal distance ``d`` from the
+   same rectangle.
 2. **Speed model** (``motion.kinematics``): velocity = the last displacement, blended with the
    co-moving neighbours' (the group part of the neighbours term; ``group``); heading its
    direction; ``u_j = |v| r^kappa max(1 - decel j, 0)``; ``s(t)`` the distance after t steps.
@@ -12,23 +13,24 @@ Per query (one agent, agent frame), every piece a named kernel of a lower stage:
    cell (0, 9), its metres per cell scaled per agent so that D and 1 m beyond fit
    (``scale_grid``; ``motion.goal.grid_scale``).
 4. **Goal term** (``motion.goal``): the relaxation starts from the goal bowl
-   ``w_goal |c - D|^2 / (2 sigma^2)`` (``goal="region"``) or the old pinned end
+   ``w_goal |c - D|^2 / (2 sigma^2)`` (``goal="region"``) or a hard end pinned at D's cell
    (``goal="pinned"``); ``path.terminal.relax_from`` then ``descend``, which stops where moving
    no longer beats the terminal cost, so every map term can move the end point.
 5. **Timing** (``motion.walk``): the path (exact start, cell centres, D exact when the path
    ends in D's cell; any-angle shortcut, ``smoothing``) walked at ``s(t)``; past its end the
    walk stops (``extend="stop"``) or continues (``"path"``, ``"kinematic"``).
 
-``motion_field`` returns the value function and everything the path stage reads (for
-samplers); ``predict_one`` finishes the path (the definition, one query); ``predict_batch``
-(the jitted chunks) is its batched form bit for bit, with the map and the shortcut laid out
-for the batch (``batch_motion_field``, ``path.batch_shortcut``). Fallbacks, all counted in ``MotionDiagnostics``:
-a start cell that cannot be entered, or a start with no finite cost-to-go (a pinned D behind
-a wall), walks the speed model's straight line; a non-finite trajectory becomes constant
-velocity (``model.cvm_fallback``, never seen on validation). In region mode a D behind a wall
-is not a failure: the path ends at the best reachable cell (``goal_unreached`` counts them).
-The kinematic baseline (method ``kinematic``) is ``kinematic_chunk``: the same speed model
-without neighbours or map.
+``predict_batch`` is the model for B queries, laid out for the batch (``batch_motion_field``,
+``path.batch_shortcut``); one query is a batch of one. It returns the ``Prediction``, the
+value function and everything the path stage read (``MotionField``, for figures) and the
+path polylines. Fallbacks, all counted in ``Diagnostics``: a start cell that cannot be
+entered, or a start with no finite cost-to-go (a pinned D behind a wall), walks the speed
+model's straight line; a non-finite trajectory becomes constant velocity
+(``common.cvm_fallback``, never seen on validation). In region mode a D behind a wall is not a
+failure: the path ends at the best reachable cell (``goal_unreached`` counts them). The
+kinematic baseline (method ``kinematic``) is ``kinematic_chunk``: the same speed model
+without neighbours or map. ``MotionParams`` holds the continuous parameters; their JSON files
+are ``common.params_to_json``'s.
 """
 from __future__ import annotations
 
@@ -44,25 +46,70 @@ from pfmap_jax.errors import DataError, check_choice
 from pfmap_jax.grid import GridConfig
 from pfmap_jax.maps.batch import batch_personality
 from pfmap_jax.maps.feature_map import FeatureMap
-from pfmap_jax.maps.personality import personality
 from pfmap_jax.maps.region import region_distance, region_mask
-from pfmap_jax.maps.scaled import batch_scaled_map, scaled_map
-from pfmap_jax.models.pfmap import cvm_fallback
-from pfmap_jax.models.plus_params import (POSITIVE, MotionParams, motion_map_params, motion_params,  # noqa: F401
-                                     params_from_json, params_to_json)
+from pfmap_jax.maps.scaled import batch_scaled_map
+from pfmap_jax.models import common
+from pfmap_jax.models.common import Diagnostics, LocalForecast, Prediction, cvm_fallback
 from pfmap_jax.motion.goal import GOAL_MODES, grid_scale, pinned_cost, terminal_cost
 from pfmap_jax.motion.kinematics import blended_velocity, kinematic_profile
 from pfmap_jax.motion.walk import EXTEND_RULES, walk_at_profile
-from pfmap_jax.params import ALL_TERMS, MapConfig
+from pfmap_jax.params import ALL_TERMS, MapConfig, MapParams, default_params
 from pfmap_jax.path.batch_shortcut import batch_shortcut, own_buffer
 from pfmap_jax.path.cost import DEFAULT_FLOOR, DEFAULT_TEMPERATURE, cell_cost
-from pfmap_jax.path.smoothing import shortcut
 from pfmap_jax.path.terminal import descend, relax_from
 from pfmap_jax.threads import map_chunks
 from pfmap_jax.types import Batch, Query, query_arrays
 
 SMOOTHINGS = ("shortcut", "none")
 MOTION_GRID = GridConfig(x_min=-0.1, width=3.8)  # 35 x 19 cells; the agent at the centre of cell (0, 9)
+
+
+class MotionParams(NamedTuple):
+    """Every continuous parameter of ``pfmap_plus`` (array leaves; shapes ``[]`` but ``map``)."""
+
+    decel: jax.Array  # []  linear deceleration per step
+    kappa: jax.Array  # []  exponent of the straightness speed factor r^kappa
+    social_w: jax.Array  # []  weight of the co-moving neighbours' velocities (group term)
+    social_sx: jax.Array  # []  metres, spatial spread of the group kernel
+    social_sv: jax.Array  # []  relative velocity spread of the group kernel
+    w_goal: jax.Array  # []  weight of the goal bowl
+    sigma_goal: jax.Array  # []  metres, spread of the goal bowl (only w_goal / sigma^2 matters)
+    map: MapParams  # eq. 13's weights
+
+
+def motion_map_params(dtype=jnp.float32) -> MapParams:
+    """The map weights of ``pfmap_plus``: the paper's phi_in (3, 0.1), phi_l 20, phi_v 10; the
+    candidates (phi_c) and phi_dmin at 0 (both hurt on validation, results/motion.md)."""
+    p = default_params(dtype)
+    return p._replace(cand_w=p.cand_w * 0.0, eta=jnp.asarray(0.0, dtype))
+
+
+def motion_params(decel=0.01, kappa=1.0, social_w=1.0, social_sx=1.5, social_sv=0.3, w_goal=16.0, sigma_goal=1.0,
+                  map_params: MapParams | None = None, dtype=jnp.float32) -> MotionParams:
+    """A ``MotionParams`` from numbers (defaults: the research's pooled values; the shipped ones
+    are the tables of ``methods.plus``)."""
+    f = lambda x: jnp.asarray(x, dtype)  # noqa: E731
+    return MotionParams(f(decel), f(kappa), f(social_w), f(social_sx), f(social_sv), f(w_goal), f(sigma_goal),
+                        motion_map_params(dtype) if map_params is None else map_params)
+
+
+POSITIVE = ("social_sx", "social_sv", "sigma_goal")  # spreads: > 0; every other scalar >= 0
+
+
+def params_to_json(params: MotionParams, path) -> None:
+    """Write ``params`` as JSON: the scalars by name, the map weights under ``map``."""
+    common.params_to_json(params, path)
+
+
+def _in_range(name: str, value) -> None:
+    if name != "map" and not name.startswith("map.") and (float(value) < 0 or (name in POSITIVE and float(value) == 0)):
+        raise ValueError(f"{name} = {float(value)} out of range")
+
+
+def params_from_json(path) -> MotionParams:
+    """Load what ``params_to_json`` (or ``experiments/tune_motion.py``) wrote; one-line
+    ``DataError`` when the file is missing, malformed, non-finite or out of range."""
+    return common.params_from_json(path, motion_params(), _in_range, what="motion parameter file")
 
 
 def motion_map_config(horizon: int = 12, terms=ALL_TERMS, region: str = "centred") -> MapConfig:
@@ -163,23 +210,19 @@ def _solve(params: MotionParams, cfg: MotionConfig, q: Query, fm: FeatureMap, s,
     return MotionField(fm, per_m, cost, init, value, iters, s, head, dest, scale, jnp.stack([si, sj]))
 
 
-def motion_field(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask) -> MotionField:
-    """Speed model, scaled map, goal and value function of one query. q: one ``Query``
-    (fields without B), cand [k, p, 2] (residual candidates; masked off when unused), cand_mask [k]."""
-    person = personality(q.hist, q.hist_mask, q.hist_nn, f=q.obs.shape[0])
-    q, person, s, head, dest, scale = _goal_setup(params, cfg, q, person)
-    mconf = cfg.map.replace(neighbour_region="all")  # the region is applied above, once
-    fm = scaled_map(params.map, mconf, q, person, cand, cand_mask, dest, scale)
-    return _solve(params, cfg, q, fm, s, head, dest, scale)
-
-
 def batch_motion_field(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask) -> MotionField:
-    """``jax.vmap(motion_field)`` bit for bit, with the personality and the map laid out for the
-    batch (``maps.batch.batch_personality``, ``maps.scaled.batch_scaled_map``): q fields
-    [B, ...], cand [B, k, p, 2], cand_mask [B, k] -> MotionField [B, ...]."""
+    """Speed model, scaled map, goal and value function of B queries, the personality and the map
+    laid out for the batch (``maps.batch.batch_personality``, ``maps.scaled.batch_scaled_map``).
+
+    Args:
+      q: ``Query`` fields [B, ...]; cand [B, k, p, 2] residual candidates (masked off when
+        unused); cand_mask [B, k].
+    Returns:
+      ``MotionField`` with leading axis B.
+    """
     person = batch_personality(q.hist, q.hist_mask, q.hist_nn, f=q.obs.shape[1])
     q, person, s, head, dest, scale = jax.vmap(lambda a, pr: _goal_setup(params, cfg, a, pr))(q, person)
-    mconf = cfg.map.replace(neighbour_region="all")
+    mconf = cfg.map.replace(neighbour_region="all")  # the region is applied above, once
     fm = batch_scaled_map(params.map, mconf, q, person, cand, cand_mask, dest, scale)
     # the map's weights and passability as buffers of their own (behind a cond on a predicate
     # XLA cannot fold: every scale is >= 1): XLA otherwise fuses the whole map into each of
@@ -187,20 +230,6 @@ def batch_motion_field(params: MotionParams, cfg: MotionConfig, q: Query, cand, 
     w, ok = own_buffer((fm.weights, fm.passable), jnp.all(scale > 0))
     fm = fm._replace(weights=w, passable=ok)
     return jax.vmap(lambda a, f, ss, h, d, sc: _solve(params, cfg, a, f, ss, h, d, sc))(q, fm, s, head, dest, scale)
-
-
-class MotionPrediction(NamedTuple):
-    """Per-query output (leading [B] when batched), agent frame."""
-
-    traj: jax.Array  # [p, 2]
-    dest: jax.Array  # [2]
-    scale: jax.Array  # []
-    started: jax.Array  # [] bool: a finite path from an enterable start (else the straight walk)
-    goal_reached: jax.Array  # [] bool: the path ends in or next to D's cell, D inside the grid
-    dest_fits_unscaled: jax.Array  # [] bool: D inside the grid at scale 1 (item 5a: before)
-    dest_fits: jax.Array  # [] bool: D inside the (scaled) grid (after)
-    truncated: jax.Array  # [] bool: the descent was cut at n_path cells
-    iterations: jax.Array  # []
 
 
 def raw_polyline(cfg: MotionConfig, field: MotionField, cells, length, start_xy):
@@ -228,7 +257,7 @@ def _descended(cfg: MotionConfig, q: Query, field: MotionField):
     return des, verts, n, at_d
 
 
-def _finish(cfg: MotionConfig, q: Query, field: MotionField, des, verts, at_d) -> MotionPrediction:
+def _finish(cfg: MotionConfig, q: Query, field: MotionField, des, verts, at_d) -> Prediction:
     """The walk of the (shortcut) polyline and the diagnostics of one query."""
     g = cfg.map.grid
     si, sj = field.start_ij[0], field.start_ij[1]
@@ -240,46 +269,40 @@ def _finish(cfg: MotionConfig, q: Query, field: MotionField, des, verts, at_d) -
     _, _, fits1 = g.cell_of(field.dest)
     _, _, fits = g.cell_of(field.dest / field.scale)
     near = jnp.max(jnp.abs(des.cells[des.length - 1] - field.fmap.target_ij)) <= 1
-    return MotionPrediction(traj, field.dest, field.scale, ok, ok & near & fits, fits1, fits, des.truncated,
-                            field.iterations)
+    return Prediction(traj, field.dest, reached=ok & near & fits, target_inside=fits, iterations=field.iterations,
+                      scale=field.scale, started=ok, inside_unscaled=fits1, truncated=des.truncated)
 
 
-def predict_one(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask):
-    """One query -> (MotionPrediction, MotionField, verts [n_path, 2]) (the definition;
-    ``predict_batch`` is its batched form, bit for bit)."""
-    field = motion_field(params, cfg, q, cand, cand_mask)
-    des, verts, n, at_d = _descended(cfg, q, field)
-    if cfg.smoothing == "shortcut":
-        verts = shortcut(verts / field.scale, n, field.cost, cfg.map.grid, window=cfg.sc_window,
-                         samples=cfg.sc_samples, passes=cfg.sc_passes) * field.scale
-    return _finish(cfg, q, field, des, verts, at_d), field, verts
+def predict_batch(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask):
+    """The model for B queries (agent frame): the map (``batch_motion_field``), the descent and
+    the shortcut laid out for the batch (``path.batch_shortcut``: it prices only the look-aheads
+    of the vertex each row stands on).
 
-
-def predict_batch(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask) -> MotionPrediction:
-    """``jax.vmap(predict_one)``'s prediction bit for bit (tested), with the map
-    (``batch_motion_field``) and the shortcut laid out for the batch (``path.batch_shortcut``:
-    it prices only the look-aheads of the vertex each row stands on, where the per-query pass
-    prices every vertex's). q fields [B, ...], cand [B, k, p, 2], cand_mask [B, k] ->
-    MotionPrediction [B, ...]."""
+    Args:
+      q: ``Query`` fields [B, ...]; cand [B, k, p, 2]; cand_mask [B, k].
+    Returns:
+      (Prediction [B, ...], MotionField [B, ...], verts [B, n_path, 2] the path polylines).
+    """
     field = batch_motion_field(params, cfg, q, cand, cand_mask)
     des, verts, n, at_d = jax.vmap(lambda a, f: _descended(cfg, a, f))(q, field)
     if cfg.smoothing == "shortcut":
         sc = field.scale[:, None, None]
         verts = batch_shortcut(verts / sc, n, field.cost, cfg.map.grid, window=cfg.sc_window,
                                samples=cfg.sc_samples, passes=cfg.sc_passes) * sc
-    return jax.vmap(lambda a, f, d, v, t: _finish(cfg, a, f, d, v, t))(q, field, des, verts, at_d)
+    pred = jax.vmap(lambda a, f, d, v, t: _finish(cfg, a, f, d, v, t))(q, field, des, verts, at_d)
+    return pred, field, verts
 
 
 @cached_jit(static_argnames=("cfg",))
-def predict_chunk(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask) -> MotionPrediction:
-    """Batched ``predict_one`` (``predict_batch``): q fields [B, ...], cand [B, k, p, 2], cand_mask [B, k]."""
-    return predict_batch(params, cfg, q, cand, cand_mask)
+def predict_chunk(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask) -> Prediction:
+    """``predict_batch``'s Prediction, jitted: q fields [B, ...], cand [B, k, p, 2], cand_mask [B, k]."""
+    return predict_batch(params, cfg, q, cand, cand_mask)[0]
 
 
 @cached_jit(static_argnames=("cfg",))
 def fields_chunk(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask):
-    """Batched ``predict_one`` with every field and path polyline (figures, samplers)."""
-    return jax.vmap(lambda a, b, c: predict_one(params, cfg, a, b, c))(q, cand, cand_mask)
+    """``predict_batch`` jitted with every field and path polyline (figures)."""
+    return predict_batch(params, cfg, q, cand, cand_mask)
 
 
 @cached_jit(static_argnames=("cfg",))
@@ -298,24 +321,8 @@ def kinematic_chunk(params: MotionParams, cfg: MotionConfig, obs):
 # ----------------------------------------------------------------------------- host side
 
 
-class MotionDiagnostics(NamedTuple):
-    """Counts over one batch of ``pfmap_plus`` predictions (host-side Python numbers)."""
-
-    n: int
-    blocked_start: int  # no finite path from the start cell: the speed model's straight walk
-    goal_unreached: int  # the path ends more than a cell from D's cell, or D is off the grid: in region
-    # mode the best reachable cell (e.g. D behind a wall), in pinned mode the straight walk
-    scaled: int  # grids with metres per cell scaled up (share: scaled / n)
-    dest_outside_unscaled: int  # D outside the grid at scale 1 (without scaling)
-    dest_outside_grid: int  # D outside the grid it was solved on
-    truncated: int  # descents cut at n_path cells
-    nonfinite_fallback: int  # non-finite trajectories replaced by constant velocity
-    max_iterations: int
-
-
-class MotionForecast(NamedTuple):
-    traj: np.ndarray  # [B, p, 2] agent frame
-    diagnostics: MotionDiagnostics
+_NO_DIAGNOSTICS = Diagnostics(n=0, blocked_start=0, goal_unreached=0, scaled=0, dest_outside_unscaled=0,
+                              dest_outside_grid=0, truncated=0)
 
 
 def no_candidates(batch: Batch, p: int):
@@ -339,28 +346,28 @@ class MotionModel:
         cand, mask = self.candidates(batch) if self.candidates else no_candidates(batch, p)
         return query_arrays(batch), np.asarray(cand, np.float32), np.asarray(mask, bool)
 
-    def forecast_local(self, batch: Batch) -> MotionForecast:
-        """Agent-frame trajectories [B, p, 2] and their ``MotionDiagnostics``."""
+    def forecast_local(self, batch: Batch) -> LocalForecast:
+        """Agent-frame trajectories [B, p, 2] and their ``Diagnostics``."""
         B, p = batch.size, self.cfg.map.horizon
         if B == 0:
-            return MotionForecast(np.zeros((0, p, 2)), MotionDiagnostics(0, 0, 0, 0, 0, 0, 0, 0, 0))
+            return LocalForecast(np.zeros((0, p, 2)), _NO_DIAGNOSTICS)
         # always cfg.chunk rows per call (a smaller batch is padded): XLA compiles other shapes
         # with other fusions, whose float rounding can move a path (up to 0.38 m seen at univ
         # between chunks of 256 and 512), so a query's forecast must not depend on its batch
         pred = map_chunks(lambda a: predict_chunk(self.params, self.cfg, *a), self._inputs(batch), self.cfg.chunk,
                           self.workers)
         traj, bad = cvm_fallback(batch.obs, np.asarray(pred.traj))
-        diag = MotionDiagnostics(
-            n=B, blocked_start=int((~pred.started).sum()), goal_unreached=int((~pred.goal_reached).sum()),
-            scaled=int((pred.scale > 1.0).sum()), dest_outside_unscaled=int((~pred.dest_fits_unscaled).sum()),
-            dest_outside_grid=int((~pred.dest_fits).sum()), truncated=int(pred.truncated.sum()),
+        diag = Diagnostics(
+            n=B, blocked_start=int((~pred.started).sum()), goal_unreached=int((~pred.reached).sum()),
+            scaled=int((pred.scale > 1.0).sum()), dest_outside_unscaled=int((~pred.inside_unscaled).sum()),
+            dest_outside_grid=int((~pred.target_inside).sum()), truncated=int(pred.truncated.sum()),
             nonfinite_fallback=int(bad.sum()), max_iterations=int(pred.iterations.max()))
-        return MotionForecast(traj, diag)
+        return LocalForecast(traj, diag)
 
     def fields_local(self, batch: Batch):
-        """(MotionPrediction, MotionField, verts) of a (small) batch, NumPy leaves, for figures
-        (compiled at the batch's own size: its path agrees with ``forecast_local``'s to float
-        rounding, not bit for bit)."""
+        """(Prediction, MotionField, verts) of a (small) batch, for figures (compiled at the
+        batch's own size: its path agrees with ``forecast_local``'s to float rounding, not bit
+        for bit)."""
         chunk = min(self.cfg.chunk, batch.size)
         return map_chunks(lambda a: fields_chunk(self.params, self.cfg, *a), self._inputs(batch), chunk, 1)
 

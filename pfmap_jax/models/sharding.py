@@ -28,7 +28,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
-from pfmap_jax.models.pfmap import ModelConfig, Prediction, cvm_fallback, predict_chunk
+from pfmap_jax.models.common import Prediction, cvm_fallback
+from pfmap_jax.models.pfmap import ModelConfig, predict_chunk
 from pfmap_jax.threads import pad_rows
 from pfmap_jax.types import Batch, query_arrays
 
@@ -129,7 +130,7 @@ def predict_stream(
         return fn(model.params, *args)
 
     def collect(b: Batch, out) -> tuple[Batch, np.ndarray, Prediction]:
-        pred = Prediction(*(np.asarray(a)[: b.size] for a in out))
+        pred = jax.tree.map(lambda a: np.asarray(a)[: b.size], out)
         traj, _ = cvm_fallback(b.obs, np.array(pred.traj))
         return b, traj, pred
 

@@ -15,7 +15,8 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from pfmap_jax.errors import DataError, check_choice
-from pfmap_jax.models.pfmap import ModelConfig, cvm_fallback, predict_chunk
+from pfmap_jax.models.common import cvm_fallback
+from pfmap_jax.models.pfmap import ModelConfig, predict_chunk
 from pfmap_jax.params import MapConfig, MapParams, default_params
 from pfmap_jax.threads import pad_rows
 from pfmap_jax.tune.batches import EXCLUDE_RULES, TuneBatch, prepare, scene_tuple
