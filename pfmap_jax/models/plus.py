@@ -53,8 +53,8 @@ from pfmap_jax.maps.scaled import batch_scaled_map
 from pfmap_jax.models import common
 from pfmap_jax.models.common import Diagnostics, LocalForecast, Prediction, cvm_fallback
 from pfmap_jax.motion.goal import GOAL_MODES, grid_scale, pinned_cost, terminal_cost
-from pfmap_jax.motion.kinematics import blended_velocity
-from pfmap_jax.motion.velocity import VELOCITY_RULES, robust_profile, velocity, with_velocity
+from pfmap_jax.motion.velocity import check_velocity
+from pfmap_jax.motion.velocity import speed_model as velocity_speed_model
 from pfmap_jax.motion.walk import EXTEND_RULES, walk_at_profile
 from pfmap_jax.params import ALL_TERMS, MapConfig, MapParams, default_params
 from pfmap_jax.path.batch_shortcut import batch_shortcut, own_buffer
@@ -150,10 +150,7 @@ class MotionConfig:
         check_choice("goal", self.goal, GOAL_MODES)
         check_choice("extend", self.extend, EXTEND_RULES)
         check_choice("smoothing", self.smoothing, SMOOTHINGS)
-        check_choice("velocity", self.velocity, VELOCITY_RULES)
-        if not (self.velocity_bias >= 0 and self.jitter_floor >= 0):
-            raise DataError(f"velocity_bias and jitter_floor must be >= 0, got {self.velocity_bias}, "
-                            f"{self.jitter_floor}")
+        check_velocity(self.velocity, self.velocity_bias, self.jitter_floor)
         for name in ("straight_steps", "velocity_steps", "n_path", "sc_window", "sc_samples", "sc_passes", "chunk"):
             if getattr(self, name) < 1:
                 raise DataError(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -174,18 +171,12 @@ def speed_model(params: MotionParams, cfg: MotionConfig, q: Query, group: bool |
 
 
 def own_speed_model(params: MotionParams, cfg: MotionConfig, obs, nbrs=None):
-    """(s [p], heading [2]) from the agent's observed track obs [f, 2], its velocity by
-    ``cfg.velocity`` (``motion.velocity``), blended with co-moving neighbours when ``nbrs``
-    = (nbr [K, f, 2], nbr_mask [K, f]) is given."""
-    if cfg.velocity != "last":
-        obs_v = with_velocity(obs, velocity(obs, cfg.velocity, cfg.velocity_steps, cfg.velocity_bias,
-                                                cfg.jitter_floor))
-    else:
-        obs_v = obs
-    v = (blended_velocity(obs_v, nbrs[0], nbrs[1], params.social_w, params.social_sx, params.social_sv)
-         if nbrs is not None else obs_v[-1] - obs_v[-2])
-    return robust_profile(obs, v, params.decel, params.kappa, p=cfg.map.horizon, m=cfg.straight_steps,
-                          debias=cfg.jitter_debias)
+    """(s [p], heading [2]) from obs [f, 2] by ``motion.velocity.speed_model`` under cfg's
+    velocity fields; the group blend when ``nbrs`` = (nbr [K, f, 2], nbr_mask [K, f])."""
+    return velocity_speed_model(obs, nbrs, (params.social_w, params.social_sx, params.social_sv), params.decel,
+                                params.kappa, p=cfg.map.horizon, straight_steps=cfg.straight_steps,
+                                rule=cfg.velocity, steps=cfg.velocity_steps, bias=cfg.velocity_bias,
+                                floor=cfg.jitter_floor, debias=cfg.jitter_debias)
 
 
 class MotionField(NamedTuple):

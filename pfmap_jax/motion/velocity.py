@@ -30,7 +30,8 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from pfmap_jax.motion.kinematics import kinematic_profile, safe_norm, speed_profile
+from pfmap_jax.errors import DataError, check_choice
+from pfmap_jax.motion.kinematics import blended_velocity, kinematic_profile, safe_norm, speed_profile
 
 VELOCITY_RULES = ("last", "ls", "adaptive")
 
@@ -146,3 +147,21 @@ def robust_profile(obs, v, decel, kappa, *, p: int, m: int = 7, debias: bool = F
     head = jnp.where(speed > 1e-9, v / jnp.maximum(speed, 1e-9), jnp.array([1.0, 0.0], obs.dtype))
     u = speed_profile(speed, debiased_straightness(obs, m, sigma), decel, kappa, p)
     return jnp.cumsum(u), head
+
+
+def check_velocity(rule: str, bias: float, floor: float) -> None:
+    """One-line ``DataError`` for an unknown rule or a negative lag weight or floor."""
+    check_choice("velocity", rule, VELOCITY_RULES)
+    if not (bias >= 0 and floor >= 0):
+        raise DataError(f"velocity_bias and jitter_floor must be >= 0, got {bias}, {floor}")
+
+
+def speed_model(obs, nbrs, social, decel, kappa, *, p: int, straight_steps: int = 7, rule: str = "last",
+                steps: int = 3, bias=1.0, floor=0.0, debias: bool = False):
+    """The speed model of one agent: its velocity by ``rule`` (``velocity``), blended with its
+    co-moving neighbours' last displacements when ``nbrs`` = (nbr [K, f, 2], nbr_mask [K, f])
+    is given (``kinematics.blended_velocity`` with ``social`` = (w, sx, sv)), then
+    ``robust_profile``. obs [f, 2] -> (s [p], heading [2])."""
+    obs_v = obs if rule == "last" else with_velocity(obs, velocity(obs, rule, steps, bias, floor))
+    v = blended_velocity(obs_v, nbrs[0], nbrs[1], *social) if nbrs is not None else obs_v[-1] - obs_v[-2]
+    return robust_profile(obs, v, decel, kappa, p=p, m=straight_steps, debias=debias)
