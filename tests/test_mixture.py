@@ -117,13 +117,14 @@ def test_pfmap_plus_mixture_uses_its_matches_and_mix_zero_its_steps():
     fc, fp = mixed.predict(batch, samples=6, seed=2), plain.predict(batch, samples=6, seed=2)
     assert fc.samples.shape == (batch.size, 6, 8, 2) and np.isfinite(fc.samples).all()
     np.testing.assert_array_equal(fc.world, fp.world)  # the prediction does not depend on the sampler
-    np.testing.assert_allclose(fc.samples[:, 3:], fp.samples[:, 3:], atol=1e-5)
+    np.testing.assert_array_equal(fc.samples[:, 0], fc.world)  # sample 0 is the prediction itself
+    np.testing.assert_allclose(fc.samples[:, 4:], fp.samples[:, 4:], atol=1e-5)
     db = build_database("hotel", window)
     cand, mask, _, _ = candidates(batch, db, matcher_for(db), 3, mode="fast", residual=True)
     assert mask.all()
     world = to_world(np.asarray(cand, np.float64).reshape(batch.size, -1, 2), batch.origin,
                                   batch.rotation).reshape(batch.size, 3, 8, 2)
-    np.testing.assert_allclose(fc.samples[:, :3], world, atol=1e-4)
+    np.testing.assert_allclose(fc.samples[:, 1:4], world, atol=1e-4)  # then the 3 matches
     np.testing.assert_array_equal(mixed.sample(batch, 6, seed=2), fc.samples)
     assert "matched futures" in mixed.sampler_note
 

@@ -116,9 +116,11 @@ def test_noisy_cv_has_the_noise_it_claims():
 
 def test_simk_samples_are_its_top_matches_best_first(made):
     window, batch = _hotel()
-    modes = made("simk", (("match", "exact"),)).sample(batch, 5)
+    simk = made("simk", (("match", "exact"),))
+    modes = simk.sample(batch, 5)
     best = made("sim1", (("match", "exact"),))(batch)
-    np.testing.assert_allclose(modes[:, 0], best, atol=1e-9)  # the first mode is Sim-1's match
+    np.testing.assert_array_equal(modes[:, 0], simk(batch))  # sample 0 is the prediction itself
+    np.testing.assert_allclose(modes[:, 1], best, atol=1e-9)  # the first draw is Sim-1's match
 
 
 def test_sim1_and_simk_share_one_match_and_sim1_is_the_best_match(made, monkeypatch):

@@ -145,10 +145,8 @@ def _plan(path, scenes, table, rate, horizon, obs_len):
 
 
 def _with_samples(forecast, k: int) -> np.ndarray:
-    """[B, k, p, 2]: the prediction, then the first k - 1 draws."""
-    if k <= 1:
-        return forecast.world[:, None]
-    return np.concatenate([forecast.world[:, None], forecast.samples[:, : k - 1]], axis=1)
+    """[B, k, p, 2]: the prediction, then the first k - 1 draws (``Predictor.predict``'s rule)."""
+    return forecast.samples if k >= 1 and forecast.samples is not None else forecast.world[:, None]
 
 
 def predict_file(path, out, *, horizon=12, method="cvm", fmt=None, fps=None, frame_step=None, obstacles=None,

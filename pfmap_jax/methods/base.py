@@ -6,9 +6,11 @@ data for ``pfmap predict``) and never holds a test future. A ``Predictor`` is a 
 of a ``Batch``: ``predictor(batch)`` is the world-frame prediction ``[B, p, 2]`` (NumPy),
 ``predictor.predict(batch)`` the same with the method's ``Diagnostics`` (``Forecast``).
 
-Sampling (issue 12). ``predictor.predict(batch, samples=k, seed=s)`` also draws ``k``
-futures per agent, ``Forecast.samples [B, k, p, 2]`` (world), in the same pass as the
-single prediction; ``predictor.sample(batch, k, seed)`` returns the samples alone. A
+Sampling. ``predictor.predict(batch, samples=k, seed=s)`` also returns ``k`` futures per
+agent, ``Forecast.samples [B, k, p, 2]`` (world), in the same pass as the single
+prediction: sample 0 is the prediction itself and samples 1..k-1 the sampler's first k - 1
+draws (TrajNet++'s rule: prediction 0 is the primary one), so a best-of-k is never worse
+than the prediction; ``predictor.sample(batch, k, seed)`` returns the samples alone. A
 method samples when it is built with a ``SampleFn``::
 
     sampler(batch, k, keys) -> (agent-frame prediction [B, p, 2], Diagnostics | None,
@@ -125,7 +127,8 @@ class Predictor:
 
     def predict(self, batch: Batch, samples: int = 0, seed: int = 0) -> Forecast:
         """World-frame predictions [B, p, 2] of ``batch``, their diagnostics and, when
-        ``samples = k >= 1``, k sampled futures per agent [B, k, p, 2] drawn from ``seed``."""
+        ``samples = k >= 1``, k futures per agent [B, k, p, 2]: the prediction, then k - 1
+        draws from ``seed``."""
         if samples:
             k = check_count(samples, "samples")
             if self._sampler is None:
@@ -138,10 +141,13 @@ class Predictor:
             local = np.asarray(local, dtype=np.float64)
             return Forecast(to_world(local, batch.origin, batch.rotation), diagnostics)
         local, diagnostics, drawn = self._sampler(batch, k, row_keys(batch, seed))
-        world = to_world(np.asarray(local, dtype=np.float64), batch.origin, batch.rotation)
+        local = np.asarray(local, dtype=np.float64)
+        world = to_world(local, batch.origin, batch.rotation)
         drawn = np.asarray(drawn, dtype=np.float64)  # [B, k, p, 2]
         if drawn.shape != (batch.size, k, p, 2):
             raise DataError(f"sampler returned {drawn.shape}, expected {(batch.size, k, p, 2)}")
+        # sample 0 is the prediction itself, then the sampler's first k - 1 draws
+        drawn = np.concatenate([local[:, None], drawn[:, : k - 1]], axis=1)
         drawn = to_world(drawn.reshape(batch.size, k * p, 2), batch.origin, batch.rotation).reshape(drawn.shape)
         return Forecast(world, diagnostics, drawn)
 
