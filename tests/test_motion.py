@@ -193,7 +193,7 @@ def test_edge_cases_never_nan(val_batch):
         f = mm.MotionModel(PARAMS, CFG16).forecast_local(b)
     assert np.isfinite(f.traj).all() and f.diagnostics.nonfinite_fallback == 0
     assert np.all(f.traj[0] == 0.0)  # standing
-    assert bool(pred.goal_reached[1]) and not bool(pred.goal_reached[2]) and f.traj[2, :, 0].max() < 2.0
+    assert bool(pred.reached[1]) and not bool(pred.reached[2]) and f.traj[2, :, 0].max() < 2.0
     assert not bool(pred.started[3]) and bool(pred.started[:3].all())
     np.testing.assert_allclose(f.traj[3], mm.kinematic_local(PARAMS, CFG16, b)[3], atol=1e-6)
     assert f.diagnostics.blocked_start == int((~np.asarray(pred.started)).sum()) >= 1
