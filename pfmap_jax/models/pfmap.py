@@ -71,7 +71,7 @@ class ModelConfig:
     # another walking speed still points at a reachable destination. Off in the paper.
     cand_speed_match: bool = False
     # Deviation (measured): "shortcut" replaces runs of the 8-connected path by straight
-    # segments that cost no more on the same map (path/smoothing.py); "none" is the paper's path.
+    # segments that cost no more on the same map (path/shortcut.py); "none" is the paper's path.
     path_smoothing: str = "none"
     # Deviation (measured): candidates as the query's constant-velocity future plus each
     # match's deviation from its own constant velocity (matching.candidates(residual=)).
