@@ -1,34 +1,38 @@
-"""``pfmap_plus``'s model (issue 11): the map decides where the agent goes, a speed model when.
+"""``pfmap_plus``: the map decides where the agent goes, a speed model when.
 
 Per query (one agent, agent frame), every piece a named kernel of a lower stage:
 
-1. **Neighbours** from METHOD.md s.2's rectangle (``maps.region``; ``MapConfig.neighbour_region``,
-   "centred" here), and the personal distance ``d`` from the same rectangle.
-2. **Speed model** (``motion.kinematics``): velocity = the last displacement, blended with the
-   co-moving neighbours' (the group part of the neighbours term; ``group``); heading its
+1. **Neighbours** from docs/method.md s.2's rectangle (``maps.region``;
+   ``MapConfig.neighbour_region``, "centred" here), and the personal distance ``d`` from the
+   same rectangle.
+2. **Speed model** (``motion.kinematics``): the agent's velocity by ``velocity``
+   (``motion.velocity``: the last displacement, a least-squares slope, or that slope over a
+   window chosen from the track's jitter), blended with the co-moving neighbours' last
+   displacements (the group part of the neighbours term; ``group``); heading its
    direction; ``u_j = |v| r^kappa max(1 - decel j, 0)``; ``s(t)`` the distance after t steps.
    The goal centre is ``D = x_f + s(p) * heading``.
 3. **Map** (``maps.scaled``): eq. 13's terms on a 35 x 19 grid with the agent at the centre of
    cell (0, 9), its metres per cell scaled per agent so that D and 1 m beyond fit
    (``scale_grid``; ``motion.goal.grid_scale``).
 4. **Goal term** (``motion.goal``): the relaxation starts from the goal bowl
-   ``w_goal |c - D|^2 / (2 sigma^2)`` (``goal="region"``) or the old pinned end
-   (``goal="pinned"``); ``path.relax.relax_from`` then ``path.walk.stopping_descent``, which stops where moving
-   no longer beats the terminal cost, so every map term can move the end point.
+   ``w_goal |c - D|^2 / (2 sigma^2)`` (``goal="region"``) or a hard end pinned at D's cell
+   (``goal="pinned"``); ``path.relax.relax_from`` then ``path.walk.stopping_descent``, which stops
+   where moving no longer beats the terminal cost, so every map term can move the end point.
 5. **Timing** (``motion.pace``): the path (exact start, cell centres, D exact when the path
    ends in D's cell; any-angle shortcut, ``smoothing``) walked at ``s(t)``; past its end the
    walk stops (``extend="stop"``) or continues (``"path"``, ``"kinematic"``).
 
-``motion_field`` returns the value function and everything the path stage reads (for
-samplers); ``predict_one`` finishes the path (the definition, one query); ``predict_batch``
-(the jitted chunks) is its batched form bit for bit, with the map and the shortcut laid out
-for the batch (``batch_motion_field``, ``path.batch_shortcut``). Fallbacks, all counted in ``MotionDiagnostics``:
-a start cell that cannot be entered, or a start with no finite cost-to-go (a pinned D behind
-a wall), walks the speed model's straight line; a non-finite trajectory becomes constant
-velocity (``model.cvm_fallback``, never seen on validation). In region mode a D behind a wall
-is not a failure: the path ends at the best reachable cell (``goal_unreached`` counts them).
-The kinematic baseline (method ``kinematic``) is ``kinematic_chunk``: the same speed model
-without neighbours or map.
+``predict_batch`` is the model for B queries, laid out for the batch (``batch_motion_field``,
+``path.shortcut``); one query is a batch of one. It returns the ``Prediction``, the
+value function and everything the path stage read (``MotionField``, for figures) and the
+path polylines. Fallbacks, all counted in ``Diagnostics``: a start cell that cannot be
+entered, or a start with no finite cost-to-go (a pinned D behind a wall), walks the speed
+model's straight line; a non-finite trajectory becomes constant velocity
+(``common.cvm_fallback``, never seen on validation). In region mode a D behind a wall is not a
+failure: the path ends at the best reachable cell (``goal_unreached`` counts them). The
+kinematic baseline (method ``kinematic``) is ``kinematic_chunk``: the same speed model
+without neighbours or map. ``MotionParams`` holds the continuous parameters; their JSON files
+are ``common.params_to_json``'s.
 """
 from __future__ import annotations
 
@@ -44,16 +48,15 @@ from pfmap_jax.errors import DataError, check_choice
 from pfmap_jax.grid import GridConfig
 from pfmap_jax.maps.batch import batch_personality
 from pfmap_jax.maps.feature_map import FeatureMap
-from pfmap_jax.maps.personality import personality
 from pfmap_jax.maps.region import region_distance, region_mask
-from pfmap_jax.maps.scaled import batch_scaled_map, scaled_map
-from pfmap_jax.models.pfmap import cvm_fallback
-from pfmap_jax.models.plus_params import (POSITIVE, MotionParams, motion_map_params, motion_params,  # noqa: F401
-                                     params_from_json, params_to_json)
+from pfmap_jax.maps.scaled import batch_scaled_map
+from pfmap_jax.models import common
+from pfmap_jax.models.common import Diagnostics, LocalForecast, Prediction, cvm_fallback
 from pfmap_jax.motion.goal import GOAL_MODES, grid_scale, pinned_cost, terminal_cost
-from pfmap_jax.motion.kinematics import blended_velocity, kinematic_profile
+from pfmap_jax.motion.velocity import check_velocity
+from pfmap_jax.motion.velocity import speed_model as velocity_speed_model
 from pfmap_jax.motion.pace import EXTEND_RULES, walk_at_profile
-from pfmap_jax.params import ALL_TERMS, MapConfig
+from pfmap_jax.params import ALL_TERMS, MapConfig, MapParams, default_params
 from pfmap_jax.path.shortcut import batch_shortcut, own_buffer
 from pfmap_jax.path.cost import DEFAULT_FLOOR, DEFAULT_TEMPERATURE, cell_cost
 from pfmap_jax.path.relax import relax_from
@@ -63,6 +66,54 @@ from pfmap_jax.types import Batch, Query, query_arrays
 
 SMOOTHINGS = ("shortcut", "none")
 MOTION_GRID = GridConfig(x_min=-0.1, width=3.8)  # 35 x 19 cells; the agent at the centre of cell (0, 9)
+
+
+class MotionParams(NamedTuple):
+    """Every continuous parameter of ``pfmap_plus`` (array leaves; shapes ``[]`` but ``map``)."""
+
+    decel: jax.Array  # []  linear deceleration per step
+    kappa: jax.Array  # []  exponent of the straightness speed factor r^kappa
+    social_w: jax.Array  # []  weight of the co-moving neighbours' velocities (group term)
+    social_sx: jax.Array  # []  metres, spatial spread of the group kernel
+    social_sv: jax.Array  # []  relative velocity spread of the group kernel
+    w_goal: jax.Array  # []  weight of the goal bowl
+    sigma_goal: jax.Array  # []  metres, spread of the goal bowl (only w_goal / sigma^2 matters)
+    map: MapParams  # eq. 13's weights
+
+
+def motion_map_params(dtype=jnp.float32) -> MapParams:
+    """The map weights of ``pfmap_plus``: the paper's phi_in (3, 0.1), phi_l 20, phi_v 10; the
+    candidates (phi_c) and phi_dmin at 0 (both hurt on validation, results/motion.md)."""
+    p = default_params(dtype)
+    return p._replace(cand_w=p.cand_w * 0.0, eta=jnp.asarray(0.0, dtype))
+
+
+def motion_params(decel=0.01, kappa=1.0, social_w=1.0, social_sx=1.5, social_sv=0.3, w_goal=16.0, sigma_goal=1.0,
+                  map_params: MapParams | None = None, dtype=jnp.float32) -> MotionParams:
+    """A ``MotionParams`` from numbers (defaults: the research's pooled values; the shipped ones
+    are the tables of ``methods.plus``)."""
+    f = lambda x: jnp.asarray(x, dtype)  # noqa: E731
+    return MotionParams(f(decel), f(kappa), f(social_w), f(social_sx), f(social_sv), f(w_goal), f(sigma_goal),
+                        motion_map_params(dtype) if map_params is None else map_params)
+
+
+POSITIVE = ("social_sx", "social_sv", "sigma_goal")  # spreads: > 0; every other scalar >= 0
+
+
+def params_to_json(params: MotionParams, path) -> None:
+    """Write ``params`` as JSON: the scalars by name, the map weights under ``map``."""
+    common.params_to_json(params, path)
+
+
+def _in_range(name: str, value) -> None:
+    if name != "map" and not name.startswith("map.") and (float(value) < 0 or (name in POSITIVE and float(value) == 0)):
+        raise ValueError(f"{name} = {float(value)} out of range")
+
+
+def params_from_json(path) -> MotionParams:
+    """Load what ``params_to_json`` (or ``experiments/tune_motion.py``) wrote; one-line
+    ``DataError`` when the file is missing, malformed, non-finite or out of range."""
+    return common.params_from_json(path, motion_params(), _in_range, what="motion parameter file")
 
 
 def motion_map_config(horizon: int = 12, terms=ALL_TERMS, region: str = "centred") -> MapConfig:
@@ -83,6 +134,11 @@ class MotionConfig:
     group: bool = True  # the neighbours term blends co-moving neighbours' velocities
     smoothing: str = "shortcut"  # any-angle shortcut of the cell path, or "none"
     straight_steps: int = 7  # observed steps the straightness r is measured over
+    velocity: str = "last"  # the agent's velocity estimator (motion.velocity.VELOCITY_RULES)
+    velocity_steps: int = 3  # the "ls" window, observed steps
+    velocity_bias: float = 1.0  # the "adaptive" rule's weight of the lag error
+    jitter_floor: float = 0.0  # metres: the "adaptive" rule's jitter of a clean track, taken out
+    jitter_debias: bool = False  # straightness measured net of the track's jitter
     cost_temperature: float = DEFAULT_TEMPERATURE
     cost_floor: float = DEFAULT_FLOOR
     n_path: int = 64  # longest descended path kept (cells; longer ones are cut and counted)
@@ -95,7 +151,8 @@ class MotionConfig:
         check_choice("goal", self.goal, GOAL_MODES)
         check_choice("extend", self.extend, EXTEND_RULES)
         check_choice("smoothing", self.smoothing, SMOOTHINGS)
-        for name in ("straight_steps", "n_path", "sc_window", "sc_samples", "sc_passes", "chunk"):
+        check_velocity(self.velocity, self.velocity_bias, self.jitter_floor)
+        for name in ("straight_steps", "velocity_steps", "n_path", "sc_window", "sc_samples", "sc_passes", "chunk"):
             if getattr(self, name) < 1:
                 raise DataError(f"{name} must be >= 1, got {getattr(self, name)}")
         if not self.scale_margin >= 0:
@@ -111,10 +168,16 @@ def speed_model(params: MotionParams, cfg: MotionConfig, q: Query, group: bool |
     """(s [p], heading [2]) of one query; the group blend when ``group`` (default: the
     config's, with the neighbours term on) and q's neighbour mask as given."""
     group = (cfg.group and cfg.map.on("neighbours")) if group is None else group
-    obs = q.obs
-    v = (blended_velocity(obs, q.nbr, q.nbr_mask, params.social_w, params.social_sx, params.social_sv)
-         if group else obs[-1] - obs[-2])
-    return kinematic_profile(obs, v, params.decel, params.kappa, p=cfg.map.horizon, m=cfg.straight_steps)
+    return own_speed_model(params, cfg, q.obs, (q.nbr, q.nbr_mask) if group else None)
+
+
+def own_speed_model(params: MotionParams, cfg: MotionConfig, obs, nbrs=None):
+    """(s [p], heading [2]) from obs [f, 2] by ``motion.velocity.speed_model`` under cfg's
+    velocity fields; the group blend when ``nbrs`` = (nbr [K, f, 2], nbr_mask [K, f])."""
+    return velocity_speed_model(obs, nbrs, (params.social_w, params.social_sx, params.social_sv), params.decel,
+                                params.kappa, p=cfg.map.horizon, straight_steps=cfg.straight_steps,
+                                rule=cfg.velocity, steps=cfg.velocity_steps, bias=cfg.velocity_bias,
+                                floor=cfg.jitter_floor, debias=cfg.jitter_debias)
 
 
 class MotionField(NamedTuple):
@@ -163,23 +226,19 @@ def _solve(params: MotionParams, cfg: MotionConfig, q: Query, fm: FeatureMap, s,
     return MotionField(fm, per_m, cost, init, value, iters, s, head, dest, scale, jnp.stack([si, sj]))
 
 
-def motion_field(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask) -> MotionField:
-    """Speed model, scaled map, goal and value function of one query. q: one ``Query``
-    (fields without B), cand [k, p, 2] (residual candidates; masked off when unused), cand_mask [k]."""
-    person = personality(q.hist, q.hist_mask, q.hist_nn, f=q.obs.shape[0])
-    q, person, s, head, dest, scale = _goal_setup(params, cfg, q, person)
-    mconf = cfg.map.replace(neighbour_region="all")  # the region is applied above, once
-    fm = scaled_map(params.map, mconf, q, person, cand, cand_mask, dest, scale)
-    return _solve(params, cfg, q, fm, s, head, dest, scale)
-
-
 def batch_motion_field(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask) -> MotionField:
-    """``jax.vmap(motion_field)`` bit for bit, with the personality and the map laid out for the
-    batch (``maps.batch.batch_personality``, ``maps.scaled.batch_scaled_map``): q fields
-    [B, ...], cand [B, k, p, 2], cand_mask [B, k] -> MotionField [B, ...]."""
+    """Speed model, scaled map, goal and value function of B queries, the personality and the map
+    laid out for the batch (``maps.batch.batch_personality``, ``maps.scaled.batch_scaled_map``).
+
+    Args:
+      q: ``Query`` fields [B, ...]; cand [B, k, p, 2] residual candidates (masked off when
+        unused); cand_mask [B, k].
+    Returns:
+      ``MotionField`` with leading axis B.
+    """
     person = batch_personality(q.hist, q.hist_mask, q.hist_nn, f=q.obs.shape[1])
     q, person, s, head, dest, scale = jax.vmap(lambda a, pr: _goal_setup(params, cfg, a, pr))(q, person)
-    mconf = cfg.map.replace(neighbour_region="all")
+    mconf = cfg.map.replace(neighbour_region="all")  # the region is applied above, once
     fm = batch_scaled_map(params.map, mconf, q, person, cand, cand_mask, dest, scale)
     # the map's weights and passability as buffers of their own (behind a cond on a predicate
     # XLA cannot fold: every scale is >= 1): XLA otherwise fuses the whole map into each of
@@ -187,20 +246,6 @@ def batch_motion_field(params: MotionParams, cfg: MotionConfig, q: Query, cand, 
     w, ok = own_buffer((fm.weights, fm.passable), jnp.all(scale > 0))
     fm = fm._replace(weights=w, passable=ok)
     return jax.vmap(lambda a, f, ss, h, d, sc: _solve(params, cfg, a, f, ss, h, d, sc))(q, fm, s, head, dest, scale)
-
-
-class MotionPrediction(NamedTuple):
-    """Per-query output (leading [B] when batched), agent frame."""
-
-    traj: jax.Array  # [p, 2]
-    dest: jax.Array  # [2]
-    scale: jax.Array  # []
-    started: jax.Array  # [] bool: a finite path from an enterable start (else the straight walk)
-    goal_reached: jax.Array  # [] bool: the path ends in or next to D's cell, D inside the grid
-    dest_fits_unscaled: jax.Array  # [] bool: D inside the grid at scale 1 (item 5a: before)
-    dest_fits: jax.Array  # [] bool: D inside the (scaled) grid (after)
-    truncated: jax.Array  # [] bool: the descent was cut at n_path cells
-    iterations: jax.Array  # []
 
 
 def raw_polyline(cfg: MotionConfig, field: MotionField, cells, length, start_xy):
@@ -228,7 +273,7 @@ def _descended(cfg: MotionConfig, q: Query, field: MotionField):
     return des, verts, n, at_d
 
 
-def _finish(cfg: MotionConfig, q: Query, field: MotionField, des, verts, at_d) -> MotionPrediction:
+def _finish(cfg: MotionConfig, q: Query, field: MotionField, des, verts, at_d) -> Prediction:
     """The walk of the (shortcut) polyline and the diagnostics of one query."""
     g = cfg.map.grid
     si, sj = field.start_ij[0], field.start_ij[1]
@@ -240,55 +285,49 @@ def _finish(cfg: MotionConfig, q: Query, field: MotionField, des, verts, at_d) -
     _, _, fits1 = g.cell_of(field.dest)
     _, _, fits = g.cell_of(field.dest / field.scale)
     near = jnp.max(jnp.abs(des.cells[des.length - 1] - field.fmap.target_ij)) <= 1
-    return MotionPrediction(traj, field.dest, field.scale, ok, ok & near & fits, fits1, fits, des.truncated,
-                            field.iterations)
+    return Prediction(traj, field.dest, reached=ok & near & fits, target_inside=fits, iterations=field.iterations,
+                      scale=field.scale, started=ok, inside_unscaled=fits1, truncated=des.truncated)
 
 
-def _predict(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask):
-    """A batch -> (MotionPrediction, MotionField, verts [B, n_path, 2]): the map laid out for the
-    batch (``batch_motion_field``), the descent vmapped, the shortcut laid out for the batch
-    (``path.shortcut``). q fields [B, ...], cand [B, k, p, 2], cand_mask [B, k]."""
+def predict_batch(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask):
+    """The model for B queries (agent frame): the map (``batch_motion_field``), the descent and
+    the shortcut laid out for the batch (``path.shortcut``: it prices only the look-aheads
+    of the vertex each row stands on).
+
+    Args:
+      q: ``Query`` fields [B, ...]; cand [B, k, p, 2]; cand_mask [B, k].
+    Returns:
+      (Prediction [B, ...], MotionField [B, ...], verts [B, n_path, 2] the path polylines).
+    """
     field = batch_motion_field(params, cfg, q, cand, cand_mask)
     des, verts, n, at_d = jax.vmap(lambda a, f: _descended(cfg, a, f))(q, field)
     if cfg.smoothing == "shortcut":
         sc = field.scale[:, None, None]
         verts = batch_shortcut(verts / sc, n, field.cost, cfg.map.grid, window=cfg.sc_window,
                                samples=cfg.sc_samples, passes=cfg.sc_passes) * sc
-    return jax.vmap(lambda a, f, d, v, t: _finish(cfg, a, f, d, v, t))(q, field, des, verts, at_d), field, verts
-
-
-def predict_one(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask):
-    """One query, as a batch of one -> (MotionPrediction, MotionField, verts [n_path, 2])."""
-    out = _predict(params, cfg, *jax.tree.map(lambda x: x[None], (q, cand, cand_mask)))
-    return jax.tree.map(lambda x: x[0], out)
-
-
-def predict_batch(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask) -> MotionPrediction:
-    """The prediction of a batch: q fields [B, ...], cand [B, k, p, 2], cand_mask [B, k] ->
-    MotionPrediction [B, ...]."""
-    return _predict(params, cfg, q, cand, cand_mask)[0]
+    pred = jax.vmap(lambda a, f, d, v, t: _finish(cfg, a, f, d, v, t))(q, field, des, verts, at_d)
+    return pred, field, verts
 
 
 @cached_jit(static_argnames=("cfg",))
-def predict_chunk(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask) -> MotionPrediction:
-    """``predict_batch`` jitted: q fields [B, ...], cand [B, k, p, 2], cand_mask [B, k]."""
-    return predict_batch(params, cfg, q, cand, cand_mask)
+def predict_chunk(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask) -> Prediction:
+    """``predict_batch``'s Prediction, jitted: q fields [B, ...], cand [B, k, p, 2], cand_mask [B, k]."""
+    return predict_batch(params, cfg, q, cand, cand_mask)[0]
 
 
 @cached_jit(static_argnames=("cfg",))
 def fields_chunk(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask):
-    """``predict_batch`` with every field and path polyline (figures)."""
-    return _predict(params, cfg, q, cand, cand_mask)
+    """``predict_batch`` jitted with every field and path polyline (figures)."""
+    return predict_batch(params, cfg, q, cand, cand_mask)
 
 
 @cached_jit(static_argnames=("cfg",))
 def kinematic_chunk(params: MotionParams, cfg: MotionConfig, obs):
     """The kinematic baseline: the speed model without neighbours or map, walked straight.
-    obs [B, f, 2] -> [B, p, 2] (only decel, kappa and ``straight_steps`` are read)."""
+    obs [B, f, 2] -> [B, p, 2] (only decel, kappa, ``straight_steps`` and the velocity fields are read)."""
 
     def one(o):
-        v = o[-1] - o[-2]
-        s, head = kinematic_profile(o, v, params.decel, params.kappa, p=cfg.map.horizon, m=cfg.straight_steps)
+        s, head = own_speed_model(params, cfg, o)
         return o[-1] + s[:, None] * head
 
     return jax.vmap(one)(obs)
@@ -297,24 +336,8 @@ def kinematic_chunk(params: MotionParams, cfg: MotionConfig, obs):
 # ----------------------------------------------------------------------------- host side
 
 
-class MotionDiagnostics(NamedTuple):
-    """Counts over one batch of ``pfmap_plus`` predictions (host-side Python numbers)."""
-
-    n: int
-    blocked_start: int  # no finite path from the start cell: the speed model's straight walk
-    goal_unreached: int  # the path ends more than a cell from D's cell, or D is off the grid: in region
-    # mode the best reachable cell (e.g. D behind a wall), in pinned mode the straight walk
-    scaled: int  # grids with metres per cell scaled up (share: scaled / n)
-    dest_outside_unscaled: int  # D outside the grid at scale 1 (without scaling)
-    dest_outside_grid: int  # D outside the grid it was solved on
-    truncated: int  # descents cut at n_path cells
-    nonfinite_fallback: int  # non-finite trajectories replaced by constant velocity
-    max_iterations: int
-
-
-class MotionForecast(NamedTuple):
-    traj: np.ndarray  # [B, p, 2] agent frame
-    diagnostics: MotionDiagnostics
+_NO_DIAGNOSTICS = Diagnostics(n=0, blocked_start=0, goal_unreached=0, scaled=0, dest_outside_unscaled=0,
+                              dest_outside_grid=0, truncated=0)
 
 
 def no_candidates(batch: Batch, p: int):
@@ -338,28 +361,28 @@ class MotionModel:
         cand, mask = self.candidates(batch) if self.candidates else no_candidates(batch, p)
         return query_arrays(batch), np.asarray(cand, np.float32), np.asarray(mask, bool)
 
-    def forecast_local(self, batch: Batch) -> MotionForecast:
-        """Agent-frame trajectories [B, p, 2] and their ``MotionDiagnostics``."""
+    def forecast_local(self, batch: Batch) -> LocalForecast:
+        """Agent-frame trajectories [B, p, 2] and their ``Diagnostics``."""
         B, p = batch.size, self.cfg.map.horizon
         if B == 0:
-            return MotionForecast(np.zeros((0, p, 2)), MotionDiagnostics(0, 0, 0, 0, 0, 0, 0, 0, 0))
+            return LocalForecast(np.zeros((0, p, 2)), _NO_DIAGNOSTICS)
         # always cfg.chunk rows per call (a smaller batch is padded): XLA compiles other shapes
         # with other fusions, whose float rounding can move a path (up to 0.38 m seen at univ
         # between chunks of 256 and 512), so a query's forecast must not depend on its batch
         pred = map_chunks(lambda a: predict_chunk(self.params, self.cfg, *a), self._inputs(batch), self.cfg.chunk,
                           self.workers)
         traj, bad = cvm_fallback(batch.obs, np.asarray(pred.traj))
-        diag = MotionDiagnostics(
-            n=B, blocked_start=int((~pred.started).sum()), goal_unreached=int((~pred.goal_reached).sum()),
-            scaled=int((pred.scale > 1.0).sum()), dest_outside_unscaled=int((~pred.dest_fits_unscaled).sum()),
-            dest_outside_grid=int((~pred.dest_fits).sum()), truncated=int(pred.truncated.sum()),
+        diag = Diagnostics(
+            n=B, blocked_start=int((~pred.started).sum()), goal_unreached=int((~pred.reached).sum()),
+            scaled=int((pred.scale > 1.0).sum()), dest_outside_unscaled=int((~pred.inside_unscaled).sum()),
+            dest_outside_grid=int((~pred.target_inside).sum()), truncated=int(pred.truncated.sum()),
             nonfinite_fallback=int(bad.sum()), max_iterations=int(pred.iterations.max()))
-        return MotionForecast(traj, diag)
+        return LocalForecast(traj, diag)
 
     def fields_local(self, batch: Batch):
-        """(MotionPrediction, MotionField, verts) of a (small) batch, NumPy leaves, for figures
-        (compiled at the batch's own size: its path agrees with ``forecast_local``'s to float
-        rounding, not bit for bit)."""
+        """(Prediction, MotionField, verts) of a (small) batch, for figures (compiled at the
+        batch's own size: its path agrees with ``forecast_local``'s to float rounding, not bit
+        for bit)."""
         chunk = min(self.cfg.chunk, batch.size)
         return map_chunks(lambda a: fields_chunk(self.params, self.cfg, *a), self._inputs(batch), chunk, 1)
 
