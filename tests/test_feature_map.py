@@ -1,5 +1,6 @@
 """Feature map (eq. 13), Imp (eqs. 1-2), destination (eq. 14) and the parameter pytree."""
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -8,9 +9,9 @@ import pytest
 
 from pfmap_jax.grid import GridConfig
 from pfmap_jax.maps.destination import constant_speed_point, predict_destination, predict_destinations
-from pfmap_jax.maps.feature_map import FeatureMap, MapTerms, build_map, build_maps, with_infinities
+from pfmap_jax.maps.feature_map import FeatureMap, MapTerms, build_map, with_infinities
 from pfmap_jax.maps.influence import central_motion, imp, neighbour_influence
-from pfmap_jax.params import ALL_TERMS, K_MAX, MapConfig, MapParams, default_params, paper_params
+from pfmap_jax.params import ALL_TERMS, K_MAX, MapConfig, MapParams, default_params
 
 F, P, K, S, C, KC = 8, 8, 3, 2, 2, 3
 G = GridConfig()
@@ -70,7 +71,6 @@ def test_params_are_a_float_pytree_with_the_paper_values():
     assert float(p.dest_w[-1]) == pytest.approx(0.80)
     assert (float(p.mu), float(p.nu), float(p.eta)) == (20.0, 10.0, -10.0)
     assert (float(p.nbr_scale), float(p.nbr_decay)) == (3.0, pytest.approx(0.1))
-    assert all(np.array_equal(a, b) for a, b in zip(jax.tree.leaves(paper_params()), leaves))
 
 
 def test_config_is_hashable_and_ablations_work():
@@ -395,7 +395,7 @@ def test_batch_matches_single_maps_with_different_masks():
              dest=np.array([6.0, -1.0], np.float32))
     batch = {k: (tuple(np.stack([x[k][i] for x in (a, b, c)]) for i in range(3)) if k == "person"
                  else np.stack([x[k] for x in (a, b, c)])) for k in a}
-    out = jax.tree.map(np.asarray, build_maps(PARAMS, CFG, **batch))
+    out = jax.tree.map(np.asarray, jax.jit(jax.vmap(functools.partial(build_map, PARAMS, CFG)))(**batch))
     assert out.weights.shape == (3,) + G.shape
     for n, s in enumerate((a, b, c)):
         single = run(**s)

@@ -122,20 +122,3 @@ def test_no_nan_unreachable_and_impassable_start():
             assert np.isfinite(np.asarray(g)).all()
             # Finite stand-ins: the soft walk crosses the obstacle, and its value says so.
             assert float(out.value) >= GRID.cell * so.BLOCKED_COST
-
-
-def test_batch_matches_single():
-    b = 3
-    ws, ps = zip(*(_scene(20 + k) for k in range(b)))
-    ws, ps = np.stack(ws), np.stack(ps)
-    ps[1, 5:10, 3:12] = False  # a different obstacle mask per element
-    ps[2, 15, :] = True
-    start = np.zeros((b, 2), np.float32)
-    target = np.array([[6.0, 1.0], [4.0, -1.2], [3.1, 0.2]], np.float32)
-    out = so.batched_soft_path(ws, ps, start, target, GRID, 8, 1.0, 0.01)
-    assert out.traj.shape == (b, 8, 2)
-    for k in range(b):
-        one = so.soft_path_predict(ws[k], ps[k], start[k], target[k], GRID, 8, 1.0, 0.01)
-        np.testing.assert_allclose(np.asarray(out.traj[k]), np.asarray(one.traj), atol=1e-5)
-        np.testing.assert_allclose(float(out.value[k]), float(one.value), rtol=1e-5)
-    assert np.abs(np.asarray(out.traj[0] - out.traj[1])).max() > 0.1

@@ -14,7 +14,7 @@ Every kernel is written for one agent and vmapped at the stage boundary, except 
 """
 from pfmap_jax.maps.batch import batch_query_map
 from pfmap_jax.maps.destination import constant_speed_point, predict_destination, predict_destinations
-from pfmap_jax.maps.feature_map import FeatureMap, MapTerms, build_map, build_maps, with_infinities
+from pfmap_jax.maps.feature_map import FeatureMap, MapTerms, build_map, with_infinities
 from pfmap_jax.maps.influence import imp, neighbour_influence
 from pfmap_jax.maps.personality import Personality, personalities
 from pfmap_jax.maps.query import QueryMap, maps_for_batch, query_map, query_maps
@@ -26,7 +26,6 @@ __all__ = [
     "QueryMap",
     "batch_query_map",
     "build_map",
-    "build_maps",
     "constant_speed_point",
     "imp",
     "maps_for_batch",

@@ -96,7 +96,7 @@ def personality_d(hist_mask, hist_nn, dtype, d_alone: float = 0.0):
 
 def batch_build_map(params: MapParams, cfg: MapConfig, obs, nbr, nbr_mask, person, seg, seg_mask, circ,
                     circ_mask, cand, cand_mask, dest) -> FeatureMap:
-    """``feature_map.build_maps`` without the vmap: the same arguments, each with a leading [B]
+    """``jax.vmap(feature_map.build_map)``: the same arguments, each with a leading [B]
     (``person`` = (l, v, d) each [B]) -> FeatureMap [B, ...], the same bits. Jittable with
     ``cfg`` static."""
     if cand.shape[2] != cfg.horizon:

@@ -3,8 +3,8 @@
     w_ij = w0 + phi_in + phi_o + phi_c + phi_d + phi_l + phi_v + phi_dmin
 
 ``build_map`` is written for one query structure (agent frame: origin at the last
-observed position, x along the heading) and ``build_maps`` vmaps it over a batch, jitted
-with the ``MapConfig`` static. Each term is switched by ``cfg.terms``. The whole stage
+observed position, x along the heading); ``maps.batch.batch_build_map`` is its layout for
+a batch. Each term is switched by ``cfg.terms``. The whole stage
 for one ``Query`` (personality, eq. 14 destination, this map) is ``maps.query.query_map``.
 
 The two infinite terms are not stored as infinities, so that nothing downstream ever
@@ -40,7 +40,6 @@ Cell rules (readings; see ``MapConfig`` for the options):
 """
 from __future__ import annotations
 
-import functools
 from typing import NamedTuple
 
 import jax
@@ -251,30 +250,3 @@ def build_map(
         has_target=jnp.asarray(cfg.on("destination")),
         terms=terms,
     )
-
-
-@functools.partial(jax.jit, static_argnames=("cfg",))
-def build_maps(
-    params: MapParams,
-    cfg: MapConfig,
-    obs,
-    nbr,
-    nbr_mask,
-    person,
-    seg,
-    seg_mask,
-    circ,
-    circ_mask,
-    cand,
-    cand_mask,
-    dest,
-) -> FeatureMap:
-    """``build_map`` over a batch: every array argument has a leading [B]; params shared.
-
-    obs [B, f, 2], nbr [B, K, f, 2], nbr_mask [B, K, f], person (l, v, d) each [B],
-    seg [B, S, 4], seg_mask [B, S], circ [B, C, 3], circ_mask [B, C], cand [B, k, p, 2],
-    cand_mask [B, k], dest [B, 2] -> FeatureMap with a leading [B] on every field.
-    """
-    kernel = functools.partial(build_map, params, cfg)
-    return jax.vmap(kernel)(obs, nbr, nbr_mask, tuple(person), seg, seg_mask, circ, circ_mask,
-                            cand, cand_mask, dest)
