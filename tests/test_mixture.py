@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 import pytest
@@ -20,7 +21,7 @@ from pfmap_jax.methods import options as O
 from pfmap_jax.methods.base import row_keys
 from pfmap_jax.methods.mixture import MIX, mix_count, mixture_note, mixture_sampler
 from pfmap_jax.methods.noisy_steps import STEP_NOISE, step_sampler
-from pfmap_jax.types import to_world
+from pfmap_jax.types import Batch, to_local, to_world
 
 CALIBRATION = Path(__file__).resolve().parents[1] / "results" / "calibration.csv"
 NOISE = ("walk", 0.2, 0.3)
@@ -101,7 +102,10 @@ def test_mixture_is_reproducible_and_finite_on_a_standing_agent():
     still = lambda b, m: (np.zeros((b.size, m, 8, 2), np.float32), np.ones((b.size, m), bool))  # noqa: E731
     pr = methods.Predictor(_curve, mixture_sampler(_curve, NOISE, 0.5, _fake_candidates), "toy")
     fc = pr.predict(batch, samples=6, seed=4)
-    np.testing.assert_array_equal(pr.sample(batch, 6, seed=4), fc.samples)
+    # reproducible: a second predictor made on its own, on a copy of the batch sharing no array
+    again = methods.Predictor(_curve, mixture_sampler(_curve, NOISE, 0.5, _fake_candidates), "toy")
+    np.testing.assert_array_equal(again.predict(Batch(*(np.array(a, copy=True) for a in batch)), samples=6,
+                                                seed=4).samples, fc.samples)
     assert not np.allclose(pr.sample(batch, 6, seed=5), fc.samples)  # the step slots follow the seed
     _, _, smp = mixture_sampler(stand, NOISE, 0.5, still)(batch, 6, row_keys(batch, 0))
     assert np.isfinite(smp).all() and np.ptp(smp, axis=1).max() < 1e-6  # every sample stands
@@ -147,3 +151,34 @@ def test_mix_table_is_what_the_calibration_chose():
     for r in best.itertuples():
         scene = None if r.scene == "all" else r.scene
         assert MIX["pfmap_plus"][scene] == pytest.approx(0.0 if pd.isna(r.mix) else r.mix), r.scene
+
+
+@pytest.mark.slow  # pfmap_plus on 339 windows and univ's leave-one-out candidates (about 2 min)
+def test_calibration_csv_mixture_row_is_what_the_script_computes():
+    """pfmap_plus's chosen mixture point on univ (the smallest case), recomputed as
+    experiments/calibrate_samplers.py makes it: its own prediction, its validation candidates,
+    noisy steps, the mix. To 1e-3: the calibration ran before the path's tie rule settled
+    (pfmap_plus's predictions moved by under a centimetre)."""
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "experiments" / "calibrate_samplers.py"
+    spec = importlib.util.spec_from_file_location("calibrate_samplers", path)
+    cal = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(cal)
+    df = pd.read_csv(CALIBRATION)
+    window = WindowConfig(pred_len=cal.HORIZON)
+    full = scene_batch("univ", "val", window)
+    b = full.take(np.arange(0, full.size, cal.MAP_STRIDE))
+    variant, sh, ss = STEP_NOISE["pfmap_plus"]["univ"]
+    mx = MIX["pfmap_plus"]["univ"]
+    world = methods.make("pfmap_plus", methods.Context(window=window, scene="univ"))(b)
+    mean = jnp.asarray(to_local(world, b.origin, b.rotation), jnp.float32)
+    start, keys = jnp.asarray(b.obs[:, -1], jnp.float32), row_keys(b, cal.SEED)
+    cand, mask = cal.val_candidates(b, "univ", window)
+    smp = cal.noisy_steps(mean, start, keys, jnp.float32(sh), jnp.float32(ss), k=cal.SAMPLES, walk=variant == "walk")
+    smp = cal.mix_samples(smp, cand, mask, m=mix_count(mx, cal.SAMPLES))
+    row = df[(df.method == "pfmap_plus") & (df.scene == "univ") & (df.variant == variant)
+             & np.isclose(df.sigma_heading, sh) & np.isclose(df.sigma_speed, ss) & np.isclose(df.mix, mx)]
+    assert len(row) == 1 and row.iloc[0].n == b.size
+    assert cal.nll(smp, b) == pytest.approx(row.iloc[0].nll, rel=1e-3, abs=1e-3)
+

@@ -5,6 +5,7 @@ noise they claim, the deterministic prediction untouched, and the calibrated tab
 to what experiments/calibrate_samplers.py chose on the validation splits."""
 from __future__ import annotations
 
+import importlib.util
 from pathlib import Path
 
 import jax
@@ -13,18 +14,19 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pfmap_jax import methods
+from pfmap_jax import memo, methods
 from pfmap_jax.data.windows import WindowConfig, scene_batch
 from pfmap_jax.errors import DataError
 from pfmap_jax.methods.base import check_count, row_ids, row_keys
 from pfmap_jax.methods.noisy_cv import CVM_NOISE, noisy_constant_velocity
 from pfmap_jax.methods.noisy_steps import STEP_NOISE, noisy_steps, step_noise, step_sampler
-from pfmap_jax.methods.pfmap import MAP_SAMPLER
+from pfmap_jax.methods.pfmap import MAP_SAMPLER, model_from_context
 from pfmap_jax.methods.sim import top_modes
 from pfmap_jax.path.cost import cell_cost
 from pfmap_jax.path.relax import distance_to_target
 from pfmap_jax.path.sample import boltzmann_walk, resample_at, reversed_cells
 from pfmap_jax.path.walk import extract_path, resample_polyline
+from pfmap_jax.types import Batch
 
 CALIBRATION = Path(__file__).resolve().parents[1] / "results" / "calibration.csv"
 SAMPLING = ["cvm", "pfmap", "simk"]  # the methods with a sampler (pfmap_plus, kinematic: deterministic so far)
@@ -34,6 +36,11 @@ def _hotel(n=12):
     window = WindowConfig(pred_len=8)  # the leakage and golden tests' database (shared cache)
     batch = scene_batch("hotel", "test", window)
     return window, batch.take(np.arange(0, batch.size, batch.size // n)[:n])
+
+
+def _fresh(batch):
+    """A copy of ``batch`` sharing no array with it."""
+    return Batch(*(np.array(a, copy=True) for a in batch))
 
 
 # as many samples as tests/test_leakage.py draws: with the shipped chunk, pfmap's compiled
@@ -64,7 +71,11 @@ def test_samples_shapes_seed_and_batch_independence(name, made):
     fc = pr.predict(batch, samples=K, seed=4)
     assert fc.samples.shape == (batch.size, K, 8, 2) and np.isfinite(fc.samples).all()
     np.testing.assert_array_equal(fc.world, pr(batch))  # the single prediction is untouched
-    np.testing.assert_array_equal(pr.sample(batch, K, seed=4), fc.samples)  # reproducible
+    # reproducible: a second predictor, made on its own, on a fresh copy of the batch (no cache
+    # keyed by the arrays can serve it the first run's values), draws the same samples
+    memo.clear_all()
+    again = methods.make(name, methods.Context(window=window, scene="hotel"))
+    np.testing.assert_array_equal(again.predict(_fresh(batch), samples=K, seed=4).samples, fc.samples)
     # a row draws the same samples in another batch (row keys from scene, frame and agent)
     idx = np.array([5, 0, 7])
     np.testing.assert_allclose(pr.sample(batch.take(idx), K, seed=4), fc.samples[idx], atol=1e-5)
@@ -357,3 +368,63 @@ def test_code_tables_are_what_the_calibration_chose():
                 (r.variant, r.sigma_heading, r.sigma_speed)
             got_row = table[None if r.scene == "all" else r.scene]
             assert got_row[0] == want[0] and got_row[1:] == pytest.approx(want[1:]), (method, r.scene)
+
+
+def _calibration_script():
+    """experiments/calibrate_samplers.py as a module (its constants and its row functions)."""
+    path = Path(__file__).resolve().parents[1] / "experiments" / "calibrate_samplers.py"
+    spec = importlib.util.spec_from_file_location("calibrate_samplers", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _csv_row(df, method, scene, **values):
+    got = df[(df.method == method) & (df.scene == scene)]
+    for col, v in values.items():
+        got = got[got[col] == v] if isinstance(v, str) else got[np.isclose(got[col], v)]
+    assert len(got) == 1, (method, scene, values)
+    return got.iloc[0]
+
+
+def test_calibration_csv_rows_are_what_the_script_computes():
+    """results/calibration.csv recomputed on its smallest case (univ's validation split) by the
+    script's own functions and constants: cvm's chosen point, two of its grid neighbours and the
+    reference row of cvm on the step methods' subsample. The CSV keeps 5 significant digits."""
+    cal = _calibration_script()
+    df = pd.read_csv(CALIBRATION)
+    window = WindowConfig(pred_len=cal.HORIZON)
+    full = scene_batch("univ", "val", window)
+    variant, sh, ss = CVM_NOISE["univ"]
+    points = [(variant, sh, ss), ("walk", 0.1, ss), ("constant", sh, ss)]
+    got = {}
+    for v, a, b in points:
+        smp = noisy_constant_velocity(jnp.asarray(full.obs, jnp.float32), row_keys(full, cal.SEED), jnp.float32(a),
+                                      jnp.float32(b), k=cal.SAMPLES, p=cal.HORIZON, walk=v == "walk")
+        row = _csv_row(df, "cvm", "univ", variant=v, sigma_heading=a, sigma_speed=b)
+        assert row.n == full.size
+        got[v, a, b] = cal.nll(smp, full)
+        assert got[v, a, b] == pytest.approx(row.nll, rel=1e-4), (v, a, b)
+    assert min(got, key=got.get) == points[0]
+    sub = full.take(np.arange(0, full.size, cal.MAP_STRIDE))
+    smp = noisy_constant_velocity(jnp.asarray(sub.obs, jnp.float32), row_keys(sub, cal.SEED), jnp.float32(sh),
+                                  jnp.float32(ss), k=cal.SAMPLES, p=cal.HORIZON, walk=variant == "walk")
+    row = _csv_row(df, cal.SAME, "univ")
+    assert row.n == sub.size and cal.nll(smp, sub) == pytest.approx(row.nll, rel=1e-4)
+
+
+@pytest.mark.slow  # a map sampling run of 339 windows x 20 samples (about 40 s)
+def test_calibration_csv_map_row_is_what_the_script_computes():
+    """pfmap's chosen map-sampler point on univ, recomputed by the script's ``_map_point``."""
+    cal = _calibration_script()
+    df = pd.read_csv(CALIBRATION)
+    window = WindowConfig(pred_len=cal.HORIZON)
+    full = scene_batch("univ", "val", window)
+    sub = full.take(np.arange(0, full.size, cal.MAP_STRIDE))
+    variant, tau, sh, ss = MAP_SAMPLER["pfmap"]["univ"]
+    model = model_from_context(methods.Context(window=window, scene="univ"))
+    nll, fallback = cal._map_point(model, sub, row_keys(sub, cal.SEED), variant, tau, sh, ss)
+    row = _csv_row(df, "pfmap", "univ", variant=variant, tau=tau, sigma_heading=sh, sigma_speed=ss)
+    assert row.n == sub.size
+    assert nll == pytest.approx(row.nll, rel=1e-4) and fallback == pytest.approx(row.fallback, rel=1e-4)
+
