@@ -57,12 +57,15 @@ def test_heat_maps_cover_the_grid_in_metres_and_show_the_weights(drawn):
 
 
 def test_plotted_paths_are_the_prediction_and_the_truth(drawn):
-    batch, _, s, fig, _ = drawn
+    batch, model, s, fig, _ = drawn
     lines = {ln.get_gid(): ln for ax in fig.axes for ln in ax.get_lines() if ln.get_gid()}
     path = np.asarray(lines["pfmap_path"].get_xydata())
     np.testing.assert_allclose(path[0], [0.0, 0.0])  # starts at the agent (frame origin)
     np.testing.assert_allclose(path[1:], s["pfmap"], atol=1e-6)
-    # the prediction drawn is the model's shortest path: it reaches the drawn destination
+    # the path drawn is the model's own prediction of that sample (its predict route, not the
+    # plot's), and it reaches the drawn destination
+    want = model.predict_local(batch.take([40]))[0]
+    np.testing.assert_allclose(path[1:], want, atol=1e-5)
     assert s["reached"]
     np.testing.assert_allclose(s["pfmap"][-1], s["dest"], atol=1e-4)
     labels = {ln.get_label(): ln for ax in fig.axes for ln in ax.get_lines()}
