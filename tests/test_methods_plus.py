@@ -16,6 +16,8 @@ from pfmap_jax.models import plus as mm
 from pfmap_jax.data.readers import SCENES, file_stem, split_files
 from pfmap_jax.data.windows import WindowConfig, scene_batch
 from pfmap_jax.errors import DataError
+from pfmap_jax.harness.evaluate import world_future
+from pfmap_jax.harness.metrics import summarize
 from pfmap_jax.methods import plus
 from pfmap_jax.types import to_local
 
@@ -53,13 +55,47 @@ def test_the_scene_picks_its_row_and_no_scene_the_pooled_one():
         plus.table_row(plus.PLUS_LOSO, plus.PLUS_POOLED, "grand_central")
 
 
+def _selection_script():
+    """experiments/select_motion.py as a module (its stride, horizon, grids and objective)."""
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "experiments" / "select_motion.py"
+    spec = importlib.util.spec_from_file_location("select_motion", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _ade_fde(sel, method, scene, part, values):
+    """ADE, FDE of ``method`` with ``values`` on the selection's subsample of a split."""
+    window = WindowConfig(pred_len=sel.HORIZON)
+    b = scene_batch(scene, part, window)
+    b = b.take(np.arange(0, b.size, sel.STRIDE))
+    opts = tuple((k, repr(float(v))) for k, v in values.items())
+    if method == "pfmap_plus":
+        opts += (("w_goal", repr(sel.W_GOAL)),)
+    m = summarize(methods.make(method, methods.Context(window=window, scene=scene, options=opts))(b), world_future(b))
+    return m["ade"], m["fde"]
+
+
 def test_values_chosen_for_a_scene_never_saw_its_test_sequences():
-    """select_motion chooses scene S's row on ``scene_batch(S, "val")``: those files must
-    belong to other sequences than S's test files."""
+    """select_motion chooses scene S's row on ``scene_batch(S, "val")``: those files belong to
+    other sequences than S's test files, and the table is that choice. Rerun for kinematic on
+    univ (the smallest split): the grid's best on univ's validation subsample is the table's
+    row and reproduces the recorded val ADE/FDE, which univ's test split does not."""
     for scene in SCENES:
         val = {file_stem(p) for p in split_files(scene, "val")}
         test = {file_stem(p) for p in split_files(scene, "test")}
         assert val and test and not val & test, scene
+    sel = _selection_script()
+    df = pd.read_csv(SELECTION, dtype={"scene": str}).set_index(["method", "scene"])
+    scores = {tuple(v.items()): _ade_fde(sel, "kinematic", "univ", "val", v) for v in sel.grid(sel.KIN_GRID)}
+    best = dict(min(scores, key=lambda v: sum(scores[v])))
+    assert best == plus.KINEMATIC_LOSO["univ"]
+    rec = df.loc[("kinematic", "univ")]
+    assert scores[tuple(best.items())] == pytest.approx((rec.val_ade, rec.val_fde), rel=1e-9)
+    on_test = _ade_fde(sel, "kinematic", "univ", "test", best)
+    assert abs(on_test[0] - rec.val_ade) > 0.01
 
 
 def test_no_scene_predicts_with_the_pooled_values(hotel):
