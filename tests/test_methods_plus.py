@@ -19,6 +19,7 @@ from pfmap_jax.errors import DataError
 from pfmap_jax.harness.evaluate import world_future
 from pfmap_jax.harness.metrics import summarize
 from pfmap_jax.methods import plus
+from pfmap_jax.methods.velocity_table import velocity_defaults
 from pfmap_jax.types import to_local
 
 SELECTION = Path(__file__).resolve().parents[1] / "results" / "motion_selection.csv"
@@ -103,7 +104,8 @@ def test_no_scene_predicts_with_the_pooled_values(hotel):
     model reads no database, so the scene only chooses the row)."""
     for name, pooled in (("pfmap_plus", plus.PLUS_POOLED), ("kinematic", plus.KINEMATIC_POOLED)):
         a = methods.make(name, methods.Context(window=W8))(hotel)
-        b = methods.make(name, methods.Context(window=W8, scene="zara2", options=_opts(pooled)))(hotel)
+        opts = _opts(pooled) + velocity_defaults(None)  # the pooled velocity row too
+        b = methods.make(name, methods.Context(window=W8, scene="zara2", options=opts))(hotel)
         np.testing.assert_array_equal(a, b)
 
 
@@ -146,7 +148,9 @@ def test_overrides_and_parameter_files_reach_the_model(hotel, tmp_path):
     assert np.abs(slower - base).max() > 0.05
     path = tmp_path / "p.json"
     mm.params_to_json(mm.motion_params(**row), path)
-    from_file = methods.make("pfmap_plus", methods.Context(window=W8, scene="eth", params=str(path)))(hotel)
+    # the file replaces the continuous values; the velocity estimator stays the scene's option
+    from_file = methods.make("pfmap_plus", methods.Context(window=W8, scene="eth", params=str(path),
+                                                           options=velocity_defaults("hotel")))(hotel)
     np.testing.assert_array_equal(from_file, base)
     path.write_text('{"decel": 0.01}')
     with pytest.raises(DataError, match="bad motion parameter file"):

@@ -5,8 +5,10 @@ Per query (one agent, agent frame), every piece a named kernel of a lower stage:
 1. **Neighbours** from docs/method.md s.2's rectangle (``maps.region``;
    ``MapConfig.neighbour_region``, "centred" here), and the personal distance ``d`` from the
    same rectangle.
-2. **Speed model** (``motion.kinematics``): velocity = the last displacement, blended with the
-   co-moving neighbours' (the group part of the neighbours term; ``group``); heading its
+2. **Speed model** (``motion.kinematics``): the agent's velocity by ``velocity``
+   (``motion.velocity``: the last displacement, a least-squares slope, or that slope over a
+   window chosen from the track's jitter), blended with the co-moving neighbours' last
+   displacements (the group part of the neighbours term; ``group``); heading its
    direction; ``u_j = |v| r^kappa max(1 - decel j, 0)``; ``s(t)`` the distance after t steps.
    The goal centre is ``D = x_f + s(p) * heading``.
 3. **Map** (``maps.scaled``): eq. 13's terms on a 35 x 19 grid with the agent at the centre of
@@ -51,7 +53,8 @@ from pfmap_jax.maps.scaled import batch_scaled_map
 from pfmap_jax.models import common
 from pfmap_jax.models.common import Diagnostics, LocalForecast, Prediction, cvm_fallback
 from pfmap_jax.motion.goal import GOAL_MODES, grid_scale, pinned_cost, terminal_cost
-from pfmap_jax.motion.kinematics import blended_velocity, kinematic_profile
+from pfmap_jax.motion.velocity import check_velocity
+from pfmap_jax.motion.velocity import speed_model as velocity_speed_model
 from pfmap_jax.motion.walk import EXTEND_RULES, walk_at_profile
 from pfmap_jax.params import ALL_TERMS, MapConfig, MapParams, default_params
 from pfmap_jax.path.batch_shortcut import batch_shortcut, own_buffer
@@ -130,6 +133,11 @@ class MotionConfig:
     group: bool = True  # the neighbours term blends co-moving neighbours' velocities
     smoothing: str = "shortcut"  # any-angle shortcut of the cell path, or "none"
     straight_steps: int = 7  # observed steps the straightness r is measured over
+    velocity: str = "last"  # the agent's velocity estimator (motion.velocity.VELOCITY_RULES)
+    velocity_steps: int = 3  # the "ls" window, observed steps
+    velocity_bias: float = 1.0  # the "adaptive" rule's weight of the lag error
+    jitter_floor: float = 0.0  # metres: the "adaptive" rule's jitter of a clean track, taken out
+    jitter_debias: bool = False  # straightness measured net of the track's jitter
     cost_temperature: float = DEFAULT_TEMPERATURE
     cost_floor: float = DEFAULT_FLOOR
     n_path: int = 64  # longest descended path kept (cells; longer ones are cut and counted)
@@ -142,7 +150,8 @@ class MotionConfig:
         check_choice("goal", self.goal, GOAL_MODES)
         check_choice("extend", self.extend, EXTEND_RULES)
         check_choice("smoothing", self.smoothing, SMOOTHINGS)
-        for name in ("straight_steps", "n_path", "sc_window", "sc_samples", "sc_passes", "chunk"):
+        check_velocity(self.velocity, self.velocity_bias, self.jitter_floor)
+        for name in ("straight_steps", "velocity_steps", "n_path", "sc_window", "sc_samples", "sc_passes", "chunk"):
             if getattr(self, name) < 1:
                 raise DataError(f"{name} must be >= 1, got {getattr(self, name)}")
         if not self.scale_margin >= 0:
@@ -158,10 +167,16 @@ def speed_model(params: MotionParams, cfg: MotionConfig, q: Query, group: bool |
     """(s [p], heading [2]) of one query; the group blend when ``group`` (default: the
     config's, with the neighbours term on) and q's neighbour mask as given."""
     group = (cfg.group and cfg.map.on("neighbours")) if group is None else group
-    obs = q.obs
-    v = (blended_velocity(obs, q.nbr, q.nbr_mask, params.social_w, params.social_sx, params.social_sv)
-         if group else obs[-1] - obs[-2])
-    return kinematic_profile(obs, v, params.decel, params.kappa, p=cfg.map.horizon, m=cfg.straight_steps)
+    return own_speed_model(params, cfg, q.obs, (q.nbr, q.nbr_mask) if group else None)
+
+
+def own_speed_model(params: MotionParams, cfg: MotionConfig, obs, nbrs=None):
+    """(s [p], heading [2]) from obs [f, 2] by ``motion.velocity.speed_model`` under cfg's
+    velocity fields; the group blend when ``nbrs`` = (nbr [K, f, 2], nbr_mask [K, f])."""
+    return velocity_speed_model(obs, nbrs, (params.social_w, params.social_sx, params.social_sv), params.decel,
+                                params.kappa, p=cfg.map.horizon, straight_steps=cfg.straight_steps,
+                                rule=cfg.velocity, steps=cfg.velocity_steps, bias=cfg.velocity_bias,
+                                floor=cfg.jitter_floor, debias=cfg.jitter_debias)
 
 
 class MotionField(NamedTuple):
@@ -308,11 +323,10 @@ def fields_chunk(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_m
 @cached_jit(static_argnames=("cfg",))
 def kinematic_chunk(params: MotionParams, cfg: MotionConfig, obs):
     """The kinematic baseline: the speed model without neighbours or map, walked straight.
-    obs [B, f, 2] -> [B, p, 2] (only decel, kappa and ``straight_steps`` are read)."""
+    obs [B, f, 2] -> [B, p, 2] (only decel, kappa, ``straight_steps`` and the velocity fields are read)."""
 
     def one(o):
-        v = o[-1] - o[-2]
-        s, head = kinematic_profile(o, v, params.decel, params.kappa, p=cfg.map.horizon, m=cfg.straight_steps)
+        s, head = own_speed_model(params, cfg, o)
         return o[-1] + s[:, None] * head
 
     return jax.vmap(one)(obs)
