@@ -24,6 +24,9 @@ from pfmap_jax.types import to_local
 
 SELECTION = Path(__file__).resolve().parents[1] / "results" / "motion_selection.csv"
 W8 = WindowConfig(pred_len=8)
+# results/motion_selection.csv was made with the last displacement as the velocity (the default
+# then; --set velocity=last now): its recorded figures are reproduced with it
+SELECTED_WITH = (("velocity", "last"),)
 
 
 @pytest.fixture(scope="module")
@@ -72,7 +75,7 @@ def _ade_fde(sel, method, scene, part, values):
     window = WindowConfig(pred_len=sel.HORIZON)
     b = scene_batch(scene, part, window)
     b = b.take(np.arange(0, b.size, sel.STRIDE))
-    opts = tuple((k, repr(float(v))) for k, v in values.items())
+    opts = tuple((k, repr(float(v))) for k, v in values.items()) + SELECTED_WITH
     if method == "pfmap_plus":
         opts += (("w_goal", repr(sel.W_GOAL)),)
     m = summarize(methods.make(method, methods.Context(window=window, scene=scene, options=opts))(b), world_future(b))

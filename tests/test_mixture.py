@@ -172,7 +172,9 @@ def test_calibration_csv_mixture_row_is_what_the_script_computes():
     b = full.take(np.arange(0, full.size, cal.MAP_STRIDE))
     variant, sh, ss = STEP_NOISE["pfmap_plus"]["univ"]
     mx = MIX["pfmap_plus"]["univ"]
-    world = methods.make("pfmap_plus", methods.Context(window=window, scene="univ"))(b)
+    # the calibration ran with the last displacement as the velocity (the default then)
+    ctx = methods.Context(window=window, scene="univ", options=(("velocity", "last"),))
+    world = methods.make("pfmap_plus", ctx)(b)
     mean = jnp.asarray(to_local(world, b.origin, b.rotation), jnp.float32)
     start, keys = jnp.asarray(b.obs[:, -1], jnp.float32), row_keys(b, cal.SEED)
     cand, mask = cal.val_candidates(b, "univ", window)
