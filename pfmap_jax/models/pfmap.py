@@ -1,7 +1,7 @@
 """The paper's model: matching -> personality -> destination -> feature map -> shortest path.
 
 ``predict_batch`` is the model for B queries (agent frame): the map and path stages laid out
-for the batch (``maps.batch``, ``path.batch_walk``, ``path.batch_shortcut``); one query is a
+for the batch (``maps.batch``, ``path.walk``, ``path.shortcut``); one query is a
 batch of one. ``PFMap`` binds a crowd database and its matcher (host-side, built once per
 scene) to the jitted chunks (``predict_chunk``). ``forecast_local`` returns agent-frame
 trajectories with the ``Diagnostics`` a user needs to trust them (unreached destinations,
@@ -43,12 +43,11 @@ from pfmap_jax.matching.index import MATCH_MODES
 from pfmap_jax.models import common
 from pfmap_jax.models.common import Diagnostics, LocalForecast, Prediction, cvm_fallback
 from pfmap_jax.params import MapConfig, MapParams, default_params
-from pfmap_jax.path.batch_shortcut import batch_shortcut_paths
-from pfmap_jax.path.batch_walk import batch_paths
 from pfmap_jax.path.cost import DEFAULT_FLOOR, DEFAULT_TEMPERATURE, cell_cost
 from pfmap_jax.path.relax import distance_to_target
 from pfmap_jax.path.sample import boltzmann_walk, resample_at, reversed_cells
-from pfmap_jax.path.smoothing import path_vertices, shortcut
+from pfmap_jax.path.shortcut import batch_shortcut, batch_shortcut_paths
+from pfmap_jax.path.walk import batch_paths, cell_vertices, padded_index
 from pfmap_jax.threads import map_chunks
 from pfmap_jax.types import Batch, Database, Query, query_arrays
 
@@ -72,7 +71,7 @@ class ModelConfig:
     # another walking speed still points at a reachable destination. Off in the paper.
     cand_speed_match: bool = False
     # Deviation (measured): "shortcut" replaces runs of the 8-connected path by straight
-    # segments that cost no more on the same map (path/smoothing.py); "none" is the paper's path.
+    # segments that cost no more on the same map (path/shortcut.py); "none" is the paper's path.
     path_smoothing: str = "none"
     # Deviation (measured): candidates as the query's constant-velocity future plus each
     # match's deviation from its own constant velocity (matching.candidates(residual=)).
@@ -148,8 +147,10 @@ class SamplerConfig(NamedTuple):
 
 def sample_one(params: MapParams, cfg: ModelConfig, k: int, q: Query, pred: Prediction, cost, key,
                sampler: SamplerConfig):
-    """One query's k samples. q: its ``Query`` (fields without B); pred: its ``Prediction``
-    fields; cost [H, W] its cell cost; key: one typed PRNG key. -> (samples [k, p, 2], reached [k] bool)."""
+    """One query's k walks before any shortcut. pred: its ``Prediction`` fields, cost [H, W] its
+    cell cost; key: one typed PRNG key. Returns (samples [k, p, 2], reached [k] bool, pace
+    [k, p], verts [k, V, 2] the shortcut's input polylines (V = ``SAMPLE_SHORTCUT["n_max"]``),
+    n [k] their vertices, fits [k] bool: the walk has at most V vertices)."""
     g, p = cfg.map.grid, cfg.map.horizon
     start = q.obs[-1]
     si, sj, _ = g.cell_of(start)
@@ -174,13 +175,11 @@ def sample_one(params: MapParams, cfg: ModelConfig, k: int, q: Query, pred: Pred
         length = jnp.where(reached, length, 1)  # not arrived: the straight line, as unreached paths
         path = jnp.where(reached, reversed_cells(cells, length), jnp.broadcast_to(start_ij, cells.shape))
         pace = pace.at[-1].set(1.0)
-        verts, n, _ = path_vertices(path, length, start, dest, g, n_steps + 1)
-        traj = resample_at(verts, pace)
-        if cfg.path_smoothing == "shortcut":  # a lighter shortcut than the prediction's: k per agent
-            short, n, fits = path_vertices(path, length, start, dest, g, SAMPLE_SHORTCUT["n_max"])
-            short = shortcut(short, n, cost, g, **{a: b for a, b in SAMPLE_SHORTCUT.items() if a != "n_max"})
-            traj = jnp.where(fits, resample_at(short, pace), traj)
-        return traj, reached
+        pos, ends = padded_index(path[:, 0], path[:, 1], g.cols)[None], (length[None], start[None], dest[None])
+        traj = resample_at(cell_vertices(pos, *ends, g, n_steps + 1)[0], pace)
+        short = cell_vertices(pos, *ends, g, SAMPLE_SHORTCUT["n_max"])[0]
+        n = jnp.maximum(length, 2)
+        return traj, reached, pace, short, n, n <= SAMPLE_SHORTCUT["n_max"]
 
     return jax.vmap(one)(jax.random.split(key, k))
 
@@ -188,14 +187,25 @@ def sample_one(params: MapParams, cfg: ModelConfig, k: int, q: Query, pred: Pred
 @cached_jit(static_argnames=("cfg", "k"))
 def sample_chunk(params: MapParams, cfg: ModelConfig, k: int, q: Query, cand, cand_mask, key_data,
                  sampler: SamplerConfig):
-    """k samples per query: q fields [B, ...], cand [B, k', p, 2], cand_mask [B, k'], key_data [B, 2]
-    uint32 (``jax.random.key_data`` of the row keys). -> (samples [B, k, p, 2], reached [B, k])."""
+    """k samples of each query: q fields [B, ...], cand [B, k', p, 2], cand_mask [B, k'], key_data
+    [B, 2] uint32 (``jax.random.key_data`` of the row keys). -> (samples [B, k, p, 2], reached [B, k]).
+    The shortcut (``path_smoothing = "shortcut"``) runs on the B * k walks as one batch."""
+    g, p = cfg.map.grid, cfg.map.horizon
     pred, fm = predict_batch(params, cfg, q, cand, cand_mask)
     cost = jax.vmap(lambda w, ok: cell_cost(w, ok, params.cost_scale, temperature=cfg.cost_temperature,
                                             floor=cfg.cost_floor))(fm.weights, fm.passable)  # [B, H, W]
     keys = jax.random.wrap_key_data(key_data)
-    return jax.vmap(functools.partial(sample_one, params, cfg, k), in_axes=(0, 0, 0, 0, None))(
-        q, pred, cost, keys, sampler)
+    traj, reached, pace, short, n, fits = jax.vmap(functools.partial(sample_one, params, cfg, k),
+                                                   in_axes=(0, 0, 0, 0, None))(q, pred, cost, keys, sampler)
+    if cfg.path_smoothing == "shortcut":  # a lighter shortcut than the prediction's: k per agent
+        B = traj.shape[0]
+        flat = lambda x: x.reshape((B * k,) + x.shape[2:])  # noqa: E731
+        opts = {a: b for a, b in SAMPLE_SHORTCUT.items() if a != "n_max"}
+        smooth = batch_shortcut(flat(short), jnp.where(flat(fits), flat(n), 2), cost, g,
+                                grid_of=jnp.repeat(jnp.arange(B, dtype=jnp.int32), k), **opts)
+        smooth = jax.vmap(resample_at)(smooth, flat(pace)).reshape(B, k, p, 2)
+        traj = jnp.where(fits[..., None, None], smooth, traj)
+    return traj, reached
 
 
 def speed_matched(cand, obs, m: int = 2, lo: float = 0.25, hi: float = 4.0):

@@ -23,7 +23,7 @@ Per query (one agent, agent frame), every piece a named kernel of a lower stage:
    walk stops (``extend="stop"``) or continues (``"path"``, ``"kinematic"``).
 
 ``predict_batch`` is the model for B queries, laid out for the batch (``batch_motion_field``,
-``path.batch_shortcut``); one query is a batch of one. It returns the ``Prediction``, the
+``path.shortcut``); one query is a batch of one. It returns the ``Prediction``, the
 value function and everything the path stage read (``MotionField``, for figures) and the
 path polylines. Fallbacks, all counted in ``Diagnostics``: a start cell that cannot be
 entered, or a start with no finite cost-to-go (a pinned D behind a wall), walks the speed
@@ -57,7 +57,7 @@ from pfmap_jax.motion.velocity import check_velocity
 from pfmap_jax.motion.velocity import speed_model as velocity_speed_model
 from pfmap_jax.motion.walk import EXTEND_RULES, walk_at_profile
 from pfmap_jax.params import ALL_TERMS, MapConfig, MapParams, default_params
-from pfmap_jax.path.batch_shortcut import batch_shortcut, own_buffer
+from pfmap_jax.path.shortcut import batch_shortcut, own_buffer
 from pfmap_jax.path.cost import DEFAULT_FLOOR, DEFAULT_TEMPERATURE, cell_cost
 from pfmap_jax.path.terminal import descend, relax_from
 from pfmap_jax.threads import map_chunks
@@ -290,7 +290,7 @@ def _finish(cfg: MotionConfig, q: Query, field: MotionField, des, verts, at_d) -
 
 def predict_batch(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask):
     """The model for B queries (agent frame): the map (``batch_motion_field``), the descent and
-    the shortcut laid out for the batch (``path.batch_shortcut``: it prices only the look-aheads
+    the shortcut laid out for the batch (``path.shortcut``: it prices only the look-aheads
     of the vertex each row stands on).
 
     Args:
