@@ -9,26 +9,62 @@ The names a user needs::
     world_pred = predict(batch)                              # [B, p, 2]
 
 Everything else lives in a namespace per pipeline stage (``docs/architecture.md``):
-``pf.maps``, ``pf.path``, ``pf.matching`` (kernels), ``pfmap_jax.models``, ``pf.data``,
+``pf.maps``, ``pf.path``, ``pf.matching``, ``pf.motion`` (kernels), ``pf.models``, ``pf.data``,
 ``pf.methods``, ``pf.tune`` and ``pf.harness``.
+
+``import pfmap_jax`` imports JAX and the base modules only: a stage, and a name that lives in
+one, is imported the first time it is used, so that the host libraries (pandas for the data
+layer, tqdm for the harness, matplotlib for the figures) load only where they are used.
 """
-from pfmap_jax import data, harness, maps, matching, methods, path, tune  # noqa: F401  (the namespaces)
-from pfmap_jax.data.readers import read_obstacles, read_trajectories, split_files
-from pfmap_jax.data.windows import WindowConfig, fingerprint, load_file, scene_batch, windows_from_frame
+import importlib
+
 from pfmap_jax.errors import DataError
 from pfmap_jax.grid import GridConfig
-from pfmap_jax.harness.evaluate import evaluate
-from pfmap_jax.harness.metrics import summarize
-from pfmap_jax.methods import Context, available as available_methods, make as make_method
-from pfmap_jax.models.pfmap import ModelConfig, PFMap, params_from_json, params_to_json
 from pfmap_jax.params import MapConfig, MapParams, default_params
-from pfmap_jax.path import distance_to_target, relax_batch
 from pfmap_jax.types import Batch, to_local, to_world
 
-# Kept importable under their old top-level names, but not part of the user API: they
-# live in their stages' namespaces (``pfmap_jax.threads``, ``pfmap_jax.models``).
-from pfmap_jax.models.pfmap import predict_chunk  # noqa: F401  (pfmap_jax.models.pfmap.predict_chunk)
-from pfmap_jax.threads import map_chunks  # noqa: F401  (pfmap_jax.threads.map_chunks)
+_STAGES = ("data", "harness", "maps", "matching", "methods", "models", "motion", "path", "tune")
+_LAZY = {  # name -> (module, attribute): imported on first use
+    "Context": ("pfmap_jax.methods", "Context"),
+    "ModelConfig": ("pfmap_jax.models.pfmap", "ModelConfig"),
+    "PFMap": ("pfmap_jax.models.pfmap", "PFMap"),
+    "WindowConfig": ("pfmap_jax.data.windows", "WindowConfig"),
+    "available_methods": ("pfmap_jax.methods", "available"),
+    "distance_to_target": ("pfmap_jax.path", "distance_to_target"),
+    "evaluate": ("pfmap_jax.harness.evaluate", "evaluate"),
+    "fingerprint": ("pfmap_jax.data.windows", "fingerprint"),
+    "load_file": ("pfmap_jax.data.windows", "load_file"),
+    "make_method": ("pfmap_jax.methods", "make"),
+    "params_from_json": ("pfmap_jax.models.pfmap", "params_from_json"),
+    "params_to_json": ("pfmap_jax.models.pfmap", "params_to_json"),
+    "read_obstacles": ("pfmap_jax.data.readers", "read_obstacles"),
+    "read_trajectories": ("pfmap_jax.data.readers", "read_trajectories"),
+    "relax_batch": ("pfmap_jax.path", "relax_batch"),
+    "scene_batch": ("pfmap_jax.data.windows", "scene_batch"),
+    "split_files": ("pfmap_jax.data.readers", "split_files"),
+    "summarize": ("pfmap_jax.harness.metrics", "summarize"),
+    "windows_from_frame": ("pfmap_jax.data.windows", "windows_from_frame"),
+    # internals, resolvable here but not part of the user API
+    "map_chunks": ("pfmap_jax.threads", "map_chunks"),
+    "predict_chunk": ("pfmap_jax.models.pfmap", "predict_chunk"),
+}
+
+
+def __getattr__(name: str):
+    if name in _STAGES:
+        value = importlib.import_module(f"pfmap_jax.{name}")
+    elif name in _LAZY:
+        module, attr = _LAZY[name]
+        value = getattr(importlib.import_module(module), attr)
+    else:
+        raise AttributeError(f"module 'pfmap_jax' has no attribute {name!r}")
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_STAGES) | set(_LAZY))
+
 
 __all__ = [
     "Batch",

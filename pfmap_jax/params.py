@@ -122,7 +122,7 @@ class MapConfig:
       dcs_steps: displacements averaged by ``dcs_rule="recent"``.
       neighbour_region: which of the K nearest neighbours the map (phi_in, phi_dmin) and
         the personal distance ``d`` use (``maps.region``): "all" (default, today's rule and
-        Table 2's), "centred" (METHOD.md s.2's 7 m x 3.5 m rectangle centred on the agent;
+        Table 2's), "centred" (docs/method.md s.2's 7 m x 3.5 m rectangle centred on the agent;
         ``d`` from the same rectangle over the observed window) or "ahead" (the rectangle
         ahead, the map's own area). The matching descriptor is not affected.
     """

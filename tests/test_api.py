@@ -9,7 +9,7 @@ from pathlib import Path
 import pfmap_jax as pf
 
 INIT = Path(pf.__file__)
-NAMESPACES = ("data", "harness", "maps", "matching", "methods", "path", "tune")
+NAMESPACES = ("data", "harness", "maps", "matching", "methods", "models", "path", "tune")
 # every name ``import pfmap_jax as pf`` offered before the redesign (issue 10)
 OLD_NAMES = (
     "Batch", "Context", "DataError", "GridConfig", "MapConfig", "MapParams", "ModelConfig", "PFMap",

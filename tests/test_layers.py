@@ -174,3 +174,15 @@ def test_small_modules_and_a_short_top_level():
         if text.count("\n") > MAX_LINES and "Over 400 lines:" not in text:
             long.append(f"{mod} ({text.count(chr(10))} lines)")
     assert not long, f"modules over {MAX_LINES} lines without a reason at the top: {long}"
+
+
+def test_import_is_light():
+    """``import pfmap_jax`` loads no host library: pandas, matplotlib and tqdm come with the stage
+    that uses them (checked in a fresh interpreter, so no other test's imports count)."""
+    import subprocess
+    import sys
+
+    code = ("import sys, pfmap_jax; "
+            "print(' '.join(m for m in ('pandas', 'matplotlib', 'tqdm') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "", f"import pfmap_jax imports {out.stdout.strip()}"

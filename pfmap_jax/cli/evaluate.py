@@ -7,11 +7,8 @@ import click
 
 from pfmap_jax.cli.common import parse_settings, split_list
 from pfmap_jax.data.readers import SCENES
-from pfmap_jax.errors import DataError
 from pfmap_jax.harness.evaluate import compact_table, evaluate, write
 from pfmap_jax.methods import available
-from pfmap_jax.methods.base import check_count
-from pfmap_jax.methods.options import split as split_options
 
 
 @click.command("evaluate")
@@ -40,18 +37,10 @@ def command(scenes, horizon, methods_, protocol, params, out, settings, quiet, s
     scene_list = split_list(scenes, SCENES, "scene")
     method_list = split_list(methods_, list(available()), "method")
     horizons = [int(h) for h in horizon.split(",")]
-    options = parse_settings(settings)
-    split_options(method_list, options)  # a bad --set fails here, before any data is read
-    if params is not None and not Path(params).is_file():
-        raise DataError(f"{params}: no such parameter file")
-    # counts are checked here, before anything slow: one line and exit status 2 when bad
-    k = check_count(samples, "--samples") if samples is not None else 0
-    s = check_count(nll_samples, "--nll-samples", least=2) if nll_samples is not None else None
-    if s is not None and not k:
-        raise DataError("--nll-samples needs --samples K")
+    # evaluate checks the options, the parameter file and the counts before it reads anything
     ev = evaluate(method_list, scene_list, horizons, protocol=protocol, params=params,
-                  options=options, progress=not quiet, samples=k, nll_samples=s,
-                  seed=check_count(seed, "--seed", least=0), per_sample=per_sample, by_type=by_type)
+                  options=parse_settings(settings), progress=not quiet, samples=samples, nll_samples=nll_samples,
+                  seed=seed, per_sample=per_sample, by_type=by_type)
     click.echo(ev.header())
     click.echo(compact_table(ev.table))
     paths = write(ev, Path(out))

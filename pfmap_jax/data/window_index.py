@@ -3,10 +3,9 @@
 Over 400 lines: the index and the fill of its samples share one private row layout
 (``WindowIndex``); split, each half would have to document the other's internals.
 
-Host-side NumPy, no Python loop over samples or frames of a scene (issue 14: the loop
-version built about 2.5k windows/s on Grand Central; this one is measured in
-``results/bench.md``). Same protocols, same sample order, same values bit for bit as the
-loop version kept as the test reference (``tests/windows_ref.py``; ``tests/test_windows_vec.py``).
+Host-side NumPy, no Python loop over samples or frames of a scene (a loop over them builds
+about 2.5k windows/s on Grand Central; this engine is measured in ``results/bench.md``). Same
+protocols, same sample order, same values bit for bit as the loop kept as the test reference (``tests/windows_ref.py``; ``tests/test_windows_vec.py``).
 
 Layout (no frames x agents dense array; Grand Central at 2.5 Hz is 11,471 x 19,508):
 

@@ -1,4 +1,4 @@
-"""TrajNet++ trajectory categories (issue 12): Types I-IV of each agent
+"""TrajNet++ trajectory categories: Types I-IV of each agent
 (trajnetplusplusdataset trajnetdataset/get_type.py, trajnetplusplustools interactions.py).
 
 Shapes as in ``distribution`` (B agents, f observed and p future steps, K neighbours);
@@ -80,7 +80,7 @@ def trajectory_type(obs, fut, nbr_obs, nbr_obs_mask, nbr_fut, nbr_fut_mask, *,
        last true position. TrajNet++ extrapolates with a Kalman filter (trajnetplusplustools
        kalman.py: EM-fitted, smoothed over the observation, 5 sampled rollouts averaged);
        here the velocity is the last observed displacement obs[-1] - obs[-2], unsmoothed.
-       The 1 m is issue 12's and the original get_type's; trajnetplusplusdataset's current
+       The 1 m is the original get_type's; trajnetplusplusdataset's current
        convert.py defaults --linear_threshold to 0.5 m.
     3. interacting (trajnetplusplustools interactions.py ``check_interaction``, choice
        'pos', obs_len = f): at some future frame t, a present neighbour is closer than

@@ -1,4 +1,4 @@
-"""Metrics of sampled predictions (issue 12): best-of-k and the KDE likelihood.
+"""Metrics of sampled predictions: best-of-k and the KDE likelihood.
 
 Pure functions on arrays: NumPy or JAX in, JAX arrays out, jitted and batched over agents.
 Shapes use one glossary (shared with ``collisions`` and ``categories``):

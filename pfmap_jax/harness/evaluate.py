@@ -131,11 +131,15 @@ def evaluate(
     ``options``: (key, value) pairs; each method receives only the keys it reads, and a key
     that no method in ``methods`` reads is an error (``methods.options.split``).
     """
-    per_method = split_options(methods, options)  # checked before anything is built
+    # every argument checked here, once, before anything is read or built: one line each
+    per_method = split_options(methods, options)
+    if params is not None and not Path(params).is_file():
+        raise DataError(f"{params}: no such parameter file")
     k = 0 if samples is None or (not isinstance(samples, str) and samples == 0) else check_count(samples, "--samples")
+    s = check_count(nll_samples, "--nll-samples", least=2) if nll_samples is not None else k
     if nll_samples is not None and not k:
         raise DataError("--nll-samples needs --samples K")
-    s = check_count(nll_samples, "--nll-samples", least=2) if nll_samples is not None else k
+    seed = check_count(seed, "--seed", least=0)
     rows, samples_n, prints, seconds, extra, notes = [], {}, {}, {}, {}, {}
     type_rows, per_rows, type_counts = [], [], {}
     jobs = [(h, sc, m) for h in horizons for sc in scenes for m in methods]

@@ -17,7 +17,7 @@ from pfmap_jax.tune import FitResult  # noqa: E402
 
 
 def write_fit(result: FitResult, out) -> tuple[Path, Path]:
-    """Write ``out`` (JSON: "params" readable by ``model.params_from_json``, "meta", "raw",
+    """Write ``out`` (JSON: "params" readable by ``models.pfmap.params_from_json``, "meta", "raw",
     "history") and the loss curve ``<out stem>_loss.png`` beside it. Returns both paths."""
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -1,4 +1,4 @@
-"""Per-agent scores of one batch's predictions and samples (issue 12), streamed in chunks.
+"""Per-agent scores of one batch's predictions and samples, streamed in chunks.
 
 ``score_rows`` turns a method's single prediction [B, p, 2] and its samples [B, k', p, 2]
 (world frame) into one row of numbers per agent: ADE/FDE of the prediction, best-of-k,

@@ -4,7 +4,7 @@ The database is a ``types.Database`` (built by ``data.database``; this stage onl
 it). A structure's future is stored in its own agent frame, which is the frame a
 prediction is made in, so a candidate's future *is* the query's predicted future in the
 query's frame. ``candidates`` serves the matching baselines (``methods.sim``) and the full
-model (``model.PFMap``); ``matcher_for`` is the only cache of representative indices, used
+model (``models.pfmap.PFMap``); ``matcher_for`` is the only cache of representative indices, used
 by both and by ``tune`` (leave-one-sequence-out indices, ``without=``). Host-side.
 """
 from __future__ import annotations
@@ -77,11 +77,10 @@ def candidates(
 
     Returns ``cand_fut [B, k, p, 2]`` (zeros where masked), ``cand_mask [B, k]`` (False
     where the database holds fewer than k structures), ``res [B, k]`` (Res units, inf
-    where masked) and ``scored [B]`` (structures whose Res was computed).
+    where masked) and ``scored [B]`` (structures whose Res was computed); p is the
+    database's horizon (it is built for the window the queries come from).
     """
-    p = batch.fut.shape[1]
-    if db.fut.shape[1] != p:
-        raise DataError(f"database horizon {db.fut.shape[1]} differs from the queries' {p}")
+    p = db.fut.shape[1]
     if batch.size == 0:
         return np.zeros((0, k, p, 2)), np.zeros((0, k), bool), np.zeros((0, k)), np.zeros(0, np.int64)
     r = matched(batch, matcher, k, mode, delta=delta, capacity=capacity, desc_cfg=desc_cfg)

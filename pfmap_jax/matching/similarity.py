@@ -1,6 +1,6 @@
 """Similarity ``Res(Q, A)`` between structures (section 3.1, after Lerner et al. 2007).
 
-**Reading** (METHOD.md section 3): a weighted Euclidean distance between fixed-length
+**Reading** (docs/method.md section 3): a weighted Euclidean distance between fixed-length
 descriptors, so that a batch of queries against the database is one matrix product.
 
 Descriptor of a structure (everything in its own agent frame; s = unit / sqrt(f - 1))::

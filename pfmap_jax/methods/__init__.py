@@ -4,7 +4,7 @@
   ``baselines``  ``cvm`` and ``linear``
   ``sim``        ``sim1`` and ``simk`` (matching only)
   ``pfmap``      ``pfmap`` (the paper's model)
-  ``plus``       ``pfmap_plus`` (the map decides where and when, issue 11) and ``kinematic``
+  ``plus``       ``pfmap_plus`` (the map decides where and when) and ``kinematic``
                  (its speed model alone), with their leave-one-scene-out parameter tables
   ``options``    every ``--set`` key of every method, declared once (``OPTIONS``)
 
@@ -65,9 +65,9 @@ def uses_database(name: str) -> bool:
 
 def make(name: str, ctx: Context) -> Predictor:
     """The predictor of method ``name`` for ``ctx``: a one-line ``DataError`` if the name is
-    unknown or an option is not one ``name`` reads (``options.resolve``), before anything is built."""
+    unknown; each factory checks ``ctx.options`` once (``options.resolve``), before it builds
+    anything."""
     check_name(name)
-    options.resolve(name, ctx.options)
     return METHODS[name].factory(ctx)
 
 

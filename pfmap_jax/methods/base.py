@@ -6,7 +6,7 @@ data for ``pfmap predict``) and never holds a test future. A ``Predictor`` is a 
 of a ``Batch``: ``predictor(batch)`` is the world-frame prediction ``[B, p, 2]`` (NumPy),
 ``predictor.predict(batch)`` the same with the method's ``Diagnostics`` (``Forecast``).
 
-Sampling (issue 12). ``predictor.predict(batch, samples=k, seed=s)`` also draws ``k``
+Sampling. ``predictor.predict(batch, samples=k, seed=s)`` also draws ``k``
 futures per agent, ``Forecast.samples [B, k, p, 2]`` (world), in the same pass as the
 single prediction; ``predictor.sample(batch, k, seed)`` returns the samples alone. A
 method samples when it is built with a ``SampleFn``::

@@ -60,5 +60,6 @@ def make_cvm(ctx: Context) -> Predictor:
 def make_linear(ctx: Context) -> Predictor:
     """``linear``: the least-squares line through the observed points, extrapolated (no sampler)."""
     p = ctx.window.pred_len
+    resolve("linear", ctx.options)  # linear reads no option: any is a one-line error
     return local_predictor(lambda b: linear(jnp.asarray(b.obs, jnp.float32), p=p),
                            sampler_note="deterministic least-squares line, no sampler", context=False)

@@ -1,4 +1,4 @@
-"""pfmap_plus's sampler: the matched candidates' futures mixed with noisy steps around the prediction (issue 12).
+"""pfmap_plus's sampler: the matched candidates' futures mixed with noisy steps around the prediction.
 
 Why. Noisy steps around pfmap_plus's prediction alone (``noisy_steps``, mix 0) lost the
 validation KDE NLL to the noisy-CV sampler on every scene although the prediction itself is

@@ -1,4 +1,4 @@
-"""The noisy constant-velocity sampler (issue 12): the honest baseline of sampled metrics.
+"""The noisy constant-velocity sampler: the honest baseline of sampled metrics.
 
 Sample j of an agent starts at its last observed position with the last observed
 displacement ``v`` (speed ``|v|``, heading ``atan2 v``) and perturbs both:

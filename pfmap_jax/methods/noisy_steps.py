@@ -1,4 +1,4 @@
-"""A sampler for any deterministic trajectory model: noisy steps around its own prediction (issue 12).
+"""A sampler for any deterministic trajectory model: noisy steps around its own prediction.
 
 The model's prediction ``mean`` [p, 2] (agent frame) is a sequence of steps
 ``m_t = mean[t] - mean[t-1]`` from the last observed position ``mean[-1] := obs[-1]``.
@@ -39,7 +39,7 @@ from pfmap_jax.methods.base import LocalFn, SampleFn
 from pfmap_jax.methods.noisy_cv import VARIANTS
 
 # method -> scene -> (variant, sigma_heading [rad], sigma_speed [log]); None: every validation file.
-# The "pfmap_plus" rows: calibrated around issue 11's motion model jointly with the mixture weight
+# The "pfmap_plus" rows: calibrated around pfmap_plus's prediction jointly with the mixture weight
 # of methods/mixture.py (methods/plus.py plugs the mixture in) by
 # `experiments/calibrate_samplers.py --methods pfmap_plus`.
 STEP_NOISE = {

@@ -122,7 +122,7 @@ def _num(v) -> str:
 
 
 _MAP, _MODEL = MapConfig(), ModelConfig()
-PFMAP = ("pfmap",)  # the paper's model (the former pfmap_plus is pfmap + pfmap.PLUS_OPTIONS)
+PFMAP = ("pfmap",)  # the paper's model (with or without pfmap.PLUS_OPTIONS)
 PLUS, KIN = ("pfmap_plus",), ("kinematic",)  # methods/plus.py: the motion model and its speed model
 MAPS = PFMAP + PLUS
 SIM = ("sim1", "simk")
@@ -165,7 +165,7 @@ OPTIONS: tuple[Option, ...] = (
     Option("workers", "int", None, "threads running the jitted chunks (unset: every CPU; same results)", MAPS,
            lo=1, hi=1024),
     # pfmap_plus (methods/plus.py); numbers unset: the leave-one-scene-out table (POOLED without a scene)
-    Option("goal", "choice", "region", "the destination as the goal bowl (region) or the old hard end (pinned)",
+    Option("goal", "choice", "region", "the destination as the goal bowl (region) or a hard end at its cell (pinned)",
            PLUS, choices=GOAL_MODES),
     Option("extend", "choice", "stop", "past the path's end: stop, go on along the path or the heading", PLUS,
            choices=EXTEND_RULES),

@@ -3,17 +3,16 @@
 Options (``Context.options``, from ``--set KEY=VALUE``) are declared in ``methods.options``
 (``pfmap methods --options`` prints them): the map terms switched off, the number of
 candidates, the matching mode, eq. 14's weights and readings of the paper's ambiguous rules,
-the neighbour region (``neighbour_region``: all, or METHOD.md s.2's rectangle, ``maps.region``)
-and the measured deviations of the former ``pfmap_plus`` (``PLUS_OPTIONS``); ``workers``
-sets the threads of the jitted chunks (results identical whatever it is).
-the map sampler's settings (``tau``, ``noise``, ``sigma_heading``, ``sigma_speed``; unset:
+the neighbour region (``neighbour_region``: all, or docs/method.md s.2's rectangle,
+``maps.region``), the measured deviations of ``PLUS_OPTIONS``, ``workers`` (the threads of the
+jitted chunks; results identical whatever it is) and the map sampler's settings (``tau``, ``noise``, ``sigma_heading``, ``sigma_speed``; unset:
 the calibrated ``MAP_SAMPLER`` of the scene).
 
 The sampling hook: a method is a ``Predictor(local, sampler)``; ``sampler(batch, k, keys)``
 returns (prediction, diagnostics, samples [B, k, p, 2]) in the agent frame
 (``methods.base``). ``pfmap`` plugs ``PFMap.sample_local`` in; any deterministic model can plug in
-``noisy_steps.step_sampler(local, noise)`` (noisy steps around its own prediction; ``pfmap_plus``,
-methods/plus.py, is deterministic so far).
+``noisy_steps.step_sampler(local, noise)`` (noisy steps around its own prediction; ``pfmap_plus``
+mixes them with its matched candidates' futures, ``methods.mixture``).
 """
 from __future__ import annotations
 
@@ -29,10 +28,11 @@ from pfmap_jax.models.pfmap import ModelConfig, PFMap, SamplerConfig, params_fro
 from pfmap_jax.params import ALL_TERMS, K_MAX, MapConfig, default_params
 
 
-def model_from_context(ctx: Context, method: str = "pfmap") -> PFMap:
+def model_from_context(ctx: Context, method: str = "pfmap", opts: dict | None = None) -> PFMap:
     """Build the full model the context asks for (database = the scene's training split, less
-    ``ctx.exclude``); ``ctx.options`` are checked as ``method``'s (``options.resolve``)."""
-    o = resolve(method, ctx.options)
+    ``ctx.exclude``) under the typed options ``opts`` (default: ``ctx.options`` checked as
+    ``method``'s, ``options.resolve``)."""
+    o = resolve(method, ctx.options) if opts is None else opts
     mcfg = MapConfig(
         horizon=ctx.window.pred_len,
         n_candidates=o["n_candidates"],
@@ -73,9 +73,9 @@ def workers_option(opts) -> int | None:
     return BY_KEY["workers"].parse(opts["workers"])
 
 
-# The former pfmap_plus (before issue 11's motion model, methods/plus.py): the measured
-# deviations chosen on the validation splits by experiments/select_plus.py (see
-# results/plus_selection.md); ``pfmap --set`` with these options reproduces it.
+# The paper's model with the measured deviations chosen on the validation splits by
+# experiments/select_plus.py (results/plus_selection.md): ``pfmap --set`` with these options;
+# table 2 and the ablations report it beside the paper's model and ``pfmap_plus``.
 PLUS_OPTIONS = (
     ("smoothing", "shortcut"),
     ("dcs_rule", "recent"),
@@ -103,12 +103,13 @@ MAP_SAMPLER = {  # method -> scene -> (variant, tau, sigma_heading, sigma_speed)
 }
 
 
-def sampler_from_context(method: str, ctx: Context) -> SamplerConfig:
+def sampler_from_context(method: str, ctx: Context, opts: dict | None = None) -> SamplerConfig:
     """``MAP_SAMPLER[method][ctx.scene]`` (None for a scene it does not know), overridden by
-    the options ``noise`` (constant | walk), ``tau``, ``sigma_heading``, ``sigma_speed``."""
+    the typed options ``noise`` (constant | walk), ``tau``, ``sigma_heading``, ``sigma_speed``
+    (default: ``ctx.options`` checked as ``method``'s)."""
     table = MAP_SAMPLER[method]
     variant, tau, sh, ss = table.get(ctx.scene, table[None])
-    opts = {k: v for k, v in resolve(method, ctx.options).items() if v is not None}
+    opts = {k: v for k, v in (resolve(method, ctx.options) if opts is None else opts).items() if v is not None}
     variant = str(opts.get("noise", variant))
     check_choice("noise", variant, VARIANTS)
     try:
@@ -121,8 +122,9 @@ def sampler_from_context(method: str, ctx: Context) -> SamplerConfig:
 
 
 def _predictor(method: str, ctx: Context) -> Predictor:
-    model = model_from_context(ctx, method)
-    sampler = sampler_from_context(method, ctx)
+    opts = resolve(method, ctx.options)  # every option checked once, before anything is built
+    model = model_from_context(ctx, method, opts)
+    sampler = sampler_from_context(method, ctx, opts)
 
     def sample(batch, k, keys):
         traj, diag, samples, _ = model.sample_local(batch, k, keys, sampler)

@@ -1,4 +1,4 @@
-"""``pfmap_plus`` (the map decides where and when; ``motion_model``) and ``kinematic`` (its speed
+"""``pfmap_plus`` (the map decides where and when; ``models.plus``) and ``kinematic`` (its speed
 model alone, no map, no neighbours), with their leave-one-scene-out parameter tables.
 
 Parameters. For a benchmark scene S (``Context.scene``) the continuous values are the row of
@@ -10,9 +10,8 @@ it). With no scene (``pfmap predict`` on a user's own site, the Grand Central ch
 has seen every benchmark sequence's validation part, so it never scores the benchmark.
 The values are selected at p = 12 and used at both horizons.
 
-The previous ``pfmap_plus`` (the paper's model with measured deviations: any-angle path,
-constant-velocity destination, light residual candidates) stays reachable as ``pfmap`` with
-``PLUS_OPTIONS``::
+The paper's model with the measured deviations (any-angle path, constant-velocity
+destination, light residual candidates) is ``pfmap`` with ``PLUS_OPTIONS``::
 
     pfmap evaluate --methods pfmap --set smoothing=shortcut --set dcs_rule=recent \\
         --set dcs_steps=1 --set match=exact --set cand_scale=0.25 --set dest_scale=0 --set residual=1
@@ -23,12 +22,12 @@ Options of ``pfmap_plus`` (``--set KEY=VALUE``; the discrete choices of the desi
 alternative stays measurable, and overrides of the table's values):
   ``terms_off``     comma list of map terms switched off (ablation); ``destination`` off makes
                     stopping free everywhere (nothing pulls the agent: it stands)
-  ``goal``          ``region`` (default: the goal bowl) or ``pinned`` (the old hard end at D)
+  ``goal``          ``region`` (default: the goal bowl) or ``pinned`` (a hard end pinned at D's cell)
   ``extend``        past the path's end: ``stop`` (default), ``path`` or ``kinematic``
   ``grid_scaling``  ``1`` (default: metres per cell scaled per agent so that D fits) or ``0``
   ``group``         ``1`` (default: the co-moving neighbours' velocity blend) or ``0``
   ``smoothing``     ``shortcut`` (default, any-angle) or ``none`` (cell centres)
-  ``neighbour_region``  ``centred`` (default: METHOD.md s.2's rectangle), ``all`` or ``ahead``
+  ``neighbour_region``  ``centred`` (default: docs/method.md s.2's rectangle), ``all`` or ``ahead``
   ``decel``, ``kappa``, ``social_w``, ``social_sx``, ``social_sv``, ``w_goal``  numbers
                     replacing the table's (or the ``--params`` file's)
   ``cand_scale``    weight of phi_c's residual candidates relative to the paper's 30/15/10
@@ -61,7 +60,7 @@ from pfmap_jax.params import ALL_TERMS, default_params
 CONTINUOUS = ("decel", "kappa", "social_w", "social_sx", "social_sv", "w_goal")
 # pfmap_plus's own defaults of keys it shares with pfmap (methods.options holds pfmap's)
 PLUS_DEFAULTS = (("smoothing", "shortcut"), ("neighbour_region", "centred"), ("cand_scale", "0"))
-DETERMINISTIC = "deterministic: one trajectory per agent (no sampler yet)"
+DETERMINISTIC = "deterministic: one trajectory per agent, no sampler"
 
 # ---- written by experiments/select_motion.py (results/motion_selection.csv); do not edit by hand
 PLUS_LOSO = {
@@ -134,9 +133,9 @@ def _candidate_source(ctx: Context, params: MotionParams, cfg: MotionConfig):
     return fn
 
 
-def plus_model(ctx: Context) -> MotionModel:
-    """The ``MotionModel`` a context asks for (options checked first)."""
-    opts = plus_options(ctx)
+def plus_model(ctx: Context, opts: dict | None = None) -> MotionModel:
+    """The ``MotionModel`` a context asks for under the typed ``opts`` (default: ``plus_options``)."""
+    opts = plus_options(ctx) if opts is None else opts
     cfg = plus_config(ctx, opts)
     params = plus_params(ctx, opts)
     return MotionModel(params, cfg, _candidate_source(ctx, params, cfg), workers=opts["workers"])
@@ -159,12 +158,12 @@ def sample_candidates(ctx: Context):
 
 
 def make_pfmap_plus(ctx: Context) -> Predictor:
-    """``pfmap_plus``: the map decides where and when (``motion_model``), with its diagnostics;
+    """``pfmap_plus``: the map decides where and when (``models.plus``), with its diagnostics;
     its samples are the mixture of ``methods.mixture``: a fraction ``mix`` of the top matched
     futures, the rest noisy steps around its own prediction (``noisy_steps``), with the scene's
     calibrated ``MIX`` and ``STEP_NOISE`` unless ``mix``/``noise``/``sigma_heading``/``sigma_speed`` say."""
-    local = plus_model(ctx).forecast_local
-    opts = resolve("pfmap_plus", ctx.options)
+    opts = plus_options(ctx)  # every option checked once, before anything is built
+    local = plus_model(ctx, opts).forecast_local
     noise = step_noise("pfmap_plus", ctx.scene, opts)
     table = MIX["pfmap_plus"]
     mix = opts["mix"] if opts["mix"] is not None else table.get(ctx.scene, table[None])

@@ -11,7 +11,7 @@ made, before the database is built): ``match`` (``fast`` representative trees or
 temperature), or ``uniform``), ``eps`` (default 1 Res = 0.1 m RMS: a perfect match gets a large
 but finite weight) and ``temperature`` (default 2 = delta).
 
-Samples (issue 12): ``simk`` draws its modes, the top-k matched futures with k the number
+Samples: ``simk`` draws its modes, the top-k matched futures with k the number
 of samples asked for (best first; the seed is not used: the matches are deterministic).
 Where the database holds fewer than k matches within the search window, the valid
 matches are repeated in order (a query with none stands still, as its Sim-k mean does).

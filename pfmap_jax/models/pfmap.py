@@ -240,6 +240,9 @@ class PFMap:
         self.workers = workers
         self.params = default_params() if params is None else params
         self.cfg = cfg
+        if db.fut.shape[1] != cfg.map.horizon:  # the candidates are the database's futures
+            raise DataError(f"the database's futures have {db.fut.shape[1]} steps but the model predicts "
+                            f"{cfg.map.horizon} (build both from one WindowConfig)")
 
     def candidates(self, batch: Batch):
         """(cand [B, k, p, 2], cand_mask [B, k], scored [B]) from the matcher."""

@@ -113,7 +113,7 @@ def params_from_json(path) -> MotionParams:
 
 
 def motion_map_config(horizon: int = 12, terms=ALL_TERMS, region: str = "centred") -> MapConfig:
-    """The map configuration of ``pfmap_plus``: the centred grid, METHOD.md's neighbour region."""
+    """The map configuration of ``pfmap_plus``: the centred grid, docs/method.md's neighbour region."""
     return MapConfig(grid=MOTION_GRID, horizon=horizon, terms=frozenset(terms), dcs_rule="recent", dcs_steps=1,
                      neighbour_region=region)
 
@@ -123,7 +123,7 @@ class MotionConfig:
     """Static configuration (hashable; a jit static argument), checked when made."""
 
     map: MapConfig = motion_map_config()
-    goal: str = "region"  # "region" (goal bowl) or "pinned" (the old hard end)
+    goal: str = "region"  # "region" (goal bowl) or "pinned" (a hard end at D's cell)
     extend: str = "stop"  # past the path's end: "stop", "path" or "kinematic"
     scale_grid: bool = True  # metres per cell scaled per agent so that D fits
     scale_margin: float = 1.0  # metres the scaled grid reaches beyond D
@@ -181,7 +181,7 @@ class MotionField(NamedTuple):
 
 
 def _goal_setup(params: MotionParams, cfg: MotionConfig, q: Query, person):
-    """METHOD.md s.2's region, the speed model, D and the grid scale of one query:
+    """docs/method.md s.2's region, the speed model, D and the grid scale of one query:
     -> (q with the region's neighbour mask, person with its d, s [p], heading [2], D [2], scale [])."""
     mcfg, g = cfg.map, cfg.map.grid
     if mcfg.neighbour_region != "all":

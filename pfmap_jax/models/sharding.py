@@ -5,7 +5,7 @@ batch axis is the one to shard: every device holds ``chunk / n_devices`` queries
 replicated copy of the parameters, and no device ever talks to another. This module
 
 * builds a one-axis ``jax.sharding.Mesh`` over the devices (``batch_mesh``);
-* wraps ``model.predict_chunk`` in ``jax.jit`` with ``in_shardings`` / ``out_shardings``
+* wraps ``models.pfmap.predict_chunk`` in ``jax.jit`` with ``in_shardings`` / ``out_shardings``
   (``NamedSharding(mesh, PartitionSpec("batch"))`` for queries and outputs, replicated
   ``PartitionSpec()`` for the parameters) around a ``jax.shard_map`` body, so each device
   runs the unchanged per-query kernels on its own rows (``sharded_predict_chunk``);
@@ -16,7 +16,7 @@ replicated copy of the parameters, and no device ever talks to another. This mod
 
 Multi-host use (``jax.distributed.initialize``) is described in ``docs/multihost.md``;
 with several processes ``jax.devices()`` lists every host's devices and the same code
-shards over all of them. Host-side orchestration; the kernels are those of ``model``.
+shards over all of them. Host-side orchestration; the kernels are those of ``models.pfmap``.
 """
 from __future__ import annotations
 
@@ -107,7 +107,7 @@ def predict_stream(
 ) -> Iterator[tuple[Batch, np.ndarray, Prediction]]:
     """Predict a stream of queries chunk by chunk; yields ``(chunk_batch, traj, pred)``.
 
-    model: a ``model.PFMap`` (its database, matcher, parameters and config). source: one
+    model: a ``PFMap`` (its database, matcher, parameters and config). source: one
     ``Batch`` (sliced) or any iterable of ``Batch`` (e.g. read lazily from files; re-cut to
     ``chunk`` rows). ``chunk`` defaults to ``model.cfg.chunk`` and is rounded up to a
     multiple of the mesh size; every chunk is padded to it, so there is one compilation.

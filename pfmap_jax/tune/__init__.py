@@ -1,4 +1,4 @@
-"""Stage: gradient-based tuning of the map weights with optax (issue 5).
+"""Stage: gradient-based tuning of the map weights with optax.
 
 The paper fixes its weights by hand and names that as its weakness; here every one of
 them is a leaf of ``MapParams`` and is fitted by gradient descent through a

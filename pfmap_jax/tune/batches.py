@@ -68,9 +68,7 @@ def loo_candidates(batch: Batch, db: Database, k: int, *, exclude: str = "file",
     (module doc).
     """
     check_choice("exclude", exclude, EXCLUDE_RULES)
-    B, p = batch.size, batch.fut.shape[1]
-    if db.fut.shape[1] != p:
-        raise DataError(f"database horizon {db.fut.shape[1]} differs from the queries' {p}")
+    B = batch.size
     idx = np.full((B, k), -1, np.int64)
     desc = np.asarray(similarity.batch_descriptors(batch), np.float32) if B else None
     if exclude == "file":

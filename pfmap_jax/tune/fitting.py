@@ -1,4 +1,4 @@
-"""The tuning loop: ``fit`` the map weights on a scene's training split with optax (issue 5).
+"""The tuning loop: ``fit`` the map weights on a scene's training split with optax.
 
 Early stopping uses the scene's VALIDATION split (hard predictions with the current
 weights, ``hard_predict``), every ``eval_every`` steps including step 0 (the paper's
@@ -28,7 +28,7 @@ from pfmap_jax.tune.relax import (DEFAULT_TAU, SOFT_STEPS, RawParams, check_supp
 
 
 def hard_predict(params: MapParams, cfg: ModelConfig, data: TuneBatch, chunk: int = 256) -> np.ndarray:
-    """Hard (``model.predict_chunk``) agent-frame predictions [B, p, 2] of a TuneBatch;
+    """Hard (``models.pfmap.predict_chunk``) agent-frame predictions [B, p, 2] of a TuneBatch;
     non-finite rows fall back to constant velocity, as ``PFMap.predict_local`` does."""
     B = data.size
     chunk = max(1, min(chunk, B))
@@ -97,7 +97,7 @@ class FitResult:
     meta: dict
 
     def to_json(self) -> dict:
-        """JSON-ready dict: "params" (readable by ``model.params_from_json``) and "meta"."""
+        """JSON-ready dict: "params" (readable by ``models.pfmap.params_from_json``) and "meta"."""
         as_list = lambda t: {k: np.asarray(v).tolist() for k, v in t._asdict().items()}  # noqa: E731
         return {"params": as_list(self.params), "raw": as_list(self.raw), "meta": self.meta,
                 "history": self.history}

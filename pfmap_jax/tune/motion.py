@@ -1,12 +1,12 @@
-"""Gradient tuning of ``pfmap_plus`` (``motion_model``) through the soft path, with optax.
+"""Gradient tuning of ``pfmap_plus`` (``models.plus``) through the soft path, with optax.
 
-``soft_predict_one`` keeps the model's speed model (and group blend), METHOD.md's neighbour
+``soft_predict_one`` keeps the model's speed model (and group blend), docs/method.md's neighbour
 region, the scaled map and the goal bowl, and replaces the hard path by
 ``path.soft_goal``: a soft relaxation with the goal bowl as a stop action (temperature
 ``tau``), the expected positions of the Boltzmann walk, walked at ``s(t)`` by the same
 ``walk_at_profile``. The grid scale only sizes the grid (``stop_gradient``). Impassable
 cells cost ``path.soft.BLOCKED_COST`` per metre and cannot be stopped in (``UNREACHED``),
-so everything is finite. As ``tau -> 0`` it tends to the hard ``predict_one``
+so everything is finite. As ``tau -> 0`` it tends to the hard ``models.plus.predict_batch``
 (``tests/test_motion_tune.py``). No candidates (phi_c has weight 0 in ``pfmap_plus``).
 
 Tuned leaves (``TUNED``), every continuous parameter with a gradient: the speed model
@@ -70,7 +70,7 @@ def constrain(raw: dict, base: MotionParams) -> MotionParams:
 
 
 def soft_predict_one(params: MotionParams, cfg: MotionConfig, q: Query, tau=SOFT_TAU, n_soft: int = N_SOFT):
-    """Differentiable counterpart of ``motion_model.predict_one`` (region goal): [p, 2]."""
+    """Differentiable counterpart of ``models.plus.predict_batch`` for one query (region goal): [p, 2]."""
     mcfg, g = cfg.map, cfg.map.grid
     person = personality(q.hist, q.hist_mask, q.hist_nn, f=q.obs.shape[0])
     if mcfg.neighbour_region != "all":

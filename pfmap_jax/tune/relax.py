@@ -2,7 +2,7 @@
 
 Relaxation (``predict_one_soft``)
 ---------------------------------
-The same stages as ``model.predict_one`` -- personality, eq. 14 destination,
+The same stages as ``models.pfmap.predict_batch`` for one query -- personality, eq. 14 destination,
 ``build_map`` (one definition: ``maps.query.query_map``) -- with ``path.soft.soft_path_predict``
 (soft Bellman-Ford + expected Boltzmann walk, temperature ``tau``) in place of the hard
 shortest path. The destination is smooth in ``dest_w``; the map is linear in ``w0``,
@@ -107,7 +107,7 @@ def predict_one_soft(
     n_iter: int = SOFT_STEPS,
     n_steps: int = SOFT_STEPS,
 ) -> SoftPathResult:
-    """Differentiable ``model.predict_one``. q: one query's ``Query`` (fields without B),
+    """Differentiable ``models.pfmap.predict_batch`` for one query. q: one query's ``Query`` (fields without B),
     cand [k, p, 2], cand_mask [k], tau []. -> SoftPathResult(traj [p, 2], value, arrived)."""
     mcfg = cfg.map
     qm = query_map(params, mcfg, q, cand, cand_mask)
