@@ -22,7 +22,7 @@ from pfmap_jax import methods
 from pfmap_jax.data.database import build_database
 from pfmap_jax.data.readers import SCENES
 from pfmap_jax.data.windows import WindowConfig, scene_batch
-from pfmap_jax.harness.evaluate import world_future
+from pfmap_jax.harness.agent_scores import world_future
 from pfmap_jax.harness.metrics import errors
 from pfmap_jax.matching.candidates import candidates, matcher_for
 

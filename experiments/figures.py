@@ -48,7 +48,7 @@ from pfmap_jax.data.gc import grand_central_batch, grand_central_tracks
 from pfmap_jax.data.readers import SCENES, bundled_obstacles, file_stem, read_trajectories, split_files
 from pfmap_jax.data.windows import WindowConfig, scene_batch
 from pfmap_jax.harness import plots
-from pfmap_jax.harness.evaluate import world_future
+from pfmap_jax.harness.agent_scores import world_future
 from pfmap_jax.methods.pfmap import model_from_context
 from pfmap_jax.methods.plus import plus_model
 

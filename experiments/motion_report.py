@@ -29,7 +29,8 @@ from pfmap_jax import methods
 from pfmap_jax.data.gc import grand_central_batch, grand_central_tracks
 from pfmap_jax.data.readers import SCENES
 from pfmap_jax.data.windows import WindowConfig
-from pfmap_jax.harness.evaluate import evaluate, world_future
+from pfmap_jax.harness.agent_scores import world_future
+from pfmap_jax.harness.evaluate import evaluate
 from pfmap_jax.harness.metrics import summarize
 
 OUT = Path(__file__).resolve().parents[1] / "results"

@@ -34,7 +34,7 @@ import pandas as pd
 from pfmap_jax import methods
 from pfmap_jax.data.readers import SCENES
 from pfmap_jax.data.windows import WindowConfig, scene_batch
-from pfmap_jax.harness.evaluate import world_future
+from pfmap_jax.harness.agent_scores import world_future
 from pfmap_jax.harness.metrics import summarize
 from pfmap_jax.methods.plus import KINEMATIC_LOSO, KINEMATIC_POOLED, PLUS_LOSO, PLUS_POOLED
 

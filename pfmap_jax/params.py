@@ -78,11 +78,6 @@ def default_params(dtype=jnp.float32) -> MapParams:
     )
 
 
-def paper_params(dtype=jnp.float32) -> MapParams:
-    """Alias of ``default_params``: the defaults are the paper's values."""
-    return default_params(dtype)
-
-
 @dataclasses.dataclass(frozen=True)
 class MapConfig:
     """Static (hashable) configuration of the feature map.

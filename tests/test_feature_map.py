@@ -10,7 +10,7 @@ from pfmap_jax.grid import GridConfig
 from pfmap_jax.maps.destination import constant_speed_point, predict_destination, predict_destinations
 from pfmap_jax.maps.feature_map import FeatureMap, MapTerms, build_map, build_maps, with_infinities
 from pfmap_jax.maps.influence import central_motion, imp, neighbour_influence
-from pfmap_jax.params import ALL_TERMS, K_MAX, MapConfig, MapParams, default_params, paper_params
+from pfmap_jax.params import ALL_TERMS, K_MAX, MapConfig, MapParams, default_params
 
 F, P, K, S, C, KC = 8, 8, 3, 2, 2, 3
 G = GridConfig()
@@ -70,7 +70,6 @@ def test_params_are_a_float_pytree_with_the_paper_values():
     assert float(p.dest_w[-1]) == pytest.approx(0.80)
     assert (float(p.mu), float(p.nu), float(p.eta)) == (20.0, 10.0, -10.0)
     assert (float(p.nbr_scale), float(p.nbr_decay)) == (3.0, pytest.approx(0.1))
-    assert all(np.array_equal(a, b) for a, b in zip(jax.tree.leaves(paper_params()), leaves))
 
 
 def test_config_is_hashable_and_ablations_work():

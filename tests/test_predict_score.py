@@ -13,11 +13,12 @@ from pfmap_jax.data.readers import data_root, read_trajectories, split_files
 from pfmap_jax.data.windows import WindowConfig, fingerprint, scene_batch, scene_others, windows_from_frame
 from pfmap_jax.data.writers import write_ndjson, write_predictions_csv
 from pfmap_jax.errors import DataError
-from pfmap_jax.harness.evaluate import evaluate, world_future
-from pfmap_jax.harness.predict import predict_file
+from pfmap_jax.harness.agent_scores import world_future
+from pfmap_jax.harness.agent_scores import score_rows
+from pfmap_jax.harness.evaluate import evaluate
 from pfmap_jax.harness.metrics import summarize
+from pfmap_jax.harness.predict import predict_file
 from pfmap_jax.harness.score import score_file
-from pfmap_jax.harness.scoring import score_rows
 
 HOTEL = data_root() / "all" / "biwi_hotel.txt"
 ZARA01 = data_root() / "all" / "crowds_zara01.txt"

@@ -1,4 +1,4 @@
-"""Scoring of predictions and samples (harness.scoring, harness.evaluate --samples): chunks of
+"""Scoring of predictions and samples (harness.agent_scores, harness.evaluate --samples): chunks of
 whole windows, collisions through evaluate against an independent loop reference, best-of-k
 and the KDE against direct computations, the per-sample and per-type outputs, the CLI's
 bad values, and the neighbours' futures of the windows by hand."""
@@ -10,13 +10,14 @@ import pytest
 
 from pfmap_jax import methods
 from pfmap_jax.cli import main
+from pfmap_jax.data.others import track_index, window_of, window_others
 from pfmap_jax.data.readers import file_stem, read_trajectories, split_files
 from pfmap_jax.data.windows import WindowConfig, scene_batch, scene_others, windows_from_frame
-from pfmap_jax.data.others import track_index, window_of, window_others
-from pfmap_jax.harness import scoring
+from pfmap_jax.harness import agent_scores as scoring
+from pfmap_jax.harness.agent_scores import world_future
 from pfmap_jax.harness.collisions import collisions
 from pfmap_jax.harness.distribution import kde_nll
-from pfmap_jax.harness.evaluate import PER_SAMPLE_COLUMNS, evaluate, world_future
+from pfmap_jax.harness.evaluate import PER_SAMPLE_COLUMNS, evaluate
 from pfmap_jax.types import to_world
 from test_distribution import ref_collision
 from test_windows import _table

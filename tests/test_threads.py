@@ -67,13 +67,13 @@ def test_relax_batch_equals_vmapped_relaxation():
 
 def test_workers_option_parsing():
     from pfmap_jax.errors import DataError
-    from pfmap_jax.methods.pfmap import workers_option
+    from pfmap_jax.methods.options import resolve
 
-    assert workers_option({}) is None
-    assert workers_option({"workers": "3"}) == 3
+    assert resolve("pfmap", ())["workers"] is None
+    assert resolve("pfmap", (("workers", "3"),))["workers"] == 3
     for bad in ("0", "-2", "two", "1.5"):
         with pytest.raises(DataError, match="workers=.*expected integer in 1..1024"):
-            workers_option({"workers": bad})
+            resolve("pfmap", (("workers", bad),))
 
 
 @pytest.mark.parametrize("n,workers", [(0, 2), (1, 2), (5, 1), (5, 2), (5, 3), (7, 16)])

@@ -2,7 +2,7 @@
 
 ``evaluate(..., samples=K)`` also draws K futures per agent from every method that
 samples (``methods.base``; deterministic methods count as k = 1) and adds the sampled
-columns; collisions are reported for every method. Conventions: ``harness.scoring``.
+columns; collisions are reported for every method. Conventions: ``harness.agent_scores``.
 """
 from __future__ import annotations
 
@@ -18,13 +18,12 @@ from tqdm.auto import tqdm
 from pfmap_jax.data.readers import SCENES
 from pfmap_jax.data.windows import WindowConfig, fingerprint, scene_batch, scene_others
 from pfmap_jax.errors import DataError
+from pfmap_jax.harness.agent_scores import RULES, score_rows, world_future
 from pfmap_jax.harness.categories import TYPE_NAMES
 from pfmap_jax.harness.metrics import summarize
-from pfmap_jax.harness.scoring import RULES, score_rows, true_future
 from pfmap_jax.methods import Context, make as make_method
 from pfmap_jax.methods.base import check_count
 from pfmap_jax.methods.options import split as split_options
-from pfmap_jax.types import Batch, to_world
 
 COLUMNS = ["scene", "method", "horizon", "n", "ade", "fde", "success_1_2s", "success_final", "col_gt", "col_pred"]
 SAMPLE_COLUMNS = ["k", "min_ade_k", "min_fde_k", "nll_kde"]  # added with ``samples``
@@ -164,7 +163,7 @@ def evaluate(
         kk, ss = (k, s) if sampled else (1, 1)
         scores = score_rows(batch, forecast.world, drawn, k=kk, s=ss, others=scene_others(scene, part, window),
                             types=by_type)
-        truth = true_future(batch)
+        truth = world_future(batch)
         everyone = np.arange(batch.size)
         rows.append({"scene": scene, "method": method, "horizon": h,
                      **_summary(scores, everyone, forecast.world, truth, kk if k else 0)})
@@ -192,11 +191,6 @@ def evaluate(
     per = pd.concat(per_rows, ignore_index=True) if per_sample and per_rows else None
     return Evaluation(table, protocol, samples_n, prints, seconds, extra, k=k, nll_samples=s if k else 0, seed=seed,
                       samplers=notes, by_type=types_table, type_counts=type_counts, per_sample=per)
-
-
-def world_future(batch: Batch) -> np.ndarray:
-    """The true futures in world coordinates [B, p, 2]."""
-    return to_world(batch.fut, batch.origin, batch.rotation)
 
 
 def format_table(table: pd.DataFrame, digits: int = 3) -> str:

@@ -16,7 +16,7 @@ Metrics, with the conventions they follow:
 * ``col_gt``: TrajNet++ Col-II, the fraction of samples that come within 2 x 0.1 m of the true
   future of another agent, the others being every agent seen in the window's observed frames
   (TrajNet++ compares with every other track of the scene; ``data.others``, no cap), over the
-  frames both exist (``harness.scoring.gt_collisions``, as ``pfmap evaluate``).
+  frames both exist (``harness.agent_scores.gt_collisions``, as ``pfmap evaluate``).
 
 TrajNet++ scenes: when the truth file has scene rows and the predictions are ndjson keyed by
 ``scene_id`` (``pfmap predict`` on the scenes' test file), each truth scene is scored as
@@ -50,16 +50,16 @@ import pandas as pd
 from pfmap_jax.data.formats import read_tracks
 from pfmap_jax.data.others import track_index, window_others
 from pfmap_jax.data.predictions import read_predictions
-from pfmap_jax.data.readers import file_stem
 from pfmap_jax.data.rates import to_model_rate
+from pfmap_jax.data.readers import file_stem
 from pfmap_jax.data.scenes import plan_scenes, scene_truth
 from pfmap_jax.data.windows import WindowConfig, fingerprint, windows_from_frame
 from pfmap_jax.errors import DataError
+from pfmap_jax.harness.agent_scores import world_future
+from pfmap_jax.harness.agent_scores import gt_collisions
 from pfmap_jax.harness.collisions import collisions
 from pfmap_jax.harness.distribution import min_of_k
-from pfmap_jax.harness.evaluate import world_future
 from pfmap_jax.harness.metrics import summarize
-from pfmap_jax.harness.scoring import gt_collisions
 
 METRICS = ["n", "ade", "fde", "success_1_2s", "success_final", "min_ade_k", "min_fde_k", "col_gt"]
 SCENES = "trajnet++ scenes"  # Score.protocol of scene scoring

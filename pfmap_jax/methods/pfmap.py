@@ -23,7 +23,7 @@ from pfmap_jax.errors import DataError, check_choice
 from pfmap_jax.matching.candidates import matcher_for
 from pfmap_jax.methods.base import Context, Predictor
 from pfmap_jax.methods.noisy_cv import VARIANTS
-from pfmap_jax.methods.options import BY_KEY, resolve
+from pfmap_jax.methods.options import resolve
 from pfmap_jax.models.pfmap import ModelConfig, PFMap, SamplerConfig, params_from_json
 from pfmap_jax.params import ALL_TERMS, K_MAX, MapConfig, default_params
 
@@ -64,13 +64,6 @@ def model_from_context(ctx: Context, method: str = "pfmap", opts: dict | None = 
         params = params._replace(dest_w=dest)
     db = build_database(ctx.scene, ctx.window, exclude=frozenset(ctx.exclude))
     return PFMap(db, matcher_for(db), params, cfg, workers=o["workers"])
-
-
-def workers_option(opts) -> int | None:
-    """The ``workers`` option of a {key: value} dict: a positive thread count, or None (every CPU)."""
-    if "workers" not in opts:
-        return None
-    return BY_KEY["workers"].parse(opts["workers"])
 
 
 # The paper's model with the measured deviations chosen on the validation splits by

@@ -5,14 +5,15 @@ them is a leaf of ``MapParams`` and is fitted by gradient descent through a
 differentiable relaxation of the whole per-query predictor.
 
   ``batches``  training / validation queries and their leave-one-out candidates (host)
-  ``relax``    the soft predictor, the reparametrisation, the pure loss and optax step
+  ``loss``     the soft predictor, the reparametrisation, the pure loss and optax step
   ``fitting``  ``fit``: the loop with validation early stopping, ``TuneConfig``, ``FitResult``
+  ``motion``   ``pfmap_plus`` through the soft path with a stop action (``experiments/tune_motion.py``)
 
 The core never imports this stage, and this stage never imports the harness.
 """
 from pfmap_jax.tune.batches import EXCLUDE_RULES, POOLED, TuneBatch, loo_candidates, prepare, scene_tuple
 from pfmap_jax.tune.fitting import FitResult, TuneConfig, ade_fde, fit, hard_predict
-from pfmap_jax.tune.relax import (
+from pfmap_jax.tune.loss import (
     DEFAULT_TAU,
     POS_FLOOR,
     SOFT_STEPS,

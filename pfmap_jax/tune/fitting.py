@@ -3,7 +3,7 @@
 Early stopping uses the scene's VALIDATION split (hard predictions with the current
 weights, ``hard_predict``), every ``eval_every`` steps including step 0 (the paper's
 weights), keeping the best. The data and its leave-one-out candidates come from
-``tune.batches``; the loss and the step from ``tune.relax``. Never reads the test split.
+``tune.batches``; the loss and the step from ``tune.loss``. Never reads the test split.
 """
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ from pfmap_jax.models.pfmap import ModelConfig, predict_chunk
 from pfmap_jax.params import MapConfig, MapParams, default_params
 from pfmap_jax.threads import pad_rows
 from pfmap_jax.tune.batches import EXCLUDE_RULES, TuneBatch, prepare, scene_tuple
-from pfmap_jax.tune.relax import (DEFAULT_TAU, SOFT_STEPS, RawParams, check_supported, constrain, make_optimizer,
+from pfmap_jax.tune.loss import (DEFAULT_TAU, SOFT_STEPS, RawParams, check_supported, constrain, make_optimizer,
                                   make_step, unconstrain)
 
 

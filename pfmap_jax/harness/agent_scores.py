@@ -98,8 +98,8 @@ def window_chunks(wid: np.ndarray, cap: int):
 _FRAMES = IdentityCache(4)  # (fut, origin, rotation) -> the true futures in world coordinates
 
 
-def true_future(batch: Batch) -> np.ndarray:
-    """The true futures in world coordinates [B, p, 2] (``evaluate.world_future``'s values). They do
+def world_future(batch: Batch) -> np.ndarray:
+    """The true futures in world coordinates [B, p, 2] ``to_world`` of ``batch.fut``). They do
     not depend on the method, so the last few batches' are kept (by the identity of the three
     arrays they come from): every method scored on a batch reuses them."""
     return _FRAMES.get((batch.fut, batch.origin, batch.rotation),
@@ -231,7 +231,7 @@ def score_rows(batch: Batch, world, samples, *, k: int, s: int, others: WindowOt
     two, so the jitted metrics compile once per (k, s, p) and a few pair counts."""
     world, samples = np.asarray(world, np.float64), np.asarray(samples, np.float64)
     B, p = world.shape[:2]
-    truth = true_future(batch)
+    truth = world_future(batch)
     d = np.linalg.norm(world - truth, axis=-1)  # [B, p]
     out = {n: np.zeros(B) for n in ("min_ade_k", "min_fde_k", "nll_kde", "col_gt", "col_pred")}
     typ = np.zeros(B, np.int32)
