@@ -2,7 +2,7 @@
 
 ``evaluate(..., samples=K)`` also draws K futures per agent from every method that
 samples (``methods.base``; deterministic methods count as k = 1) and adds the sampled
-columns; collisions are reported for every method. Conventions: ``harness.scoring``.
+columns; collisions are reported for every method. Conventions: ``harness.agent_scores``.
 """
 from __future__ import annotations
 
@@ -18,13 +18,12 @@ from tqdm.auto import tqdm
 from pfmap_jax.data.readers import SCENES
 from pfmap_jax.data.windows import WindowConfig, fingerprint, scene_batch, scene_others
 from pfmap_jax.errors import DataError
+from pfmap_jax.harness.agent_scores import RULES, score_rows, world_future
 from pfmap_jax.harness.categories import TYPE_NAMES
 from pfmap_jax.harness.metrics import summarize
-from pfmap_jax.harness.scoring import RULES, score_rows, true_future
 from pfmap_jax.methods import Context, make as make_method
 from pfmap_jax.methods.base import check_count
 from pfmap_jax.methods.options import split as split_options
-from pfmap_jax.types import Batch, to_world
 
 COLUMNS = ["scene", "method", "horizon", "n", "ade", "fde", "success_1_2s", "success_final", "col_gt", "col_pred"]
 SAMPLE_COLUMNS = ["k", "min_ade_k", "min_fde_k", "nll_kde"]  # added with ``samples``
@@ -131,11 +130,15 @@ def evaluate(
     ``options``: (key, value) pairs; each method receives only the keys it reads, and a key
     that no method in ``methods`` reads is an error (``methods.options.split``).
     """
-    per_method = split_options(methods, options)  # checked before anything is built
+    # every argument checked here, once, before anything is read or built: one line each
+    per_method = split_options(methods, options)
+    if params is not None and not Path(params).is_file():
+        raise DataError(f"{params}: no such parameter file")
     k = 0 if samples is None or (not isinstance(samples, str) and samples == 0) else check_count(samples, "--samples")
+    s = check_count(nll_samples, "--nll-samples", least=2) if nll_samples is not None else k
     if nll_samples is not None and not k:
         raise DataError("--nll-samples needs --samples K")
-    s = check_count(nll_samples, "--nll-samples", least=2) if nll_samples is not None else k
+    seed = check_count(seed, "--seed", least=0)
     rows, samples_n, prints, seconds, extra, notes = [], {}, {}, {}, {}, {}
     type_rows, per_rows, type_counts = [], [], {}
     jobs = [(h, sc, m) for h in horizons for sc in scenes for m in methods]
@@ -160,7 +163,7 @@ def evaluate(
         kk, ss = (k, s) if sampled else (1, 1)
         scores = score_rows(batch, forecast.world, drawn, k=kk, s=ss, others=scene_others(scene, part, window),
                             types=by_type)
-        truth = true_future(batch)
+        truth = world_future(batch)
         everyone = np.arange(batch.size)
         rows.append({"scene": scene, "method": method, "horizon": h,
                      **_summary(scores, everyone, forecast.world, truth, kk if k else 0)})
@@ -188,11 +191,6 @@ def evaluate(
     per = pd.concat(per_rows, ignore_index=True) if per_sample and per_rows else None
     return Evaluation(table, protocol, samples_n, prints, seconds, extra, k=k, nll_samples=s if k else 0, seed=seed,
                       samplers=notes, by_type=types_table, type_counts=type_counts, per_sample=per)
-
-
-def world_future(batch: Batch) -> np.ndarray:
-    """The true futures in world coordinates [B, p, 2]."""
-    return to_world(batch.fut, batch.origin, batch.rotation)
 
 
 def format_table(table: pd.DataFrame, digits: int = 3) -> str:
