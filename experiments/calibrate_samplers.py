@@ -26,7 +26,7 @@ Samplers:
 Writes results/calibration.csv (every grid point: method, scene, parameters, n, nll) and
 results/calibration.md (the choices, the best of each alternative, the per-scene grids).
 The chosen values are copied into the code tables (noisy_cv.CVM_NOISE, pfmap.MAP_SAMPLER,
-noisy_steps.STEP_NOISE, mixture.MIX); tests/test_samplers.py checks the code against calibration.csv.
+noisy_steps.STEP_NOISE, mixture.MIX); tests/methods/test_samplers.py checks the code against calibration.csv.
 Run: python experiments/calibrate_samplers.py [--methods cvm,pfmap,pfmap_plus] [--resume]
 """
 from __future__ import annotations

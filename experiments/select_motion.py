@@ -19,7 +19,7 @@ check) only, never for scoring the benchmark. ``kinematic`` gets its own ``(dece
 on ``KIN_GRID``.
 
 Writes ``results/motion_selection.csv`` (the chosen rows; ``methods/plus.py`` holds them,
-``tests/test_methods_plus.py`` checks) and ``.md``, and every evaluated point in
+``tests/methods/test_methods_plus.py`` checks) and ``.md``, and every evaluated point in
 ``results/motion_selection_grid.csv``. Run: ``nice python experiments/select_motion.py``.
 """
 from __future__ import annotations
@@ -134,7 +134,7 @@ def main():
         md.append(f"| {r['method']} | {r['scene']} | " + " | ".join(str(r[k]) for k in KEYS)
                   + f" | {r['val_ade']:.3f}/{r['val_fde']:.3f} | {c[0]:.3f}/{c[1]:.3f} |")
     md += ["", f"The tables in `pfmap_jax/methods/plus.py` {'MATCH' if agree else 'DO NOT match (copy these rows there)'} "
-           "these rows; `tests/test_methods_plus.py` holds them to this file."]
+           "these rows; `tests/methods/test_methods_plus.py` holds them to this file."]
     (OUT / "motion_selection.md").write_text("\n".join(md) + "\n")
     print("\n".join(md))
 

@@ -16,7 +16,7 @@ last displacement and the stage-A finalists. The rule, per scene S:
 
 Writes ``results/tracker_noise.csv`` (every evaluated point), ``results/tracker_noise.md``
 and ``results/velocity_selection.csv`` (the chosen row per scene; ``methods/velocity_table``
-holds them, ``tests/test_velocity.py`` checks). ``POOLED`` (for a user's site, no scene): the
+holds them, ``tests/motion/test_velocity.py`` checks). ``POOLED`` (for a user's site, no scene): the
 same rule on the mean of the five scenes' objectives. Run: ``nice python experiments/tracker_noise.py``.
 """
 from __future__ import annotations
@@ -163,7 +163,7 @@ def main():
     md += ["", "## Chosen", "", "| scene | setting |", "|---|---|"]
     md += [f"| {s} | {c} |" for s, c in chosen.items()]
     md += ["", f"The table in `pfmap_jax/methods/velocity_table.py` {'MATCHES' if agree else 'DOES NOT match'} "
-           "these rows (`tests/test_velocity.py` holds it to `results/velocity_selection.csv`)."]
+           "these rows (`tests/motion/test_velocity.py` holds it to `results/velocity_selection.csv`)."]
     (OUT / "tracker_noise.md").write_text("\n".join(md) + "\n")
     print("\n".join(md))
 

@@ -72,7 +72,7 @@ class Batch(NamedTuple):
 
 class Query(NamedTuple):
     """What the jitted per-query stages read of a ``Batch`` (never a future: not ``fut``,
-    not ``nbr_fut``; ``tests/test_leakage.py`` checks both). A pytree of
+    not ``nbr_fut``; ``tests/methods/test_leakage.py`` checks both). A pytree of
     JAX arrays; shapes below are for a batch, and lose their leading [B] inside a vmap."""
 
     obs: jax.Array  # [B, f, 2] float32

@@ -19,7 +19,7 @@ guard recognises all of these, in two stages:
    is a unit's (``UNITS_M``: m, dm, cm, mm, km, ft, yd, in). A kept transform is applied to the
    whole input. The last two rules are what keeps look-alikes out: two people walking side by
    side, or a few moving together, have look-alikes elsewhere in the data at another scale
-   (``tests/test_overlap_guard.py`` keeps the ones found).
+   (``tests/data/test_overlap_guard.py`` keeps the ones found).
 
 An input agent belongs to a sequence when at least 8 of its distinct positions (an observation
 window's worth) and at least 20% of them are that sequence's, at one stage or the other. Frame

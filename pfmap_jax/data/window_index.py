@@ -5,7 +5,7 @@ Over 400 lines: the index and the fill of its samples share one private row layo
 
 Host-side NumPy, no Python loop over samples or frames of a scene (a loop over them builds
 about 2.5k windows/s on Grand Central; this engine is measured in ``results/bench.md``). Same
-protocols, same sample order, same values bit for bit as the loop kept as the test reference (``tests/windows_ref.py``; ``tests/test_windows_vec.py``).
+protocols, same sample order, same values bit for bit as the loop kept as the test reference (``tests/data/windows_ref.py``; ``tests/data/test_windows_vec.py``).
 
 Layout (no frames x agents dense array; Grand Central at 2.5 Hz is 11,471 x 19,508):
 

@@ -2,7 +2,7 @@
 the same bits as ``maps.query.query_map`` vmapped, several times faster on XLA:CPU.
 
 ``query_map`` (one agent) stays the definition: the soft relaxation differentiates it, and
-the tests compare this module with it on every field (``tests/test_batch_maps.py``). The
+the tests compare this module with it on every field (``tests/maps/test_batch_maps.py``). The
 predictor (``model.predict_chunk``) runs ``batch_query_map``. What differs is only how the
 work is laid out (the grid kernels are in ``maps.batch_terms``); here:
 

@@ -51,10 +51,10 @@ def sqrt_threshold(d):
     every ``x >= 0``. ``T(d)`` lies within a few ulps of ``fl(d * d)``; the candidates
     ``fl(d*d) + k ulp``, k = -4..4, are tested and the largest that passes is kept (checked
     against NumPy on every 7th float32 in [1/8, 16) and 200k log-uniform values in
-    [1e-30, 1e30], ``tests/test_batch_maps.py``). d < 0 gives
+    [1e-30, 1e30], ``tests/maps/test_batch_maps.py``). d < 0 gives
     -1 and so does NaN (no x passes), as ``sqrt(x) <= d`` would. Denormals: XLA:CPU flushes
     them to zero on both sides of the comparison, and the equivalence holds there too
-    (``tests/test_batch_maps.py``).
+    (``tests/maps/test_batch_maps.py``).
     """
     d = jnp.asarray(d, jnp.float32)
     x0 = d * d

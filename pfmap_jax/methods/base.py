@@ -19,7 +19,7 @@ method samples when it is built with a ``SampleFn``::
 ``keys`` [B] are typed JAX PRNG keys, one per row, from ``row_keys(batch, seed)``: a
 row's key depends only on the seed and on the row's (scene, start frame, agent id), so a
 row draws the same samples whatever batch, chunk or order it is predicted in. A sampler
-must not read ``batch.fut`` or ``batch.nbr_fut`` (tests/test_leakage.py perturbs both).
+must not read ``batch.fut`` or ``batch.nbr_fut`` (tests/methods/test_leakage.py perturbs both).
 ``predictor.sampler_note`` says in one line what the samples are. Methods without a
 sampler (``predictor.can_sample`` False) are deterministic: asking them for samples is a
 one-line ``DataError``; ``harness.evaluate`` scores them with k = 1.

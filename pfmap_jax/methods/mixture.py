@@ -32,7 +32,7 @@ step samples: finite, and the KDE adds its documented jitter where they coincide
 None) on the validation KDE NLL of 20 samples at p = 12, jointly with the step noise
 (``noisy_steps.STEP_NOISE``), by ``experiments/calibrate_samplers.py``, whose validation
 candidates leave each validation window's own sequence out of the database (as the test scene
-is absent from its database); ``tests/test_samplers.py`` checks the table against
+is absent from its database); ``tests/methods/test_samplers.py`` checks the table against
 ``results/calibration.csv``. Never chosen on min-ADE or on a test split.
 """
 from __future__ import annotations

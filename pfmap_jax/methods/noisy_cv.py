@@ -29,7 +29,7 @@ from pfmap_jax.errors import DataError, check_choice
 VARIANTS = ("constant", "walk")
 
 # Chosen by experiments/calibrate_samplers.py on the validation KDE NLL of 20 samples at
-# p = 12 (results/calibration.md, results/calibration.csv; tests/test_samplers.py checks
+# p = 12 (results/calibration.md, results/calibration.csv; tests/methods/test_samplers.py checks
 # this table against the csv). scene -> (variant, sigma_heading [rad], sigma_speed [log]);
 # None: all validation files together, for ``pfmap predict``.
 CVM_NOISE = {

@@ -25,7 +25,7 @@ returns and the observed track (never ``batch.fut`` or ``batch.nbr_fut``).
 
 ``STEP_NOISE``: the (variant, sigma_heading, sigma_speed) chosen per method and leave-one-out
 scene on the validation KDE NLL of 20 samples at p = 12 (experiments/calibrate_samplers.py,
-results/calibration.csv; tests/test_samplers.py checks the table against the csv).
+results/calibration.csv; tests/methods/test_samplers.py checks the table against the csv).
 """
 from __future__ import annotations
 

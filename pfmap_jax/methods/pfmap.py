@@ -82,7 +82,7 @@ PLUS_OPTIONS = (
 
 # The map sampler's (tau, sigma_heading, sigma_speed) per method and leave-one-out scene,
 # chosen by experiments/calibrate_samplers.py on the validation KDE NLL of 20 samples at
-# p = 12 (results/calibration.md, results/calibration.csv; tests/test_samplers.py checks
+# p = 12 (results/calibration.md, results/calibration.csv; tests/methods/test_samplers.py checks
 # this table against the csv). None: every validation file, for ``pfmap predict``.
 MAP_SAMPLER = {  # method -> scene -> (variant, tau, sigma_heading, sigma_speed)
     "pfmap": {

@@ -4,7 +4,7 @@ model alone, no map, no neighbours), with their leave-one-scene-out parameter ta
 Parameters. For a benchmark scene S (``Context.scene``) the continuous values are the row of
 S in ``PLUS_LOSO`` / ``KINEMATIC_LOSO``: chosen on S's validation split (other sequences
 only) with S's training database, by ``experiments/select_motion.py`` (written to
-``results/motion_selection.csv``; ``tests/test_methods_plus.py`` checks these tables equal
+``results/motion_selection.csv``; ``tests/methods/test_methods_plus.py`` checks these tables equal
 it). With no scene (``pfmap predict`` on a user's own site, the Grand Central check) the
 ``POOLED`` row: chosen on every validation file together, which is fine for a new site but
 has seen every benchmark sequence's validation part, so it never scores the benchmark.

@@ -1,7 +1,7 @@
 """The velocity estimator of ``pfmap_plus``'s and ``kinematic``'s speed model per benchmark
 scene (``motion.velocity``), chosen on each scene's validation split with synthetic tracker
 noise by ``experiments/tracker_noise.py`` (``results/velocity_selection.csv``;
-``tests/test_velocity.py`` checks this table equals it). ``POOLED`` (no scene: a user's own
+``tests/motion/test_velocity.py`` checks this table equals it). ``POOLED`` (no scene: a user's own
 site, the Grand Central check) is the same rule on the five splits together.
 
 The rows are the defaults of the speed model's options (``--set velocity=last`` and the

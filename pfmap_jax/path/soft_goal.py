@@ -11,7 +11,7 @@ run for a static ``n_iter`` sweeps from ``V = T``. The Boltzmann policy over the
 actions moves an occupancy forward for ``n_steps`` steps; stopped mass stays where it
 stopped. ``m_t`` is the expected position after t steps (cell centres in metres, the exact
 start for the start cell), the polyline the soft model walks at ``s(t)``. As ``tau -> 0`` the
-policy becomes ``terminal.descend`` (tested on real queries in ``tests/test_motion_tune.py``).
+policy becomes ``terminal.descend`` (tested on real queries in ``tests/tune/test_motion_tune.py``).
 """
 from __future__ import annotations
 

@@ -7,7 +7,7 @@ region, the scaled map and the goal bowl, and replaces the hard path by
 ``walk_at_profile``. The grid scale only sizes the grid (``stop_gradient``). Impassable
 cells cost ``path.soft.BLOCKED_COST`` per metre and cannot be stopped in (``UNREACHED``),
 so everything is finite. As ``tau -> 0`` it tends to the hard ``models.plus.predict_batch``
-(``tests/test_motion_tune.py``). No candidates (phi_c has weight 0 in ``pfmap_plus``).
+(``tests/tune/test_motion_tune.py``). No candidates (phi_c has weight 0 in ``pfmap_plus``).
 
 Tuned leaves (``TUNED``), every continuous parameter with a gradient: the speed model
 (``decel``, ``kappa``), the group term (``social_w``, ``social_sx``, ``social_sv``), the

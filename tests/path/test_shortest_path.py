@@ -1,24 +1,21 @@
 """Hard shortest path: against the heapq Dijkstra reference, batching, edge cases, walking."""
 from __future__ import annotations
 
-import hypothesis.extra.numpy as hnp
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
 
 from pfmap_jax import path as sp
 from pfmap_jax.grid import GridConfig
 from pfmap_jax.path import reference as ref
 from pfmap_jax.path import relax
 from pfmap_jax.path.walk import padded_index, walk_cells
+from strategies import grids
 
 GRID = GridConfig()
 CELL = GRID.cell
-# A few fixed small shapes so hypothesis does not recompile for every example.
-SMALL_SHAPES = [(3, 4), (5, 5), (6, 3), (7, 6)]
 
 
 def _cell_path(dist, cost, start, target):
@@ -34,20 +31,6 @@ def _walk(cells, n, start_xy, end_xy, grid, p):
     pos = padded_index(cells[:, 0], cells[:, 1], grid.cols)[None]
     one = lambda x: jnp.asarray(x, jnp.float32)[None]  # noqa: E731
     return walk_cells(jnp.asarray(pos), jnp.asarray([n]), one(start_xy), one(end_xy), grid, p)[0]
-
-
-@st.composite
-def grids(draw):
-    h, w = draw(st.sampled_from(SMALL_SHAPES))
-    weights = draw(
-        hnp.arrays(np.float32, (h, w), elements=st.floats(-50, 100, width=32))
-    )
-    p_block = draw(st.sampled_from([0.0, 0.2, 0.4, 0.6]))
-    blocked = draw(hnp.arrays(np.float64, (h, w), elements=st.floats(0, 1))) < p_block
-    start = (draw(st.integers(0, h - 1)), draw(st.integers(0, w - 1)))
-    target = (draw(st.integers(0, h - 1)), draw(st.integers(0, w - 1)))
-    scale = draw(st.sampled_from([0.3, 1.0, 4.0]))
-    return weights, ~blocked, start, target, scale
 
 
 def _check_path(cells, length, reached, dist, cost_np, start, target):

@@ -1,5 +1,5 @@
 """What the commands print for a newcomer: bare ``pfmap``, the defaults of ``methods --options``,
-and a repo that stands alone (``evaluate``'s sampled tables: tests/test_scoring.py)."""
+and a repo that stands alone (``evaluate``'s sampled tables: tests/harness/test_scoring.py)."""
 from __future__ import annotations
 
 import re
@@ -56,7 +56,7 @@ def test_the_repo_stands_alone_and_the_readme_says_what_the_default_run_leaves_o
     """A clone has none of the project's shared folder: nothing in the repo points there; the
     README's links resolve inside the repo (the method's reading is docs/method.md); it says the
     default test run deselects the slow tests and how to run them."""
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     skip = {".git", ".venv", "__pycache__", ".pytest_cache"}
     for path in root.rglob("*"):
         if path.is_file() and not skip & set(path.relative_to(root).parts) and path.suffix in {

@@ -1,5 +1,5 @@
 """TrajNet++ scenes end to end, checked with TrajNet++'s own package (trajnetplusplustools):
-``pfmap predict`` on a TrajNet++-style test file cut from a bundled sequence (tests/trajnet_files.py)
+``pfmap predict`` on a TrajNet++-style test file cut from a bundled sequence (tests/data/trajnet_files.py)
 writes predictions its ``Reader`` reads and its evaluator's rules accept, and ``pfmap score`` on
 them equals its ``metrics.average_l2`` / ``final_l2`` / Col-II on every scene's primary."""
 from __future__ import annotations

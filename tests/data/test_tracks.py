@@ -21,7 +21,7 @@ DATA = data_root()
 ALL = sorted((DATA / "all").glob("*.txt"))
 PARTS = sorted((DATA / "train").glob("*.txt")) + sorted((DATA / "val").glob("*.txt"))
 GC = DATA.parent / "gc" / "grand_central.txt.gz"
-SAMPLE = Path(__file__).parent / "data" / "trajnet_sample.ndjson"
+SAMPLE = Path(__file__).parent / "trajnet_sample.ndjson"
 needs_gc = pytest.mark.skipif(not GC.is_file(), reason="Grand Central copy not present")
 
 

@@ -21,7 +21,7 @@ from pfmap_jax.motion.kinematics import straightness
 from pfmap_jax.models.plus import MotionConfig, motion_params, own_speed_model
 from pfmap_jax.types import to_world
 
-SELECTION = Path(__file__).resolve().parents[1] / "results" / "velocity_selection.csv"
+SELECTION = Path(__file__).resolve().parents[2] / "results" / "velocity_selection.csv"
 F = 8
 
 

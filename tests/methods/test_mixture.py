@@ -23,7 +23,7 @@ from pfmap_jax.methods.mixture import MIX, mix_count, mixture_note, mixture_samp
 from pfmap_jax.methods.noisy_steps import STEP_NOISE, step_sampler
 from pfmap_jax.types import Batch, to_local, to_world
 
-CALIBRATION = Path(__file__).resolve().parents[1] / "results" / "calibration.csv"
+CALIBRATION = Path(__file__).resolve().parents[2] / "results" / "calibration.csv"
 NOISE = ("walk", 0.2, 0.3)
 
 
@@ -162,7 +162,7 @@ def test_calibration_csv_mixture_row_is_what_the_script_computes():
     (pfmap_plus's predictions moved by under a centimetre)."""
     import importlib.util
 
-    path = Path(__file__).resolve().parents[1] / "experiments" / "calibrate_samplers.py"
+    path = Path(__file__).resolve().parents[2] / "experiments" / "calibrate_samplers.py"
     spec = importlib.util.spec_from_file_location("calibrate_samplers", path)
     cal = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(cal)

@@ -7,18 +7,13 @@ import dataclasses
 import numpy as np
 import pytest
 
-from pfmap_jax.data.windows import WindowConfig, scene_batch
 from pfmap_jax.harness import bench, bench_matching, bench_report
 from pfmap_jax.matching import build_matcher, match
-from pfmap_jax.methods import Context
-from pfmap_jax.methods.pfmap import model_from_context
 
 
-def test_bench_batch_runs_every_stage_and_checks_the_references():
-    window = WindowConfig(pred_len=8)
-    queries = scene_batch("hotel", "test", window)
-    # the pfmap model of the golden and leakage tests (its database and compilation are shared)
-    model = model_from_context(Context(window=window, scene="hotel"))
+def test_bench_batch_runs_every_stage_and_checks_the_references(hotel8, hotel8_pfmap):
+    _, queries = hotel8
+    model = hotel8_pfmap  # the pfmap model of the golden and leakage tests (database and compilation shared)
     cfg = bench.BenchConfig(batches=(8,), scene="hotel", horizon=8, numpy_sample=2, scipy_sample=2,
                             workers=2, scipy_procs=False, repeats=1)
     row = bench.bench_batch(model, bench.tile_batch(queries, 8), cfg)

@@ -22,7 +22,7 @@ from pfmap_jax.methods import plus
 from pfmap_jax.methods.velocity_table import velocity_defaults
 from pfmap_jax.types import to_local
 
-SELECTION = Path(__file__).resolve().parents[1] / "results" / "motion_selection.csv"
+SELECTION = Path(__file__).resolve().parents[2] / "results" / "motion_selection.csv"
 W8 = WindowConfig(pred_len=8)
 # results/motion_selection.csv was made with the last displacement as the velocity (the default
 # then; --set velocity=last now): its recorded figures are reproduced with it
@@ -63,7 +63,7 @@ def _selection_script():
     """experiments/select_motion.py as a module (its stride, horizon, grids and objective)."""
     import importlib.util
 
-    path = Path(__file__).resolve().parents[1] / "experiments" / "select_motion.py"
+    path = Path(__file__).resolve().parents[2] / "experiments" / "select_motion.py"
     spec = importlib.util.spec_from_file_location("select_motion", path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)

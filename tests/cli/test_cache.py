@@ -10,7 +10,7 @@ from pathlib import Path
 
 from pfmap_jax.cli import cache
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _pfmap(args, env):

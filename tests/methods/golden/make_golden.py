@@ -1,6 +1,6 @@
-"""Write tests/golden/predictions.json: the golden replay of ``tests/test_golden.py``.
+"""Write tests/methods/golden/predictions.json: the golden replay of ``tests/methods/test_golden.py``.
 
-    python tests/golden/make_golden.py
+    python tests/methods/golden/make_golden.py
 
 Run it only when a change of the predictions is intended, and say so in the commit: the
 file is the reference the golden test holds the code to. The inputs (which queries, which
@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/, for the test's inputs
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/methods/, for the test's inputs
 
 import test_golden as g  # noqa: E402
 

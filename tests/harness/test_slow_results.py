@@ -11,7 +11,7 @@ import pytest
 
 from pfmap_jax.harness.evaluate import evaluate
 
-TABLE = Path(__file__).resolve().parents[1] / "results" / "table2.csv"
+TABLE = Path(__file__).resolve().parents[2] / "results" / "table2.csv"
 
 
 @pytest.mark.slow

@@ -1,6 +1,6 @@
 """Golden predictions (mctx style): 20 bundled hotel queries per method, each row with its own
 mask pattern and junk behind every mask, replayed through the jitted methods and compared
-with the committed ``tests/golden/predictions.json`` (written by ``tests/golden/make_golden.py``
+with the committed ``tests/methods/golden/predictions.json`` (written by ``tests/methods/golden/make_golden.py``
 from the code of the commit that wrote it).
 
 Tolerance: ``ATOL`` = 0.1 mm in world coordinates. The methods compute in float32, so on

@@ -28,7 +28,7 @@ from pfmap_jax.path.sample import boltzmann_walk, resample_at, reversed_cells
 from pfmap_jax.path.walk import cell_path, resample_polyline
 from pfmap_jax.types import Batch
 
-CALIBRATION = Path(__file__).resolve().parents[1] / "results" / "calibration.csv"
+CALIBRATION = Path(__file__).resolve().parents[2] / "results" / "calibration.csv"
 SAMPLING = ["cvm", "pfmap", "simk"]  # the methods with a sampler (pfmap_plus, kinematic: deterministic so far)
 
 
@@ -43,7 +43,7 @@ def _fresh(batch):
     return Batch(*(np.array(a, copy=True) for a in batch))
 
 
-# as many samples as tests/test_leakage.py draws: with the shipped chunk, pfmap's compiled
+# as many samples as tests/methods/test_leakage.py draws: with the shipped chunk, pfmap's compiled
 # predict_chunk and sample_chunk are the ones the leakage (and golden) tests compiled
 K = 5
 
@@ -374,7 +374,7 @@ def test_code_tables_are_what_the_calibration_chose():
 
 def _calibration_script():
     """experiments/calibrate_samplers.py as a module (its constants and its row functions)."""
-    path = Path(__file__).resolve().parents[1] / "experiments" / "calibrate_samplers.py"
+    path = Path(__file__).resolve().parents[2] / "experiments" / "calibrate_samplers.py"
     spec = importlib.util.spec_from_file_location("calibrate_samplers", path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)

@@ -1,5 +1,5 @@
 """The vectorised ``windows_from_frame`` / ``iter_windows`` against the loop version
-(``tests/windows_ref.py``), bit for bit: every field, dtype and the sign of zero.
+(``tests/data/windows_ref.py``), bit for bit: every field, dtype and the sign of zero.
 
 The default suite checks three bundled files and the hand-built and random cases; the
 sweep over every bundled file, horizon, protocol and mode is ``-m slow``.

@@ -16,19 +16,21 @@ from pfmap_jax import path as sp
 from pfmap_jax.path import reference as ref
 from pfmap_jax.path import terminal as tm
 
+import strategies  # tests/strategies.py
+from strategies import SMALL_SHAPES
+
 CELL = 0.2
-SMALL_SHAPES = [(3, 4), (5, 5), (6, 3), (7, 6)]
 relax = jax.jit(lambda c, t: tm.relax_from(c, t, cell=CELL))
 
 
 @st.composite
 def cases(draw):
     h, w = draw(st.sampled_from(SMALL_SHAPES))
-    weights = draw(hnp.arrays(np.float32, (h, w), elements=st.floats(-50, 100, width=32)))
-    blocked = draw(hnp.arrays(np.float64, (h, w), elements=st.floats(0, 1))) < draw(st.sampled_from([0.0, 0.3]))
+    weights = draw(strategies.weights(h, w))
+    passable = draw(strategies.passable(h, w, (0.0, 0.3)))
     term = draw(hnp.arrays(np.float32, (h, w), elements=st.floats(0, 5, width=32)))
     no_stop = draw(hnp.arrays(np.float64, (h, w), elements=st.floats(0, 1))) < draw(st.sampled_from([0.0, 0.5, 0.9]))
-    return weights, ~blocked, np.where(no_stop, np.inf, term).astype(np.float32)
+    return weights, passable, np.where(no_stop, np.inf, term).astype(np.float32)
 
 
 @settings(max_examples=50, deadline=None, suppress_health_check=[HealthCheck.too_slow])

@@ -90,7 +90,7 @@ def test_score_of_predict_equals_evaluate(hotel_runs):
     """Required: scoring predict's output on a bundled test file gives evaluate's numbers on the
     same windows, every column, for the baselines and both models. The self-matching guard
     took biwi_hotel out of predict's database, which leaves every bundled training file but
-    biwi_hotel's: exactly hotel's leave-one-out training split (tests/test_leakage.py checks the
+    biwi_hotel's: exactly hotel's leave-one-out training split (tests/methods/test_leakage.py checks the
     file lists), so the matching methods match against the same database. The file's 4 decimals
     move a point by at most ROUND (and may move a 0.8 m success or a 0.2 m collision test): on
     the values read back from the file, score and evaluate's scoring agree to float rounding."""
