@@ -165,6 +165,7 @@ def test_noise_keeps_the_windows_and_scores_against_the_clean_future():
     np.testing.assert_array_equal(b1.agent_id, clean.agent_id)
     np.testing.assert_array_equal(b1.start_frame, clean.start_frame)
     np.testing.assert_allclose(t1, t0)
+    np.testing.assert_allclose(to_world(b1.fut, b1.origin, b1.rotation), t0, atol=1e-6)  # scorers see the clean future
     d = np.linalg.norm(to_world(b1.obs, b1.origin, b1.rotation) - to_world(clean.obs, clean.origin, clean.rotation),
                        axis=-1)
     assert 0.04 < np.sqrt(np.mean(d**2) / 2) < 0.06

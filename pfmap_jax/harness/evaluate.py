@@ -21,6 +21,7 @@ from pfmap_jax.errors import DataError
 from pfmap_jax.harness.categories import TYPE_NAMES
 from pfmap_jax.harness.metrics import summarize
 from pfmap_jax.harness.scoring import RULES, score_rows, true_future
+from pfmap_jax.harness.noise import noisy_scene_batch
 from pfmap_jax.methods import Context, make as make_method
 from pfmap_jax.methods.base import check_count
 from pfmap_jax.methods.options import split as split_options
@@ -116,6 +117,7 @@ def evaluate(
     seed: int = 0,
     by_type: bool = False,
     per_sample: bool = False,
+    noise: float = 0.0,
 ) -> Evaluation:
     """Score each method on each scene's test split at each horizon.
 
@@ -127,7 +129,9 @@ def evaluate(
     (``seed``; best-of-K, collisions over the K), the KDE NLL over ``nll_samples`` (default
     K; more than K draws that many and scores best-of-K on the first K); deterministic
     methods are scored with k = 1 and an empty ``nll_kde``. ``by_type``: a table per
-    TrajNet++ type; ``per_sample``: one row per scored agent.
+    TrajNet++ type; ``per_sample``: one row per scored agent. ``noise`` (metres): Gaussian
+    noise on every position of the files before windowing, scored against the clean futures
+    (``harness.noise``).
     ``options``: (key, value) pairs; each method receives only the keys it reads, and a key
     that no method in ``methods`` reads is an error (``methods.options.split``).
     """
@@ -143,7 +147,7 @@ def evaluate(
     for h, scene, method in bar:
         bar.set_postfix_str(f"{scene} p={h} {method}")
         window = WindowConfig(pred_len=h, protocol=protocol)
-        batch = scene_batch(scene, part, window)
+        batch = scene_batch(scene, part, window) if not noise else noisy_scene_batch(scene, part, window, noise)[0]
         if max_samples is not None and batch.size > max_samples:
             batch = batch.take(np.arange(0, batch.size, -(-batch.size // max_samples)))
         samples_n[(scene, h)] = batch.size

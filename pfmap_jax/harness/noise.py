@@ -5,7 +5,9 @@ Every row (frame, agent) of each file of the split gets one draw of ``N(0, sigma
 coordinate (seeded per file and sigma), before windowing, so an agent's observed track, its
 neighbours and its history are noisy the way a tracker's output is. The windows of a
 protocol depend only on which agents are present in which frames, so the noisy file has
-exactly the clean file's windows (checked); the truth is the clean future.
+exactly the clean file's windows (checked); the truth is the clean future, and the noisy
+batch's ``fut`` holds it too (in the noisy batch's agent frames), so any scorer of the batch
+(``harness.evaluate``'s ``noise``) scores against the clean positions.
 """
 from __future__ import annotations
 
@@ -17,8 +19,7 @@ import numpy as np
 from pfmap_jax.data.readers import bundled_obstacles, file_stem, read_trajectories, split_files
 from pfmap_jax.data.windows import WindowConfig, concat, windows_from_frame
 from pfmap_jax.errors import DataError
-from pfmap_jax.harness.evaluate import world_future
-from pfmap_jax.types import Batch
+from pfmap_jax.types import Batch, to_local, to_world
 
 
 def noisy_frame(df, sigma: float, seed: int):
@@ -52,8 +53,9 @@ def noisy_scene_batch(scene: str, part: str, window: WindowConfig, sigma: float,
         if not (np.array_equal(clean.agent_id, noisy.agent_id) and np.array_equal(clean.start_frame,
                                                                                    noisy.start_frame)):
             raise DataError(f"{stem}: noisy windows differ from the clean ones")
-        batches.append(noisy)
-        truths.append(world_future(clean))
+        truth = to_world(clean.fut, clean.origin, clean.rotation)
+        batches.append(noisy._replace(fut=to_local(truth, noisy.origin, noisy.rotation)))
+        truths.append(truth)
     return concat(batches), np.concatenate(truths)
 
 
