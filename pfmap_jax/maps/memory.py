@@ -96,6 +96,7 @@ def build_layers(frames, frame_step: int, cell: float = 0.5, min_speed: float = 
 
 def read(layer, lo, cell, xy):
     """Bilinear read of ``layer`` [Hm, Wm, ...] at world points xy [..., 2] (0 outside)."""
+    layer = jnp.asarray(layer)
     Hm, Wm = layer.shape[0], layer.shape[1]
     g = (xy - lo) / cell
     j0, i0 = jnp.floor(g[..., 0]), jnp.floor(g[..., 1])
