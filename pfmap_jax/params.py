@@ -78,11 +78,6 @@ def default_params(dtype=jnp.float32) -> MapParams:
     )
 
 
-def paper_params(dtype=jnp.float32) -> MapParams:
-    """Alias of ``default_params``: the defaults are the paper's values."""
-    return default_params(dtype)
-
-
 @dataclasses.dataclass(frozen=True)
 class MapConfig:
     """Static (hashable) configuration of the feature map.
@@ -122,7 +117,7 @@ class MapConfig:
       dcs_steps: displacements averaged by ``dcs_rule="recent"``.
       neighbour_region: which of the K nearest neighbours the map (phi_in, phi_dmin) and
         the personal distance ``d`` use (``maps.region``): "all" (default, today's rule and
-        Table 2's), "centred" (METHOD.md s.2's 7 m x 3.5 m rectangle centred on the agent;
+        Table 2's), "centred" (docs/method.md s.2's 7 m x 3.5 m rectangle centred on the agent;
         ``d`` from the same rectangle over the observed window) or "ahead" (the rectangle
         ahead, the map's own area). The matching descriptor is not affected.
     """

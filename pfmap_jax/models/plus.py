@@ -23,7 +23,7 @@ Per query (one agent, agent frame), every piece a named kernel of a lower stage:
    walk stops (``extend="stop"``) or continues (``"path"``, ``"kinematic"``).
 
 ``predict_batch`` is the model for B queries, laid out for the batch (``batch_motion_field``,
-``path.batch_shortcut``); one query is a batch of one. It returns the ``Prediction``, the
+``path.shortcut``); one query is a batch of one. It returns the ``Prediction``, the
 value function and everything the path stage read (``MotionField``, for figures) and the
 path polylines. Fallbacks, all counted in ``Diagnostics``: a start cell that cannot be
 entered, or a start with no finite cost-to-go (a pinned D behind a wall), walks the speed
@@ -57,7 +57,7 @@ from pfmap_jax.motion.velocity import check_velocity
 from pfmap_jax.motion.velocity import speed_model as velocity_speed_model
 from pfmap_jax.motion.walk import EXTEND_RULES, walk_at_profile
 from pfmap_jax.params import ALL_TERMS, MapConfig, MapParams, default_params
-from pfmap_jax.path.batch_shortcut import batch_shortcut, own_buffer
+from pfmap_jax.path.shortcut import batch_shortcut, own_buffer
 from pfmap_jax.path.cost import DEFAULT_FLOOR, DEFAULT_TEMPERATURE, cell_cost
 from pfmap_jax.path.terminal import descend, relax_from
 from pfmap_jax.threads import map_chunks
@@ -116,7 +116,7 @@ def params_from_json(path) -> MotionParams:
 
 
 def motion_map_config(horizon: int = 12, terms=ALL_TERMS, region: str = "centred") -> MapConfig:
-    """The map configuration of ``pfmap_plus``: the centred grid, METHOD.md's neighbour region."""
+    """The map configuration of ``pfmap_plus``: the centred grid, docs/method.md's neighbour region."""
     return MapConfig(grid=MOTION_GRID, horizon=horizon, terms=frozenset(terms), dcs_rule="recent", dcs_steps=1,
                      neighbour_region=region)
 
@@ -126,7 +126,7 @@ class MotionConfig:
     """Static configuration (hashable; a jit static argument), checked when made."""
 
     map: MapConfig = motion_map_config()
-    goal: str = "region"  # "region" (goal bowl) or "pinned" (the old hard end)
+    goal: str = "region"  # "region" (goal bowl) or "pinned" (a hard end at D's cell)
     extend: str = "stop"  # past the path's end: "stop", "path" or "kinematic"
     scale_grid: bool = True  # metres per cell scaled per agent so that D fits
     scale_margin: float = 1.0  # metres the scaled grid reaches beyond D
@@ -196,7 +196,7 @@ class MotionField(NamedTuple):
 
 
 def _goal_setup(params: MotionParams, cfg: MotionConfig, q: Query, person):
-    """METHOD.md s.2's region, the speed model, D and the grid scale of one query:
+    """docs/method.md s.2's region, the speed model, D and the grid scale of one query:
     -> (q with the region's neighbour mask, person with its d, s [p], heading [2], D [2], scale [])."""
     mcfg, g = cfg.map, cfg.map.grid
     if mcfg.neighbour_region != "all":
@@ -290,7 +290,7 @@ def _finish(cfg: MotionConfig, q: Query, field: MotionField, des, verts, at_d) -
 
 def predict_batch(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask):
     """The model for B queries (agent frame): the map (``batch_motion_field``), the descent and
-    the shortcut laid out for the batch (``path.batch_shortcut``: it prices only the look-aheads
+    the shortcut laid out for the batch (``path.shortcut``: it prices only the look-aheads
     of the vertex each row stands on).
 
     Args:
