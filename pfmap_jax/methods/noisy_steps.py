@@ -1,4 +1,4 @@
-"""A sampler for any deterministic trajectory model: noisy steps around its own prediction (issue 12).
+"""A sampler for any deterministic trajectory model: noisy steps around its own prediction.
 
 The model's prediction ``mean`` [p, 2] (agent frame) is a sequence of steps
 ``m_t = mean[t] - mean[t-1]`` from the last observed position ``mean[-1] := obs[-1]``.
@@ -25,7 +25,7 @@ returns and the observed track (never ``batch.fut`` or ``batch.nbr_fut``).
 
 ``STEP_NOISE``: the (variant, sigma_heading, sigma_speed) chosen per method and leave-one-out
 scene on the validation KDE NLL of 20 samples at p = 12 (experiments/calibrate_samplers.py,
-results/calibration.csv; tests/test_samplers.py checks the table against the csv).
+results/calibration.csv; tests/methods/test_samplers.py checks the table against the csv).
 """
 from __future__ import annotations
 
@@ -39,7 +39,7 @@ from pfmap_jax.methods.base import LocalFn, SampleFn
 from pfmap_jax.methods.noisy_cv import VARIANTS
 
 # method -> scene -> (variant, sigma_heading [rad], sigma_speed [log]); None: every validation file.
-# The "pfmap_plus" rows: calibrated around issue 11's motion model jointly with the mixture weight
+# The "pfmap_plus" rows: calibrated around pfmap_plus's prediction jointly with the mixture weight
 # of methods/mixture.py (methods/plus.py plugs the mixture in) by
 # `experiments/calibrate_samplers.py --methods pfmap_plus`.
 STEP_NOISE = {

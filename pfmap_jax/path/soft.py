@@ -194,7 +194,7 @@ def soft_path_predict(
 # actions moves an occupancy forward for ``n_steps`` steps; stopped mass stays where it
 # stopped. ``m_t`` is the expected position after t steps (cell centres in metres, the exact
 # start for the start cell), the polyline the soft model walks at ``s(t)``. As ``tau -> 0`` the
-# policy becomes ``walk.stopping_descent`` (tested on real queries in ``tests/test_motion_tune.py``).
+# policy becomes ``walk.stopping_descent`` (tested on real queries in ``tests/tune/test_motion_tune.py``).
 
 
 def soft_relax_from(cost, init, tau, *, cell: float = 0.2, n_iter: int = 64):

@@ -13,11 +13,12 @@ from pfmap_jax.data.readers import data_root, read_trajectories, split_files
 from pfmap_jax.data.windows import WindowConfig, fingerprint, scene_batch, scene_others, windows_from_frame
 from pfmap_jax.data.writers import write_ndjson, write_predictions_csv
 from pfmap_jax.errors import DataError
-from pfmap_jax.harness.evaluate import evaluate, world_future
-from pfmap_jax.harness.predict import predict_file
+from pfmap_jax.harness.agent_scores import world_future
+from pfmap_jax.harness.agent_scores import score_rows
+from pfmap_jax.harness.evaluate import evaluate
 from pfmap_jax.harness.metrics import summarize
+from pfmap_jax.harness.predict import predict_file
 from pfmap_jax.harness.score import score_file
-from pfmap_jax.harness.scoring import score_rows
 
 HOTEL = data_root() / "all" / "biwi_hotel.txt"
 ZARA01 = data_root() / "all" / "crowds_zara01.txt"
@@ -89,7 +90,7 @@ def test_score_of_predict_equals_evaluate(hotel_runs):
     """Required: scoring predict's output on a bundled test file gives evaluate's numbers on the
     same windows, every column, for the baselines and both models. The self-matching guard
     took biwi_hotel out of predict's database, which leaves every bundled training file but
-    biwi_hotel's: exactly hotel's leave-one-out training split (tests/test_leakage.py checks the
+    biwi_hotel's: exactly hotel's leave-one-out training split (tests/methods/test_leakage.py checks the
     file lists), so the matching methods match against the same database. The file's 4 decimals
     move a point by at most ROUND (and may move a 0.8 m success or a 0.2 m collision test): on
     the values read back from the file, score and evaluate's scoring agree to float rounding."""
