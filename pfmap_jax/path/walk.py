@@ -36,7 +36,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from pfmap_jax.grid import GridConfig, safe_norm
+from pfmap_jax.grid import GridConfig
 from pfmap_jax.path.cost import OFFSETS, step_lengths
 
 T_CELLS = 64  # cells kept per path by the short layout (a longer path runs the full length)
@@ -152,6 +152,16 @@ def cell_path(dist, cost, start_ij, target_ij, *, cell: float = 0.2):
 # ----------------------------------------------------------------------------- walk
 
 
+def _rounded_norm(v):
+    """``grid.safe_norm`` over a last axis of 2 with each square rounded alone and materialised
+    (a product reduction over ``(x * x, 1)``), so that XLA cannot contract a square into the
+    sum: the resampled points then do not depend on how many padding rows follow a path."""
+    sq2 = jnp.prod(jnp.stack([v * v, jnp.ones_like(v)], axis=-1), axis=-1)
+    sq = sq2[..., 0] + sq2[..., 1]
+    pos = sq > 0
+    return jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1.0)), 0.0)
+
+
 def _before(a, b):
     """``a < b`` in the order of ``jnp.searchsorted``: NaN after every number."""
     return (a < b) | (jnp.isnan(b) & ~jnp.isnan(a))
@@ -180,7 +190,7 @@ def resample_at(verts, frac):
     change the result. A fraction of 1 gives ``verts[-1]`` exactly; a zero-length polyline
     gives ``verts[0]`` everywhere. Differentiable in ``verts`` almost everywhere.
     """
-    seg = safe_norm(verts[1:] - verts[:-1])  # [M-1]
+    seg = _rounded_norm(verts[1:] - verts[:-1])  # [M-1]
     s = jnp.concatenate([jnp.zeros((1,), verts.dtype), jnp.cumsum(seg)])  # [M]
     t = s[-1] * frac  # [p]
     # First vertex with s >= t: then s[idx-1] < t <= s[idx], a segment of positive length.
