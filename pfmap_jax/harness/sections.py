@@ -34,7 +34,7 @@ def keep_sections(path, text: str) -> str:
     """``text`` (a whole new file) with the marked sections of the file at ``path`` that it
     lacks appended, so that rewriting the file does not drop another script's section."""
     path = Path(path)
-    old = sections(path.read_text()) if path.is_file() else {}
+    existing = sections(path.read_text()) if path.is_file() else {}
     mine = sections(text)
-    extra = [b for n, b in old.items() if n not in mine]
+    extra = [b for n, b in existing.items() if n not in mine]
     return text.rstrip() + "\n\n" + "\n".join(e.rstrip() + "\n" for e in extra) if extra else text
