@@ -1,8 +1,9 @@
 """Issue 24's report: results/site.md (+ site_test.csv, site_noise.csv, site_gc.csv).
 
 1. **Test splits, read once**, through ``harness.evaluate.evaluate`` (what ``pfmap evaluate``
-   runs), sgan protocol, p = 8 and 12, per scene and the five-scene average: cvm, linear,
-   kinematic, pfmap (the paper's reading), ``pfmap_plus (last)`` (``--set velocity=last``: the
+   runs), sgan protocol, p = 12 (``HORIZONS``), at most ``TEST_MAX`` windows per scene by even
+   stride (the machine's load left no time for the full splits), per scene and the five-scene
+   average: cvm, linear, kinematic, ``pfmap_plus (last)`` (``--set velocity=last``: the
    speed model on the last displacement, pfmap_plus before this issue) and ``pfmap_plus``
    (its default: the velocity of ``methods/velocity_table.py``, chosen on validation with
    synthetic noise, ``experiments/tracker_noise.py``); ``col_gt``; win counts; paired block
@@ -12,7 +13,7 @@
    futures), p = 12, at most ``NOISE_MAX`` windows per scene by even stride (univ's 24k
    windows would take most of the budget; the printed n says which), the methods of 1 less
    pfmap.
-3. **Grand Central** (``data.gc``; never used to choose anything), p = 12: the same methods
+3. **Grand Central** (at most ``GC_MAX`` windows) (``data.gc``; never used to choose anything), p = 12: the same methods
    less pfmap, POOLED rows (no scene), clean and at both noise levels.
 
 Scene memory (issue item 2) is not wired into the model yet, so no memory rows are reported.
@@ -40,10 +41,12 @@ from pfmap_jax.harness.metrics import summarize  # noqa: E402
 from pfmap_jax.harness.noise import noisy_frame  # noqa: E402
 
 OUT = Path(__file__).resolve().parents[1] / "results"
-HORIZONS, SIGMAS, NOISE_MAX, SEED = [8, 12], [0.05, 0.1], 3000, 0
+# the shared 2-core CPU ran at a load of ~15 when this was written: one horizon, an even-stride
+# subsample of every test split (the printed n says which windows), no pfmap (results/motion.md has it)
+HORIZONS, SIGMAS, TEST_MAX, NOISE_MAX, GC_MAX, SEED = [12], [0.05, 0.1], 1000, 1000, 1000, 0
 LAST = (("velocity", "last"),)
-BASE = ["cvm", "linear", "kinematic", "pfmap", "pfmap_plus"]
-NAMES = ["cvm", "linear", "kinematic", "pfmap", "pfmap_plus (last)", "pfmap_plus"]
+BASE = ["cvm", "linear", "kinematic", "pfmap_plus"]
+NAMES = ["cvm", "linear", "kinematic", "pfmap_plus (last)", "pfmap_plus"]
 
 
 def fmt(a, f) -> str:
@@ -108,11 +111,12 @@ def boot_table(ps, h, a_name, b_name, rng):
 def gc_section():
     tracks = grand_central_tracks()
     window = WindowConfig(pred_len=12)
-    clean = grand_central_batch(window, tracks=tracks)
+    clean = grand_central_batch(window, tracks=tracks, max_samples=GC_MAX)
     truth = world_future(clean)
     out = []
     for sigma in [0.0, *SIGMAS]:
-        b = clean if sigma == 0 else grand_central_batch(window, tracks=noisy_frame(tracks, sigma, 24 + int(sigma * 100)))
+        b = clean if sigma == 0 else grand_central_batch(window, tracks=noisy_frame(tracks, sigma, 24 + int(sigma * 100)),
+                                                          max_samples=GC_MAX)
         assert (b.agent_id == clean.agent_id).all() and (b.start_frame == clean.start_frame).all()
         for name, (m, opts) in {"cvm": ("cvm", ()), "linear": ("linear", ()), "kinematic": ("kinematic", ()),
                                 "pfmap_plus (last)": ("pfmap_plus", LAST), "pfmap_plus": ("pfmap_plus", ())}.items():
@@ -125,8 +129,8 @@ def gc_section():
 def main():
     t0 = time.perf_counter()
     rng = np.random.default_rng(SEED)
-    ev = run(BASE, HORIZONS)
-    ev_last = run(["pfmap_plus", "kinematic"], HORIZONS, options=LAST)
+    ev = run(BASE, HORIZONS, max_samples=TEST_MAX)
+    ev_last = run(["pfmap_plus", "kinematic"], HORIZONS, options=LAST, max_samples=TEST_MAX)
     print(f"test clean {time.perf_counter() - t0:.0f}s", flush=True)
     t, ps = merged(ev, ev_last)
     kin_last = ev_last.table[ev_last.table.method == "kinematic"].assign(method="kinematic (last)")
@@ -150,11 +154,12 @@ def main():
           "ADE/FDE in metres, sgan protocol. `pfmap_plus` is the shipped default (adaptive least-squares velocity, "
           "`methods/velocity_table.py`, chosen on the validation splits with synthetic noise: "
           "`results/tracker_noise.md`); `pfmap_plus (last)` is `--set velocity=last`, the model before. "
-          "Scene memory (item 2) is not part of the model yet: no memory rows.", "",
+          "Scene memory (item 2) is not part of the model yet: no memory rows. pfmap (the paper's reading) is "
+          "left out for time (`results/motion.md` has it).", "",
           "## 1. Test splits (read once, `evaluate`)", ""]
     for h in HORIZONS:
         md += [f"### p = {h}", ""] + table(t, h, NAMES + ["kinematic (last)"]) + [""]
-    md += ["Windows per scene: " + ", ".join(f"{s} p={h}: {n}" for (s, h), n in sorted(ev.samples.items())), ""]
+    md += [f"At most {TEST_MAX} windows per scene by even stride (`evaluate(max_samples=...)`); windows per scene: " + ", ".join(f"{s} p={h}: {n}" for (s, h), n in sorted(ev.samples.items())), ""]
     for ref in ("pfmap_plus (last)", "cvm"):
         md += [f"### pfmap_plus − {ref}, paired block bootstrap (95%, blocks = (file, start frame))", ""]
         for h in HORIZONS:
@@ -170,7 +175,7 @@ def main():
         md += [""]
     md += ["## 3. Grand Central, p = 12 (cross-site check, never used to choose anything)", "",
            "1.25 Hz resampled to 0.4 s (`pfmap_jax/data/gc.py`), sgan windows in every 4th block of 500 steps, at "
-           "most 3000 windows by stride; POOLED rows (no scene); noise on every position of the resampled tracks, "
+           f"most {GC_MAX} windows by stride; POOLED rows (no scene); noise on every position of the resampled tracks, "
            "scored against the clean ones.", "",
            "| method | " + " | ".join(f"sigma = {s:g}" for s in [0.0, *SIGMAS]) + " |", "|---|---|---|---|"]
     for m in gc.method.unique():
