@@ -1,18 +1,15 @@
 """Issue 24's report: results/site.md (+ site_test.csv, site_noise.csv, site_gc.csv).
 
 1. **Test splits, read once**, through ``harness.evaluate.evaluate`` (what ``pfmap evaluate``
-   runs), sgan protocol, p = 12 (``HORIZONS``), at most ``TEST_MAX`` windows per scene by even
-   stride (the machine's load left no time for the full splits), per scene and the five-scene
-   average: cvm, linear, kinematic, ``pfmap_plus (last)`` (``--set velocity=last``: the
+   runs), sgan protocol, p = 8 and 12 (``HORIZONS``), every window (``TEST_MAX`` None), per
+   scene and the five-scene average: cvm, linear, kinematic, pfmap, ``pfmap_plus (last)`` (``--set velocity=last``: the
    speed model on the last displacement, pfmap_plus before this issue) and ``pfmap_plus``
    (its default: the velocity of ``methods/velocity_table.py``, chosen on validation with
    synthetic noise, ``experiments/tracker_noise.py``); ``col_gt``; win counts; paired block
    bootstrap 95% intervals of pfmap_plus against pfmap_plus (last) and against cvm.
 2. **Tracker noise on test**: Gaussian noise of sigma = 0.05 and 0.1 m on every position of
    the test files (``evaluate(noise=...)``: one draw per row, scored against the clean
-   futures), p = 12, at most ``NOISE_MAX`` windows per scene by even stride (univ's 24k
-   windows would take most of the budget; the printed n says which), the methods of 1 less
-   pfmap.
+   futures), p = 12, every window (``NOISE_MAX`` None), the methods of 1 less pfmap.
 3. **Grand Central** (at most ``GC_MAX`` windows) (``data.gc``; never used to choose anything), p = 12: the same methods
    less pfmap, POOLED rows (no scene), clean and at both noise levels.
 
@@ -41,12 +38,11 @@ from pfmap_jax.harness.metrics import summarize  # noqa: E402
 from pfmap_jax.harness.noise import noisy_frame  # noqa: E402
 
 OUT = Path(__file__).resolve().parents[1] / "results"
-# the shared 2-core CPU ran at a load of ~15 when this was written: one horizon, an even-stride
-# subsample of every test split (the printed n says which windows), no pfmap (results/motion.md has it)
-HORIZONS, SIGMAS, TEST_MAX, NOISE_MAX, GC_MAX, SEED = [12], [0.05, 0.1], 1000, 1000, 1000, 0
+# None: every window of the split (an int: an even-stride subsample, said in the report)
+HORIZONS, SIGMAS, TEST_MAX, NOISE_MAX, GC_MAX, SEED = [8, 12], [0.05, 0.1], None, None, 3000, 0
 LAST = (("velocity", "last"),)
-BASE = ["cvm", "linear", "kinematic", "pfmap_plus"]
-NAMES = ["cvm", "linear", "kinematic", "pfmap_plus (last)", "pfmap_plus"]
+BASE = ["cvm", "linear", "kinematic", "pfmap", "pfmap_plus"]
+NAMES = ["cvm", "linear", "kinematic", "pfmap", "pfmap_plus (last)", "pfmap_plus"]
 
 
 def fmt(a, f) -> str:
@@ -154,19 +150,18 @@ def main():
           "ADE/FDE in metres, sgan protocol. `pfmap_plus` is the shipped default (adaptive least-squares velocity, "
           "`methods/velocity_table.py`, chosen on the validation splits with synthetic noise: "
           "`results/tracker_noise.md`); `pfmap_plus (last)` is `--set velocity=last`, the model before. "
-          "Scene memory (item 2) is not part of the model yet: no memory rows. pfmap (the paper's reading) is "
-          "left out for time (`results/motion.md` has it).", "",
+          "Scene memory (item 2) is not part of the model yet: no memory rows.", "",
           "## 1. Test splits (read once, `evaluate`)", ""]
     for h in HORIZONS:
         md += [f"### p = {h}", ""] + table(t, h, NAMES + ["kinematic (last)"]) + [""]
-    md += [f"At most {TEST_MAX} windows per scene by even stride (`evaluate(max_samples=...)`); windows per scene: " + ", ".join(f"{s} p={h}: {n}" for (s, h), n in sorted(ev.samples.items())), ""]
+    md += [f"Windows per scene ({'all' if TEST_MAX is None else f'at most {TEST_MAX} by even stride'}): " + ", ".join(f"{s} p={h}: {n}" for (s, h), n in sorted(ev.samples.items())), ""]
     for ref in ("pfmap_plus (last)", "cvm"):
         md += [f"### pfmap_plus − {ref}, paired block bootstrap (95%, blocks = (file, start frame))", ""]
         for h in HORIZONS:
             md += boot_table(ps, h, "pfmap_plus", ref, rng)[(0 if h == HORIZONS[0] else 2):]
         md.append("")
     md += ["## 2. Tracker noise on the test files (every position, scored against the clean futures), p = 12", "",
-           f"At most {NOISE_MAX} windows per scene by even stride; n: "
+           f"Windows ({'all' if NOISE_MAX is None else f'at most {NOISE_MAX} by even stride'}): "
            + ", ".join(f"{s}: {n}" for (s, h), n in sorted(noisy[SIGMAS[0]][2].samples.items())), ""]
     for sg, (nt, nps, _) in noisy.items():
         md += [f"### sigma = {sg} m", ""] + table(nt, 12, ["cvm", "linear", "kinematic", "pfmap_plus (last)",
