@@ -7,6 +7,8 @@ predictor), per scene and per agent.
 from __future__ import annotations
 
 import numpy as np
+import pytest
+
 from pfmap_jax import methods
 from pfmap_jax.data.windows import WindowConfig, scene_batch
 from pfmap_jax.harness.evaluate import evaluate
@@ -24,14 +26,23 @@ def test_some_methods_sample():
     assert {"pfmap", "pfmap_plus", "simk"} <= set(_samplers())
 
 
-def test_best_of_k_is_never_above_the_prediction_on_any_scene():
+def _check_best_of_k(scenes):
     samplers = _samplers()
-    ev = evaluate(samplers, SCENES, [8], part="val", max_samples=16, samples=4, progress=False)
+    ev = evaluate(samplers, scenes, [8], part="val", max_samples=16, samples=4, progress=False)
     rows = ev.table.query("scene != 'avg'")
-    assert sorted(set(rows.scene)) == sorted(SCENES) and sorted(set(rows.method)) == sorted(samplers)
+    assert sorted(set(rows.scene)) == sorted(scenes) and sorted(set(rows.method)) == sorted(samplers)
     cols = ["scene", "method", "ade", "min_ade_k", "fde", "min_fde_k"]
     assert (rows.min_ade_k <= rows.ade + 1e-9).all(), rows[cols]
     assert (rows.min_fde_k <= rows.fde + 1e-9).all(), rows[cols]
+
+
+def test_best_of_k_is_never_above_the_prediction_on_zara1():
+    _check_best_of_k(["zara1"])  # where pfmap's samples missed its prediction
+
+
+@pytest.mark.slow
+def test_best_of_k_is_never_above_the_prediction_on_any_scene():
+    _check_best_of_k(SCENES)
 
 
 def test_sample_zero_is_the_prediction_and_the_rest_are_draws():
