@@ -239,6 +239,12 @@ def walk_cells(cells, length, start_xy, end_xy, grid: GridConfig, p: int):
 TIE_RTOL = 1e-4  # relative gap under which two moves of the descent count as tied
 
 
+def _tie_gap(x):
+    """The tie gap at a value x [...]: TIE_RTOL * |x|, 0 where x is infinite (so an infinite
+    value keeps its own meaning and no inf - inf arises)."""
+    return TIE_RTOL * jnp.abs(jnp.where(jnp.isfinite(x), x, 0.0))
+
+
 class _DescentCarry(NamedTuple):
     buf: jax.Array  # [n_max, 2] int32 cells so far
     k: jax.Array  # [] int32 cells written
@@ -256,8 +262,9 @@ class Descent(NamedTuple):
 
 def stopping_descent(value, cost, init, start_ij, *, cell: float = 0.2, n_max: int = 64) -> Descent:
     """Greedy descent on V [H, W] from start_ij [2] while moving beats stopping: the best
-    neighbour's ``|d| cost + V`` is below the terminal cost ``init`` of the current cell (ties
-    stop). cost [H, W] per metre. A start with V = +inf does not move. With a pinned ``init``
+    neighbour's ``|d| cost + V`` is below the terminal cost ``init`` of the current cell by
+    more than the tie gap (``_tie_gap``; ties stop), and moves within that gap of the best are
+    taken in OFFSETS order. cost [H, W] per metre. A start with V = +inf does not move. With a pinned ``init``
     (0 at the target, +inf elsewhere) it is ``greedy_descent`` (tested). Written for one grid;
     vmapped by the caller. Returns ``Descent(cells [n_max, 2], length [], truncated [])``."""
     h, w = value.shape
@@ -272,11 +279,11 @@ def stopping_descent(value, cost, init, start_ij, *, cell: float = 0.2, n_max: i
         best = jnp.min(vals)
         # moves within TIE_RTOL of the best are tied (equal-cost staircases differ only by
         # float rounding); the first tied move in OFFSETS order is taken
-        b = jnp.argmax(vals <= best + TIE_RTOL * jnp.abs(jnp.where(jnp.isfinite(best), best, 0.0)))
+        b = jnp.argmax(vals <= best + _tie_gap(best))
         stop = init[cur[0], cur[1]]
         # moving must beat stopping by more than the tie gap (an infinite terminal cost: any
         # finite move beats it)
-        stop = stop - TIE_RTOL * jnp.abs(jnp.where(jnp.isfinite(stop), stop, 0.0))
+        stop = stop - _tie_gap(stop)
         return nbr[b], vals[b] < stop
 
     def body(c: _DescentCarry):
