@@ -1,7 +1,7 @@
 """Per-kernel (XLA:CPU thunk) times of one jitted call, from a jax.profiler trace.
 
-A host-side helper used by hand while writing the batch kernels (``maps/batch*.py``,
-``path/batch_*.py``), to see which XLA kernel of a stage costs what, e.g.
+A host-side helper used by hand while writing the batch kernels (``maps/feature_map.py``,
+``path/walk.py``, ``path/shortcut.py``), to see which XLA kernel of a stage costs what, e.g.
 ``kernel_times(jax.jit(f).lower(*args).compile(), args)``. Not run by any script.
 
 ``kernel_times(compiled, args, reps)`` -> list of

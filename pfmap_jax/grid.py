@@ -22,6 +22,14 @@ def safe_norm(x, axis: int = -1):
     return jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1.0)), 0.0)
 
 
+def materialise(x):
+    """``x`` itself as its own kernel (a product reduction with 1 over a new leading axis:
+    exact, and a fusion root on XLA:CPU), so that no consumer fuses, and FMA-contracts, its
+    producers. (``lax.optimization_barrier`` does not survive XLA:CPU's pipeline as a fusion
+    boundary.)"""
+    return jnp.prod(jnp.stack([x, jnp.ones_like(x)]), axis=0)
+
+
 @dataclasses.dataclass(frozen=True)
 class GridConfig:
     """Static grid geometry. Hashable, so it can be a static argument of ``jax.jit``."""

@@ -99,6 +99,16 @@ def query_arrays(batch: Batch, dtype=jnp.float32) -> Query:
                  obs_steps=jnp.asarray(batch.obs_steps, jnp.int32))
 
 
+def one_batch(tree):
+    """Every array leaf of ``tree`` with a leading batch axis of 1: one query as a batch of one."""
+    return jax.tree.map(lambda x: jnp.asarray(x)[None], tree)
+
+
+def first(tree):
+    """Row 0 of every leaf of ``tree``: the query of a batch of one."""
+    return jax.tree.map(lambda x: x[0], tree)
+
+
 class Database(NamedTuple):
     """The crowd database: fixed-shape structures, agent frames, metres (section 3.1).
 

@@ -9,7 +9,7 @@ when the split is smaller than B):
 ``matching``       ``PFMap.candidates`` (descriptors + representative-tree top-k, host loop
                    over fixed query chunks).
 ``map``            personality, eq. 14 destination and eq. 13 map for the whole batch in
-                   one jitted call, as the predictor runs it (``maps.batch``).
+                   one jitted call, as the predictor runs it (``maps.query``).
 ``relaxation``     Bellman-Ford to convergence (``distance_to_target`` vmapped) on the cost
                    maps of that batch, one jitted call.
 ``relaxation_threads``  the same through the host API ``relax_batch`` (one chunk per worker,
@@ -59,7 +59,7 @@ from pfmap_jax import memo
 from pfmap_jax.data.windows import WindowConfig, scene_batch
 from pfmap_jax.grid import GridConfig
 from pfmap_jax.harness.evaluate import evaluate
-from pfmap_jax.maps.batch import batch_query_maps
+from pfmap_jax.maps.query import query_maps
 from pfmap_jax.methods import Context
 from pfmap_jax.methods.pfmap import model_from_context
 from pfmap_jax.path import reference
@@ -194,7 +194,7 @@ def bench_batch(model, batch: Batch, cfg: BenchConfig) -> dict:
 
     # map construction (personality, destination, eq. 13)
     args = (params, query_arrays(batch), jnp.asarray(cand, jnp.float32), jnp.asarray(cand_mask))
-    tm = time_jitted(lambda prm, q, c, m: batch_query_maps(prm, mcfg, q, c, m), args, cfg.repeats)
+    tm = time_jitted(lambda prm, q, c, m: query_maps(prm, mcfg, q, c, m), args, cfg.repeats)
     fm, dest, _person = tm["out"]
     row["map"] = _stage(tm, B)
 

@@ -1,11 +1,10 @@
-"""The probabilistic feature map of section 3.2 (eq. 13), one agent at a time.
+"""The probabilistic feature map of section 3.2 (eq. 13) for a batch of query structures.
 
     w_ij = w0 + phi_in + phi_o + phi_c + phi_d + phi_l + phi_v + phi_dmin
 
-``build_map`` is written for one query structure (agent frame: origin at the last
-observed position, x along the heading); ``maps.batch.batch_build_map`` is its layout for
-a batch. Each term is switched by ``cfg.terms``. The whole stage
-for one ``Query`` (personality, eq. 14 destination, this map) is ``maps.query.query_map``.
+``build_map`` takes every input with a leading [B] (agent frames: origin at the last observed
+position, x along the heading) and returns a ``FeatureMap`` [B, ...]; one query is a batch of
+one (``maps.query.query_map``). Each term is switched by ``cfg.terms``.
 
 The two infinite terms are not stored as infinities, so that nothing downstream ever
 meets ``inf - inf`` or ``0 * inf`` (NaN):
@@ -37,6 +36,24 @@ Cell rules (readings; see ``MapConfig`` for the options):
   (METHOD reading: a radius, not the squared distance the formula literally writes).
 * phi_dmin: eta (once, not per neighbour) on cells whose centre is within ``d`` of some
   neighbour's last seen position (figure 5f), only when ``d > 0``.
+
+Layout (XLA:CPU, batch 4096: about 3x the time of the per-agent kernels vmapped):
+
+* phi_v / phi_dmin: the squared offsets of the cell centres are separable (``dx^2`` depends
+  on the row, ``dy^2`` on the column), so only ``[K, H]`` and ``[K, W]`` are computed, and
+  ``sqrt(sq) <= r`` becomes ``sq <= T(r)`` with ``T(r)`` the largest float32 whose square root
+  rounds to at most ``r`` (``sqrt_threshold``, exact): one add and one compare per
+  (neighbour, cell).
+* obstacles: a loop over the slots up to the last real one in the batch (zero trips in a
+  scene without obstacles).
+* the scatter-adds of phi_in / phi_c: one flat 1-D scatter into ``[B * H * W]`` (a vmapped
+  2-D scatter is a serial loop with a batch index per update on XLA:CPU).
+* sums of squares over a trailing axis of 2 are two adds of separately rounded products,
+  materialised (``_squares``, ``grid.materialise``) where a loop fusion would otherwise contract
+  ``a * b + c`` into one FMA: the values do not depend on how XLA fuses the consumers.
+
+Dtypes: float32 values (``params.w0.dtype``), int32 cell indices (a flat index
+``b * H * W + cell`` needs ``B * H * W < 2**31``: 3.4 million queries per call), bool masks.
 """
 from __future__ import annotations
 
@@ -44,30 +61,33 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
+from jax import lax
 
+from pfmap_jax.grid import GridConfig, materialise
 from pfmap_jax.maps.influence import neighbour_influence
 from pfmap_jax.params import MapConfig, MapParams
 
 
 class MapTerms(NamedTuple):
-    """The finite additive terms of eq. 13, each [H, W] (zeros when switched off)."""
+    """The finite additive terms of eq. 13, each [B, H, W] (zeros when switched off)."""
 
-    neighbours: jax.Array  # [H, W]  phi_in (<= 0)
-    candidates: jax.Array  # [H, W]  phi_c (>= 0)
-    linearity: jax.Array  # [H, W]  phi_l (0 or mu)
-    speed: jax.Array  # [H, W]  phi_v (0 or nu)
-    min_distance: jax.Array  # [H, W]  phi_dmin (0 or eta)
+    neighbours: jax.Array  # [B, H, W]  phi_in (<= 0)
+    candidates: jax.Array  # [B, H, W]  phi_c (>= 0)
+    linearity: jax.Array  # [B, H, W]  phi_l (0 or mu)
+    speed: jax.Array  # [B, H, W]  phi_v (0 or nu)
+    min_distance: jax.Array  # [B, H, W]  phi_dmin (0 or eta)
 
 
 class FeatureMap(NamedTuple):
-    """One agent's map (leading ``[B]`` on every field when batched)."""
+    """The maps of a batch (shapes without the leading [B] for one query)."""
 
-    weights: jax.Array  # [H, W]  finite: w0 + sum(terms)
-    passable: jax.Array  # [H, W] bool  False where phi_o = -inf (all True when off)
-    target_ij: jax.Array  # [2] int32  cell of the destination (phi_d = +inf), clipped into the grid
-    target_inside: jax.Array  # [] bool  destination inside the rectangle (else target_ij is clipped)
-    has_target: jax.Array  # [] bool  the destination term is on
-    terms: MapTerms  # each [H, W]
+    weights: jax.Array  # [B, H, W]  finite: w0 + sum(terms)
+    passable: jax.Array  # [B, H, W] bool  False where phi_o = -inf (all True when off)
+    target_ij: jax.Array  # [B, 2] int32  cell of the destination (phi_d = +inf), clipped into the grid
+    target_inside: jax.Array  # [B] bool  destination inside the rectangle (else target_ij is clipped)
+    has_target: jax.Array  # [B] bool  the destination term is on
+    terms: MapTerms  # each [B, H, W]
 
 
 def with_infinities(fm: FeatureMap):
@@ -82,75 +102,91 @@ def with_infinities(fm: FeatureMap):
     return jnp.where(hit & fm.has_target[..., None, None], jnp.inf, w)
 
 
-def _scatter(cfg: MapConfig, xy, vals):
-    """Sum ``vals`` [...] into the cells of points ``xy`` [..., 2] -> [H, W]; outside points drop."""
-    g = cfg.grid
-    i, j, inside = g.cell_of(xy)
-    flat = (i * g.cols + j).reshape(-1)
-    v = jnp.where(inside, vals, 0.0).reshape(-1)
-    return jnp.zeros(g.rows * g.cols, v.dtype).at[flat].add(v).reshape(g.shape)
+# ----------------------------------------------------------------------------- exact helpers
+
+
+def sqrt_threshold(d):
+    """``T(d)``: the largest float32 ``x >= 0`` with ``sqrt(x) <= d`` (IEEE sqrt). d [...] -> [...].
+
+    ``sqrt`` is correctly rounded, hence monotone, so ``sqrt(x) <= d  <=>  x <= T(d)`` for
+    every ``x >= 0``. ``T(d)`` lies within a few ulps of ``fl(d * d)``; the candidates
+    ``fl(d*d) + k ulp``, k = -4..4, are tested and the largest that passes is kept (checked
+    against NumPy, ``tests/maps/test_feature_map.py``). d < 0 gives -1 and so does NaN (no x
+    passes), as ``sqrt(x) <= d`` would. Denormals: XLA:CPU flushes them to zero on both sides
+    of the comparison, and the equivalence holds there too.
+    """
+    d = jnp.asarray(d, jnp.float32)
+    bits = lax.bitcast_convert_type(d * d, jnp.int32)
+    best = jnp.full_like(d, -1.0)
+    for k in range(-4, 5):  # ascending, so the last passing candidate is the largest
+        x = lax.bitcast_convert_type(jnp.maximum(bits + k, 0), jnp.float32)
+        best = jnp.where(jnp.sqrt(x) <= d, x, best)  # NaN candidates (past inf) never pass
+    return jnp.where(d >= 0, best, -1.0)
+
+
+def _squares(x):
+    """``x * x`` rounded on its own and materialised. x [...] -> [...]."""
+    return materialise(x * x)
 
 
 def _norm(x):
-    """|x| over the last axis (0 at 0, with a finite gradient there). For 2-vectors the two
-    squares are added explicitly: XLA:CPU hands a reduction over a trailing axis of 2 to a
-    library kernel that measured 4 ns per element on the [H, W, K] cell-to-neighbour
-    distances of a vmapped map, against a loop fusion for the plain sum (same value: a sum
-    of two terms does not depend on the order)."""
-    sq = x[..., 0] * x[..., 0] + x[..., 1] * x[..., 1] if x.shape[-1] == 2 else jnp.sum(x * x, axis=-1)
+    """|x| over the last axis of 2 (0 at 0, with a finite gradient there). The two squares are
+    added explicitly: XLA:CPU hands a reduction over a trailing axis of 2 to a library kernel
+    (4 ns per element), against a loop fusion for the plain sum."""
+    sq = x[..., 0] * x[..., 0] + x[..., 1] * x[..., 1]
     return jnp.where(sq > 0, jnp.sqrt(jnp.where(sq > 0, sq, 1.0)), 0.0)
 
 
-def obstacle_cells(cfg: MapConfig, seg, seg_mask, circ, circ_mask):
-    """Blocked cells [H, W] bool. seg [S, 4] (x1, y1, x2, y2), circ [C, 3] (x, y, r)."""
-    g = cfg.grid
-    c = g.centres()  # [H, W, 2]
-    cx, cy = c[..., 0][..., None], c[..., 1][..., None]  # [H, W, 1]
-    ax, ay, bx, by = (seg[:, k] for k in range(4))  # [S]
-    px, py, r = circ[:, 0], circ[:, 1], circ[:, 2]  # [C]
-    m = cfg.obstacle_margin
-    if cfg.obstacle_rule == "touch":
-        # Obstacles lying exactly on a cell border block both sides: 10 um of slack
-        # keeps float32 rounding from dropping them from both.
-        h = 0.5 * g.cell + m + 1e-5
-        # Separating axes of a segment and a square: x, y and the segment's normal.
-        over_x = (jnp.minimum(ax, bx) <= cx + h) & (jnp.maximum(ax, bx) >= cx - h)
-        over_y = (jnp.minimum(ay, by) <= cy + h) & (jnp.maximum(ay, by) >= cy - h)
-        nx, ny = -(by - ay), bx - ax
-        over_n = jnp.abs(nx * (cx - ax) + ny * (cy - ay)) <= h * (jnp.abs(nx) + jnp.abs(ny))
-        seg_hit = over_x & over_y & over_n  # [H, W, S]
-        qx = jnp.clip(px, cx - h, cx + h)  # nearest point of the square to the circle centre
-        qy = jnp.clip(py, cy - h, cy + h)
-        circ_hit = (qx - px) ** 2 + (qy - py) ** 2 <= r**2  # [H, W, C]
-    else:
-        dx, dy = bx - ax, by - ay
-        len2 = dx * dx + dy * dy
-        t = jnp.clip(((cx - ax) * dx + (cy - ay) * dy) / jnp.where(len2 > 0, len2, 1.0), 0.0, 1.0)
-        ex, ey = cx - (ax + t * dx), cy - (ay + t * dy)
-        seg_hit = ex * ex + ey * ey <= (0.5 * g.cell + m) ** 2
-        circ_hit = (cx - px) ** 2 + (cy - py) ** 2 <= (r + m) ** 2
-    return jnp.any(seg_hit & seg_mask, axis=-1) | jnp.any(circ_hit & circ_mask, axis=-1)
+def scatter_cells(grid: GridConfig, xy, vals):
+    """Sum ``vals`` [B, N] into the cells of ``xy`` [B, N, 2] -> [B, H, W], points outside drop.
+
+    One flat 1-D scatter-add, point 0 first, in the cells of ``grid.cell_of``.
+    """
+    B, N = vals.shape
+    hw = grid.rows * grid.cols
+    i, j, inside = grid.cell_of(xy)  # [B, N]
+    v = jnp.where(inside, vals, 0.0)
+    idx = (jnp.arange(B, dtype=jnp.int32)[:, None] * hw + i * grid.cols + j).reshape(-1)
+    out = jnp.zeros(B * hw, vals.dtype).at[idx].add(v.reshape(-1), mode="promise_in_bounds")
+    return out.reshape((B,) + grid.shape)
 
 
-def neighbour_term(params: MapParams, cfg: MapConfig, obs, nbr, nbr_mask):
-    """phi_in [H, W]. obs [f, 2], nbr [K, f, 2], nbr_mask [K, f]."""
-    f = obs.shape[0]
-    influence = neighbour_influence(obs, nbr, nbr_mask, dt=cfg.dt)  # [K, f]
-    decay = params.nbr_decay ** jnp.arange(f - 1, -1, -1, dtype=obs.dtype)  # [f]  0.1^(f-t)
-    vals = -params.nbr_scale * decay[None] * influence  # [K, f]
-    return _scatter(cfg, nbr, jnp.where(nbr_mask, vals, 0.0))
+# ----------------------------------------------------------------------------- per-cell terms
 
 
-def candidate_term(params: MapParams, cfg: MapConfig, cand, cand_mask):
-    """phi_c [H, W]. cand [k, p, 2], cand_mask [k]: weighted one-hot visit counts."""
-    n = min(cand.shape[0], cfg.n_candidates)
-    w = params.cand_w[:n] * jnp.asarray(cand_mask[:n], params.cand_w.dtype)  # [n]
-    vals = jnp.broadcast_to(w[:, None], cand[:n].shape[:2])  # [n, p]
-    return _scatter(cfg, cand[:n], vals)
+def _axes(grid: GridConfig, dtype=np.float32):
+    """Row centres x [H] and column centres y [W] as constants: the values of
+    ``grid.centres()``, computed with the same float32 operations on the host (a constant
+    cannot be FMA-contracted into its consumers)."""
+    dt = np.dtype(dtype)
+    cell, x0, y0 = dt.type(grid.cell), dt.type(grid.x_min), dt.type(grid.y_min)
+    xs = (np.arange(grid.rows).astype(dt) + dt.type(0.5)) * cell
+    ys = (np.arange(grid.cols).astype(dt) + dt.type(0.5)) * cell
+    if grid.x_min != 0.0:  # XLA drops an add of 0.0
+        xs = xs + x0
+    if grid.y_min != 0.0:
+        ys = ys + y0
+    return jnp.asarray(xs), jnp.asarray(ys)
+
+
+def within_cells(grid: GridConfig, pts, thr, dtype=np.float32):
+    """Cells whose centre lies within some point's radius: ``any_k |centre - pts[k]| <= r_k``,
+    with ``thr = sqrt_threshold(r)`` [K] (-1 drops a point). pts [K, 2] -> [H, W] bool.
+
+    The distance is the square root of the two separately rounded squares summed, and
+    ``sqrt(sq) <= r  <=>  sq <= T(r)``: each (point, cell) costs one add and one compare.
+    """
+    xs, ys = _axes(grid, dtype)
+    dx2 = _squares(xs[None, :] - pts[:, 0:1])  # [K, H]
+    dy2 = _squares(ys[None, :] - pts[:, 1:2])  # [K, W]
+    near = jnp.zeros(grid.shape, bool)
+    for k in range(pts.shape[0]):  # unrolled: one fused elementwise pass, no reduction kernel
+        near = near | (dx2[k][:, None] + dy2[k][None, :] <= thr[k])
+    return near
 
 
 def linearity_cells(cfg: MapConfig, start, dest, l):
-    """Cells [H, W] bool with Linearity(i, j) <= l against the segment start -> dest."""
+    """Cells [H, W] bool with Linearity(i, j) <= l against the segment start [2] -> dest [2]."""
     g = cfg.grid
     rel = g.centres() - start  # [H, W, 2]
     line = dest - start
@@ -169,84 +205,158 @@ def linearity_cells(cfg: MapConfig, start, dest, l):
     return ok & overlaps & (lin <= l)
 
 
-def _last_seen(nbr, nbr_mask):
-    """Last seen position [K, 2] and whether each neighbour was seen at all [K]."""
+def last_seen(nbr, nbr_mask):
+    """Last seen position [K, 2] of every neighbour and whether it was seen at all [K].
+    nbr [K, f, 2], nbr_mask [K, f]."""
     f = nbr.shape[1]
     last = f - 1 - jnp.argmax(nbr_mask[:, ::-1], axis=1)  # [K]
     pos = jnp.take_along_axis(nbr, last[:, None, None], axis=1)[:, 0]  # [K, 2]
     return pos, jnp.any(nbr_mask, axis=1)
 
 
-def build_map(
-    params: MapParams,
-    cfg: MapConfig,
-    obs,
-    nbr,
-    nbr_mask,
-    person,
-    seg,
-    seg_mask,
-    circ,
-    circ_mask,
-    cand,
-    cand_mask,
-    dest,
-) -> FeatureMap:
-    """Feature map of one query structure (eq. 13). Jittable with ``cfg`` static.
+def _segment_hit(cfg: MapConfig, s, c):
+    """Cells [H, W] hit by one segment s [4] (x1, y1, x2, y2); c [H, W, 2] cell centres."""
+    g = cfg.grid
+    cx, cy = c[..., 0], c[..., 1]
+    ax, ay, bx, by = s[0], s[1], s[2], s[3]
+    m = cfg.obstacle_margin
+    if cfg.obstacle_rule == "touch":
+        # Obstacles lying exactly on a cell border block both sides: 10 um of slack keeps
+        # float32 rounding from dropping them from both.
+        h = 0.5 * g.cell + m + 1e-5
+        # Separating axes of a segment and a square: x, y and the segment's normal.
+        over_x = (jnp.minimum(ax, bx) <= cx + h) & (jnp.maximum(ax, bx) >= cx - h)
+        over_y = (jnp.minimum(ay, by) <= cy + h) & (jnp.maximum(ay, by) >= cy - h)
+        nx, ny = -(by - ay), bx - ax
+        over_n = jnp.abs(nx * (cx - ax) + ny * (cy - ay)) <= h * (jnp.abs(nx) + jnp.abs(ny))
+        return over_x & over_y & over_n
+    dx, dy = bx - ax, by - ay
+    len2 = dx * dx + dy * dy
+    t = jnp.clip(((cx - ax) * dx + (cy - ay) * dy) / jnp.where(len2 > 0, len2, 1.0), 0.0, 1.0)
+    ex, ey = cx - (ax + t * dx), cy - (ay + t * dy)
+    return ex * ex + ey * ey <= (0.5 * g.cell + m) ** 2
 
-    obs [f, 2], nbr [K, f, 2], nbr_mask [K, f], person (l, v, d) scalars, seg [S, 4],
-    seg_mask [S], circ [C, 3], circ_mask [C], cand [k, p, 2], cand_mask [k], dest [2]
-    (e.g. ``predict_destination``). Everything in the agent frame.
+
+def _circle_hit(cfg: MapConfig, o, c):
+    """Cells [H, W] hit by one circle o [3] (x, y, r); c [H, W, 2] cell centres."""
+    g = cfg.grid
+    cx, cy = c[..., 0], c[..., 1]
+    px, py, r = o[0], o[1], o[2]
+    m = cfg.obstacle_margin
+    if cfg.obstacle_rule == "touch":
+        h = 0.5 * g.cell + m + 1e-5
+        qx = jnp.clip(px, cx - h, cx + h)  # nearest point of the square to the circle centre
+        qy = jnp.clip(py, cy - h, cy + h)
+        return (qx - px) ** 2 + (qy - py) ** 2 <= r**2
+    return (cx - px) ** 2 + (cy - py) ** 2 <= (r + m) ** 2
+
+
+def blocked_cells(cfg: MapConfig, seg, seg_mask, circ, circ_mask):
+    """Blocked cells [B, H, W] bool. seg [B, S, 4], seg_mask [B, S], circ [B, C, 3], circ_mask [B, C].
+
+    A loop over the slots up to the last real one anywhere in the batch (none: no trips);
+    each trip evaluates one slot for the whole batch.
     """
-    if cand.shape[1] != cfg.horizon:
-        raise ValueError(f"candidates have {cand.shape[1]} steps but cfg.horizon is {cfg.horizon}")
+    c = cfg.grid.centres()  # [H, W, 2]
+
+    def run(hit_fn, objs, mask, acc):
+        n = mask.shape[1]
+        count = jnp.max(jnp.where(mask, jnp.arange(1, n + 1, dtype=jnp.int32)[None, :], 0))
+
+        def body(k, a):
+            o = lax.dynamic_index_in_dim(objs, k, axis=1, keepdims=False)  # [B, 4] or [B, 3]
+            mk = lax.dynamic_index_in_dim(mask, k, axis=1, keepdims=False)  # [B]
+            hit = jax.vmap(lambda oo: hit_fn(cfg, oo, c))(o)  # [B, H, W]
+            return a | (hit & mk[:, None, None])
+        return lax.fori_loop(0, count, body, acc)
+
+    acc = jnp.zeros((seg.shape[0],) + cfg.grid.shape, bool)
+    return run(_circle_hit, circ, circ_mask, run(_segment_hit, seg, seg_mask, acc))
+
+
+# ----------------------------------------------------------------------------- the map
+
+
+def build_map(params: MapParams, cfg: MapConfig, obs, nbr, nbr_mask, person, seg, seg_mask, circ,
+              circ_mask, cand, cand_mask, dest, scale=None) -> FeatureMap:
+    """Feature maps of a batch (eq. 13). Jittable with ``cfg`` static.
+
+    Args:
+      obs [B, f, 2], nbr [B, K, f, 2], nbr_mask [B, K, f], person (l, v, d) each [B],
+      seg [B, S, 4], seg_mask [B, S], circ [B, C, 3], circ_mask [B, C], cand [B, k, p, 2],
+      cand_mask [B, k], dest [B, 2] (e.g. ``predict_destination``), all in agent frames.
+      scale [B] (optional, >= 1): metres per cell are ``scale`` times the configured size
+        (``pfmap_plus``): every length the map reads is divided by ``scale`` (positions,
+        candidates, destination, obstacles, ``v`` and ``d``), except that ``Imp`` (eqs. 1-2,
+        non-linear in lengths) is taken in metres and only the cells it lands in are scaled.
+    Returns:
+      ``FeatureMap`` [B, ...] (on the scaled grid with ``scale``).
+    """
     g = cfg.grid
     dtype = params.w0.dtype
+    B, f = obs.shape[:2]
     obs = jnp.asarray(obs, dtype)
     nbr, nbr_mask = jnp.asarray(nbr, dtype), jnp.asarray(nbr_mask, bool)
     cand, cand_mask = jnp.asarray(cand, dtype), jnp.asarray(cand_mask, bool)
-    dest = jnp.asarray(dest, dtype)
+    seg, circ, dest = jnp.asarray(seg, dtype), jnp.asarray(circ, dtype), jnp.asarray(dest, dtype)
     l, v, d = (jnp.asarray(x, dtype) for x in person)
-    start = obs[-1]
-    centres = g.centres().astype(dtype)  # [H, W, 2]
-    zeros = jnp.zeros(g.shape, dtype)
+    obs_m, nbr_m = obs, nbr  # metres, for Imp
+    if scale is not None:
+        inv = 1.0 / scale  # [B]
+        i2, i3, i4 = inv[:, None], inv[:, None, None], inv[:, None, None, None]
+        obs, nbr, seg, circ, cand, dest = obs * i3, nbr * i4, seg * i3, circ * i3, cand * i4, dest * i2
+        v, d = v * inv, d * inv
+    start = obs[:, -1]  # [B, 2]
+    zeros = jnp.zeros((B,) + g.shape, dtype)
 
-    phi_in = neighbour_term(params, cfg, obs, nbr, nbr_mask) if cfg.on("neighbours") else zeros
-    phi_c = candidate_term(params, cfg, cand, cand_mask) if cfg.on("candidates") else zeros
-    phi_l = (
-        jnp.where(linearity_cells(cfg, start, dest, l), params.mu, 0.0) if cfg.on("linearity") else zeros
-    )
+    if cfg.on("neighbours"):
+        K = nbr.shape[1]
+        imp = jax.vmap(lambda o, n, m: neighbour_influence(o, n, m, dt=cfg.dt))(obs_m, nbr_m, nbr_mask)
+        decay = params.nbr_decay ** jnp.arange(f - 1, -1, -1, dtype=dtype)  # [f]  0.1^(f-t)
+        vals = jnp.where(nbr_mask, -params.nbr_scale * decay[None] * imp, 0.0)  # [B, K, f]
+        phi_in = scatter_cells(g, nbr.reshape(B, K * f, 2), vals.reshape(B, K * f))
+    else:
+        phi_in = zeros
+    if cfg.on("candidates"):
+        n, p = min(cand.shape[1], cfg.n_candidates), cand.shape[2]
+        w = params.cand_w[:n][None] * jnp.asarray(cand_mask[:, :n], params.cand_w.dtype)  # [B, n]
+        vals = jnp.broadcast_to(w[:, :, None], (B, n, p))
+        phi_c = scatter_cells(g, cand[:, :n].reshape(B, n * p, 2), vals.reshape(B, n * p))
+    else:
+        phi_c = zeros
+    if cfg.on("linearity"):
+        phi_l = jnp.where(jax.vmap(lambda s, de, ll: linearity_cells(cfg, s, de, ll))(start, dest, l), params.mu, 0.0)
+    else:
+        phi_l = zeros
     if cfg.on("speed"):
-        phi_v = jnp.where(_norm(centres - start) <= v * cfg.horizon, params.nu, 0.0)
+        near = jax.vmap(lambda s, r: within_cells(g, s[None], sqrt_threshold(r)[None], dtype))(start, v * cfg.horizon)
+        phi_v = jnp.where(near, params.nu, 0.0)
     else:
         phi_v = zeros
     if cfg.on("min_distance"):
         if cfg.dmin_reference == "neighbours":
-            pos, seen = _last_seen(nbr, nbr_mask)  # [K, 2], [K]
-            # any seen neighbour within d: the nearest one's distance (sqrt is monotone, so
-            # the root of the least square is the least root: the same test, one root per cell)
-            rel = centres[:, :, None, :] - pos[None, None]  # [H, W, K, 2]
-            sq = jnp.min(jnp.where(seen, rel[..., 0] * rel[..., 0] + rel[..., 1] * rel[..., 1], jnp.inf), axis=-1)
-            near = jnp.sqrt(sq) <= d  # [H, W]
+            def one(nb, nm, di):
+                pos, seen = last_seen(nb, nm)
+                return within_cells(g, pos, jnp.where(seen, sqrt_threshold(di), -1.0), dtype)
+            near = jax.vmap(one)(nbr, nbr_mask, d)
         else:
-            near = _norm(centres - start) <= d
-        phi_dm = jnp.where(near & (d > 0), params.eta, 0.0)
+            near = jax.vmap(lambda s, di: within_cells(g, s[None], sqrt_threshold(di)[None], dtype))(start, d)
+        phi_dm = jnp.where(near & (d > 0)[:, None, None], params.eta, 0.0)
     else:
         phi_dm = zeros
 
     terms = MapTerms(phi_in, phi_c, phi_l.astype(dtype), phi_v.astype(dtype), phi_dm.astype(dtype))
     weights = params.w0 + sum(terms)
     if cfg.on("obstacles"):
-        passable = ~obstacle_cells(cfg, jnp.asarray(seg, dtype), jnp.asarray(seg_mask, bool),
-                                   jnp.asarray(circ, dtype), jnp.asarray(circ_mask, bool))
+        passable = ~blocked_cells(cfg, seg, jnp.asarray(seg_mask, bool), circ, jnp.asarray(circ_mask, bool))
     else:
-        passable = jnp.ones(g.shape, bool)
+        passable = jnp.ones((B,) + g.shape, bool)
     ti, tj, inside = g.cell_of(dest)
     return FeatureMap(
         weights=weights,
         passable=passable,
-        target_ij=jnp.stack([ti, tj]).astype(jnp.int32),
+        target_ij=jnp.stack([ti, tj], axis=-1).astype(jnp.int32),
         target_inside=inside,
-        has_target=jnp.asarray(cfg.on("destination")),
+        has_target=jnp.broadcast_to(jnp.asarray(cfg.on("destination")), (B,)),
         terms=terms,
     )

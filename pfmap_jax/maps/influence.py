@@ -24,6 +24,8 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from pfmap_jax.grid import materialise
+
 
 def imp(d, in_front, v, *, v_floor: float = 1e-3):
     """Eqs. 1-2. d [...] metres, in_front [...] bool, v [...] m/s (broadcast) -> [...]."""
@@ -57,13 +59,17 @@ def neighbour_influence(obs, nbr, nbr_mask, *, dt: float = 0.4, v_floor: float =
     ``[:, step]`` of the whole (the same arithmetic on the sliced inputs; the descriptors
     need the last step alone, and XLA does not slice the exponentials through).
     All positions in one frame (the agent frame). Use ``jax.vmap`` for a batch.
+
+    The sums over the trailing axis of 2 (``|rel|^2`` and the projection on the heading) add
+    two separately rounded, materialised products: no FMA can form whatever XLA fuses them
+    into, and XLA:CPU runs them in the elementwise kernel instead of two library reductions.
     """
     speed, heading = central_motion(obs, dt=dt)  # [f], [f, 2]
     if step is not None:
         speed, heading, obs, nbr, nbr_mask = speed[step], heading[step], obs[step], nbr[:, step], nbr_mask[:, step]
     rel = nbr - obs[None]  # [K, f, 2] ([K, 2] at one step)
-    sq = jnp.sum(rel * rel, axis=-1)
+    p = materialise(jnp.stack([rel * rel, rel * heading[None]]))  # [2, K, f, 2] rounded products
+    sq = p[0, ..., 0] + p[0, ..., 1]
     d = jnp.where(sq > 0, jnp.sqrt(jnp.where(sq > 0, sq, 1.0)), 0.0)  # [K, f]
-    in_front = jnp.sum(rel * heading[None], axis=-1) > 0  # [K, f]
-    out = imp(d, in_front, speed[None], v_floor=v_floor)
-    return jnp.where(nbr_mask, out, 0.0)
+    in_front = p[1, ..., 0] + p[1, ..., 1] > 0  # [K, f]
+    return jnp.where(nbr_mask, imp(d, in_front, speed[None], v_floor=v_floor), 0.0)

@@ -1,6 +1,6 @@
 """Personality features (l, v, d) of the PEN model from a long-term history (section 3.2.3).
 
-Written for one agent (``personality``) and vmapped once (``personalities``).
+Written for a batch (``personalities``, [B]); one agent is a batch of one (``personality``).
 
 Readings (METHOD.md section 4, and the choices left to us):
 
@@ -33,6 +33,7 @@ import jax
 import jax.numpy as jnp
 
 from pfmap_jax.grid import safe_norm
+from pfmap_jax.types import first, one_batch
 
 
 class Personality(NamedTuple):
@@ -65,21 +66,82 @@ def segment_linearity(pts, mask, *, still_eps: float = 1e-4):
     return jnp.where(long_enough, lin, jnp.where(moved, 0.0, -1.0))
 
 
-def personality(
-    hist,
-    hist_mask,
-    hist_nn,
-    *,
-    f: int = 8,
-    min_points: int = 3,
-    still_eps: float = 1e-4,
-    d_alone: float = 0.0,
-) -> Personality:
-    """(l, v, d) of one agent. hist [L, 2], hist_mask [L] bool, hist_nn [L] -> Personality.
+def prefix_count(x):
+    """Inclusive prefix sum of an int array along its last axis (log-step shifts; exact).
+
+    XLA:CPU turns ``jnp.cumsum`` of ints into an O(L^2) reduce-window; this is 6 shifted
+    adds for L = 64.
+    """
+    n = x.shape[-1]
+    s = 1
+    while s < n:
+        x = x + jnp.pad(x, [(0, 0)] * (x.ndim - 1) + [(s, 0)])[..., :n]
+        s *= 2
+    return x
+
+
+def pack_history(hist, hist_mask):
+    """Valid history points packed at the end in order (gaps closed up):
+    ``hist[argsort(mask, stable=True)]`` without a sort. hist [B, L, 2], hist_mask [B, L] ->
+    (pts [B, L, 2], msk [B, L]); the packed mask is ``slot >= L - n_valid``.
+
+    The stable order of a boolean mask is a closed form: a valid index's slot is
+    ``L - n_valid + (valid before it)``, an invalid one's ``(invalid before it)``. The points
+    are copied to their slots by one flat scatter.
+    """
+    B, L = hist_mask.shape
+    m = hist_mask.astype(jnp.int32)
+    cv, ci = prefix_count(m), prefix_count(1 - m)
+    n_valid = cv[:, -1:]
+    slot = jnp.where(hist_mask, (L - n_valid) + cv - 1, ci - 1)  # [B, L]
+    idx = (jnp.arange(B, dtype=jnp.int32)[:, None] * L + slot).reshape(-1)
+    pts = jnp.zeros((B * L, 2), hist.dtype).at[idx].set(hist.reshape(-1, 2), mode="promise_in_bounds",
+                                                       unique_indices=True)
+    return pts.reshape(B, L, 2), jnp.arange(L)[None, :] >= (L - n_valid)
+
+
+def _linearity(pts, msk, f: int, min_points: int, still_eps: float):
+    """``l`` of one agent from its packed history: pts [L, 2], msk [L] -> [] (segments of f
+    points aligned to the end)."""
+    L = pts.shape[0]
+    n_seg = -(-L // f)
+    pad = n_seg * f - L
+    pts = jnp.concatenate([jnp.zeros((pad, 2), pts.dtype), pts], axis=0).reshape(n_seg, f, 2)
+    msk = jnp.concatenate([jnp.zeros((pad,), bool), msk], axis=0).reshape(n_seg, f)
+    lin = jax.vmap(lambda p, m: segment_linearity(p, m, still_eps=still_eps))(pts, msk)  # [n_seg]
+    counted = jnp.sum(msk, axis=1) >= min(min_points, f)  # [n_seg]
+    n_counted = jnp.sum(counted)
+    l = jnp.where(n_counted > 0, jnp.sum(jnp.where(counted, lin, 0.0)) / jnp.maximum(n_counted, 1), 0.0)
+    return l.astype(pts.dtype)
+
+
+def _mean_step(hist, hist_mask):
+    """``v`` of one agent: consecutive valid pairs in the original indexing (a gap is not a
+    step). hist [L, 2], hist_mask [L] -> []."""
+    steps = safe_norm(hist[1:] - hist[:-1])  # [L-1]
+    pair = hist_mask[1:] & hist_mask[:-1]
+    n_pair = jnp.sum(pair)
+    v = jnp.where(n_pair > 0, jnp.sum(jnp.where(pair, steps, 0.0)) / jnp.maximum(n_pair, 1), 0.0)
+    return v.astype(hist.dtype)
+
+
+def _mean_distance(hist_mask, hist_nn, d_alone: float):
+    """``d`` of one agent: valid steps where another agent exists. hist_mask [L], hist_nn [L] -> []."""
+    seen = hist_mask & jnp.isfinite(hist_nn)
+    n_seen = jnp.sum(seen)
+    d = jnp.where(n_seen > 0, jnp.sum(jnp.where(seen, hist_nn, 0.0)) / jnp.maximum(n_seen, 1),
+                  jnp.asarray(d_alone, hist_nn.dtype))
+    return d.astype(hist_nn.dtype)
+
+
+def personalities(hist, hist_mask, hist_nn, *, f: int = 8, min_points: int = 3, still_eps: float = 1e-4,
+                  d_alone: float = 0.0) -> Personality:
+    """(l, v, d) of a batch. hist [B, L, 2], hist_mask [B, L] bool, hist_nn [B, L] -> Personality, [B] each.
 
     ``hist_nn`` is the distance to the nearest other agent at each step (inf if alone).
     Static keywords: ``f`` segment length, ``min_points`` smallest short segment that
     counts, ``still_eps`` metres under which a chord is zero, ``d_alone`` fallback of d.
+    Inside a jitted caller XLA drops a feature no output reads.
     """
     if f < 2:
         raise ValueError(f"segment length f must be >= 2, got {f}")
@@ -88,38 +150,13 @@ def personality(
     hist = jnp.asarray(hist)
     hist_mask = jnp.asarray(hist_mask, bool)
     hist_nn = jnp.asarray(hist_nn, hist.dtype)
-    L = hist.shape[0]
-
-    # -- l: close gaps, valid points packed at the end, segments aligned to the end.
-    order = jnp.argsort(hist_mask.astype(jnp.int32), stable=True)  # invalid first, then valid
-    pts = hist[order]
-    msk = hist_mask[order]
-    n_seg = -(-L // f)
-    pad = n_seg * f - L
-    pts = jnp.concatenate([jnp.zeros((pad, 2), hist.dtype), pts], axis=0).reshape(n_seg, f, 2)
-    msk = jnp.concatenate([jnp.zeros((pad,), bool), msk], axis=0).reshape(n_seg, f)
-    lin = jax.vmap(lambda p, m: segment_linearity(p, m, still_eps=still_eps))(pts, msk)  # [n_seg]
-    counted = jnp.sum(msk, axis=1) >= min(min_points, f)  # [n_seg]
-    n_counted = jnp.sum(counted)
-    l = jnp.where(n_counted > 0, jnp.sum(jnp.where(counted, lin, 0.0)) / jnp.maximum(n_counted, 1), 0.0)
-
-    # -- v: consecutive valid pairs in the original indexing (a gap is not a step).
-    steps = safe_norm(hist[1:] - hist[:-1])  # [L-1]
-    pair = hist_mask[1:] & hist_mask[:-1]
-    n_pair = jnp.sum(pair)
-    v = jnp.where(n_pair > 0, jnp.sum(jnp.where(pair, steps, 0.0)) / jnp.maximum(n_pair, 1), 0.0)
-
-    # -- d: valid steps where another agent exists.
-    seen = hist_mask & jnp.isfinite(hist_nn)
-    n_seen = jnp.sum(seen)
-    d = jnp.where(
-        n_seen > 0,
-        jnp.sum(jnp.where(seen, hist_nn, 0.0)) / jnp.maximum(n_seen, 1),
-        jnp.asarray(d_alone, hist.dtype),
-    )
-    return Personality(l.astype(hist.dtype), v.astype(hist.dtype), d.astype(hist.dtype))
+    pts, msk = pack_history(hist, hist_mask)
+    l = jax.vmap(lambda p, m: _linearity(p, m, f, min_points, still_eps))(pts, msk)
+    v = jax.vmap(_mean_step)(hist, hist_mask)
+    d = jax.vmap(lambda m, n: _mean_distance(m, n, d_alone))(hist_mask, hist_nn)
+    return Personality(l, v, d)
 
 
-def personalities(hist, hist_mask, hist_nn, **kw) -> Personality:
-    """Batched ``personality``: hist [B, L, 2], hist_mask [B, L], hist_nn [B, L] -> [B] each."""
-    return jax.vmap(lambda h, m, n: personality(h, m, n, **kw))(hist, hist_mask, hist_nn)
+def personality(hist, hist_mask, hist_nn, **kw) -> Personality:
+    """``personalities`` of one agent: hist [L, 2], hist_mask [L], hist_nn [L] -> Personality, [] each."""
+    return first(personalities(*one_batch((hist, hist_mask, hist_nn)), **kw))

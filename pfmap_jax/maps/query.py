@@ -1,11 +1,14 @@
-"""The map stage for one query: personality -> destination (eq. 14) -> feature map (eq. 13).
+"""The map stage of a batch: personality -> destination (eq. 14) -> feature map (eq. 13).
 
-``query_map`` is the one definition, shared by the hard model (``model.predict_one``),
-the soft relaxation (``tune``) and the host-side ``maps_for_batch`` (plots, bench), which
-is ``query_map`` vmapped and jitted once (``query_maps``).
+``batch_query_map`` is the one definition, run by the predictor (``models.pfmap``) on
+``[B, ...]`` queries; ``query_map`` is a batch of one (the soft relaxation of ``tune``
+differentiates it, vmapped); ``query_maps`` is ``batch_query_map`` jitted and
+``maps_for_batch`` its host-side convenience (plots, bench). ``scaled_map`` is one query's
+map on a grid scaled by ``scale`` (``pfmap_plus``'s tuner; the model calls
+``feature_map.build_map(..., scale=...)`` on its batch).
 
 ``MapConfig.neighbour_region`` restricts the neighbours (and the personal distance) to
-METHOD.md s.2's rectangle (``maps.region``; default "all": the K nearest, today's rule).
+METHOD.md s.2's rectangle (``maps.region``; default "all": the K nearest).
 
 Ablations switch map terms off by name (``MapConfig.terms``). Without the destination
 term the path still needs an end: eq. 14 is then taken with the candidate weights set to
@@ -21,43 +24,49 @@ import jax.numpy as jnp
 
 from pfmap_jax.maps.destination import predict_destination
 from pfmap_jax.maps.feature_map import FeatureMap, build_map
-from pfmap_jax.maps.personality import Personality, personality
+from pfmap_jax.maps.personality import Personality, personalities
 from pfmap_jax.maps.region import region_distance, region_mask
 from pfmap_jax.params import MapConfig, MapParams
-from pfmap_jax.types import Batch, Query, query_arrays
+from pfmap_jax.types import Batch, Query, first, one_batch, query_arrays
 
 
 class QueryMap(NamedTuple):
-    """Output of the map stage for one query (leading ``[B]`` on every leaf when batched)."""
+    """Output of the map stage (shapes without the leading [B] for one query)."""
 
-    fmap: FeatureMap  # weights [H, W], passable [H, W], target_ij [2], ...
-    dest: jax.Array  # [2]  eq. 14 destination, agent frame
-    person: Personality  # l, v, d: each []
+    fmap: FeatureMap  # weights [B, H, W], passable [B, H, W], target_ij [B, 2], ...
+    dest: jax.Array  # [B, 2]  eq. 14 destination, agent frame
+    person: Personality  # l, v, d: each [B]
+
+
+def batch_query_map(params: MapParams, cfg: MapConfig, q: Query, cand, cand_mask) -> QueryMap:
+    """Personality, destination and feature map of a batch. Jittable with ``cfg`` static.
+
+    q: ``Query`` fields [B, ...]; cand [B, k, p, 2] candidate futures in each query's frame;
+    cand_mask [B, k]. Returns ``QueryMap`` [B, ...].
+    """
+    person = personalities(q.hist, q.hist_mask, q.hist_nn, f=q.obs.shape[1])
+    if cfg.neighbour_region != "all":  # METHOD.md s.2's rectangle (maps.region)
+        region = cfg.neighbour_region
+        person = person._replace(d=jax.vmap(lambda o, n, m: region_distance(o, n, m, region))(q.obs, q.nbr, q.nbr_mask))
+        q = q._replace(nbr_mask=jax.vmap(lambda o, n, m: region_mask(o, n, m, region))(q.obs, q.nbr, q.nbr_mask))
+    dest_mask = cand_mask if cfg.on("destination") else jnp.zeros_like(cand_mask)
+    dest = jax.vmap(lambda o, c, m, n: predict_destination(params, cfg, o, c, m, n))(
+        q.obs, cand, dest_mask, q.obs_steps)
+    fmap = build_map(params, cfg, q.obs, q.nbr, q.nbr_mask, tuple(person), q.seg, q.seg_mask,
+                     q.circ, q.circ_mask, cand, cand_mask, dest)
+    return QueryMap(fmap, dest, person)
 
 
 def query_map(params: MapParams, cfg: MapConfig, q: Query, cand, cand_mask) -> QueryMap:
-    """Personality, destination and feature map of one query.
-
-    q: one query's ``Query`` (fields without the leading B), cand [k, p, 2] candidate
-    futures in the query's frame, cand_mask [k]. Jittable with ``cfg`` static.
-    """
-    person = personality(q.hist, q.hist_mask, q.hist_nn, f=q.obs.shape[0])
-    if cfg.neighbour_region != "all":  # METHOD.md s.2's rectangle (maps.region)
-        person = person._replace(d=region_distance(q.obs, q.nbr, q.nbr_mask, cfg.neighbour_region))
-        q = q._replace(nbr_mask=region_mask(q.obs, q.nbr, q.nbr_mask, cfg.neighbour_region))
-    dest_mask = cand_mask if cfg.on("destination") else jnp.zeros_like(cand_mask)
-    dest = predict_destination(params, cfg, q.obs, cand, dest_mask, q.obs_steps)
-    fmap = build_map(
-        params, cfg, q.obs, q.nbr, q.nbr_mask, tuple(person), q.seg, q.seg_mask,
-        q.circ, q.circ_mask, cand, cand_mask, dest,
-    )
-    return QueryMap(fmap, dest, person)
+    """``batch_query_map`` of one query: q fields without the leading B, cand [k, p, 2],
+    cand_mask [k]."""
+    return first(batch_query_map(params, cfg, *one_batch((q, cand, cand_mask))))
 
 
 @functools.partial(jax.jit, static_argnames=("cfg",))
 def query_maps(params: MapParams, cfg: MapConfig, q: Query, cand, cand_mask) -> QueryMap:
-    """``query_map`` over a batch: q fields [B, ...], cand [B, k, p, 2], cand_mask [B, k]."""
-    return jax.vmap(functools.partial(query_map, params, cfg))(q, cand, cand_mask)
+    """Jitted ``batch_query_map``: q fields [B, ...], cand [B, k, p, 2], cand_mask [B, k]."""
+    return batch_query_map(params, cfg, q, cand, cand_mask)
 
 
 def maps_for_batch(params: MapParams, cfg: MapConfig, batch: Batch, cand, cand_mask) -> QueryMap:
@@ -67,3 +76,14 @@ def maps_for_batch(params: MapParams, cfg: MapConfig, batch: Batch, cand, cand_m
     ``QueryMap(fmap, dest, person)``, every leaf with a leading [B].
     """
     return query_maps(params, cfg, query_arrays(batch), jnp.asarray(cand, jnp.float32), jnp.asarray(cand_mask, bool))
+
+
+def scaled_map(params: MapParams, cfg: MapConfig, q: Query, person: Personality, cand, cand_mask, dest,
+               scale) -> FeatureMap:
+    """One query's map on the grid scaled by ``scale`` [] (>= 1): ``build_map(..., scale=)``
+    of a batch of one. q: one query's ``Query`` (agent frame, metres), person (l, v, d) in
+    metres, cand [k, p, 2], cand_mask [k], dest [2] metres. Returns the ``FeatureMap`` in
+    scaled-grid units (``target_ij`` is D's cell on the scaled grid)."""
+    q, person, cand, cand_mask, dest, scale = one_batch((q, tuple(person), cand, cand_mask, dest, scale))
+    return first(build_map(params, cfg, q.obs, q.nbr, q.nbr_mask, person, q.seg, q.seg_mask, q.circ,
+                           q.circ_mask, cand, cand_mask, dest, scale=scale))

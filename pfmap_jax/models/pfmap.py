@@ -1,7 +1,7 @@
 """The paper's model: matching -> personality -> destination -> feature map -> shortest path.
 
 ``predict_batch`` is the model for B queries (agent frame): the map and path stages laid out
-for the batch (``maps.batch``, ``path.walk``, ``path.shortcut``); one query is a
+for the batch (``maps.query``, ``path.walk``, ``path.shortcut``); one query is a
 batch of one. ``PFMap`` binds a crowd database and its matcher (host-side, built once per
 scene) to the jitted chunks (``predict_chunk``). ``forecast_local`` returns agent-frame
 trajectories with the ``Diagnostics`` a user needs to trust them (unreached destinations,
@@ -36,7 +36,7 @@ import numpy as np
 
 from pfmap_jax.executables import cached_jit
 from pfmap_jax.errors import DataError, check_choice
-from pfmap_jax.maps.batch import batch_query_map
+from pfmap_jax.maps.query import batch_query_map
 from pfmap_jax.maps.feature_map import FeatureMap
 from pfmap_jax.matching.candidates import candidates as match_candidates
 from pfmap_jax.matching.index import MATCH_MODES

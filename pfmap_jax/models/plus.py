@@ -11,7 +11,7 @@ Per query (one agent, agent frame), every piece a named kernel of a lower stage:
    displacements (the group part of the neighbours term; ``group``); heading its
    direction; ``u_j = |v| r^kappa max(1 - decel j, 0)``; ``s(t)`` the distance after t steps.
    The goal centre is ``D = x_f + s(p) * heading``.
-3. **Map** (``maps.scaled``): eq. 13's terms on a 35 x 19 grid with the agent at the centre of
+3. **Map** (``maps.feature_map`` with ``scale``): eq. 13's terms on a 35 x 19 grid with the agent at the centre of
    cell (0, 9), its metres per cell scaled per agent so that D and 1 m beyond fit
    (``scale_grid``; ``motion.goal.grid_scale``).
 4. **Goal term** (``motion.goal``): the relaxation starts from the goal bowl
@@ -46,10 +46,9 @@ import numpy as np
 from pfmap_jax.executables import cached_jit
 from pfmap_jax.errors import DataError, check_choice
 from pfmap_jax.grid import GridConfig
-from pfmap_jax.maps.batch import batch_personality
-from pfmap_jax.maps.feature_map import FeatureMap
+from pfmap_jax.maps.feature_map import FeatureMap, build_map
+from pfmap_jax.maps.personality import personalities
 from pfmap_jax.maps.region import region_distance, region_mask
-from pfmap_jax.maps.scaled import batch_scaled_map
 from pfmap_jax.models import common
 from pfmap_jax.models.common import Diagnostics, LocalForecast, Prediction, cvm_fallback
 from pfmap_jax.motion.goal import GOAL_MODES, grid_scale, pinned_cost, terminal_cost
@@ -228,7 +227,7 @@ def _solve(params: MotionParams, cfg: MotionConfig, q: Query, fm: FeatureMap, s,
 
 def batch_motion_field(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask) -> MotionField:
     """Speed model, scaled map, goal and value function of B queries, the personality and the map
-    laid out for the batch (``maps.batch.batch_personality``, ``maps.scaled.batch_scaled_map``).
+    laid out for the batch (``maps.personality.personalities``, ``maps.feature_map.build_map``).
 
     Args:
       q: ``Query`` fields [B, ...]; cand [B, k, p, 2] residual candidates (masked off when
@@ -236,10 +235,11 @@ def batch_motion_field(params: MotionParams, cfg: MotionConfig, q: Query, cand, 
     Returns:
       ``MotionField`` with leading axis B.
     """
-    person = batch_personality(q.hist, q.hist_mask, q.hist_nn, f=q.obs.shape[1])
+    person = personalities(q.hist, q.hist_mask, q.hist_nn, f=q.obs.shape[1])
     q, person, s, head, dest, scale = jax.vmap(lambda a, pr: _goal_setup(params, cfg, a, pr))(q, person)
     mconf = cfg.map.replace(neighbour_region="all")  # the region is applied above, once
-    fm = batch_scaled_map(params.map, mconf, q, person, cand, cand_mask, dest, scale)
+    fm = build_map(params.map, mconf, q.obs, q.nbr, q.nbr_mask, tuple(person), q.seg, q.seg_mask, q.circ, q.circ_mask,
+                   cand, cand_mask, dest, scale=scale)
     # the map's weights and passability as buffers of their own (behind a cond on a predicate
     # XLA cannot fold: every scale is >= 1): XLA otherwise fuses the whole map into each of
     # its consumers (costs, goal term, the shortcut's cost map) and computes it several times

@@ -15,7 +15,7 @@ quadratic bowl only ``w_goal / sigma^2`` matters. ``pinned_cost`` is the hard en
 multiplied per agent by ``k >= 1`` so that D and ``margin`` metres beyond it fit (and the
 walked distance along the heading). Path costs are homogeneous in length, so the
 relaxation is unchanged when the step cost is multiplied by ``k``; geometry is divided by
-``k`` (``maps.scaled``). At ``k = 1`` everything equals the unscaled map.
+``k`` (``maps.feature_map.build_map(..., scale=k)``). At ``k = 1`` everything equals the unscaled map.
 """
 from __future__ import annotations
 

@@ -29,7 +29,7 @@ import optax
 
 from pfmap_jax.maps.personality import personality
 from pfmap_jax.maps.region import region_distance, region_mask
-from pfmap_jax.maps.scaled import scaled_map
+from pfmap_jax.maps.query import scaled_map
 from pfmap_jax.motion.goal import grid_scale
 from pfmap_jax.motion.pace import walk_at_profile
 from pfmap_jax.models.plus import MotionConfig, MotionParams, speed_model

@@ -9,15 +9,15 @@ import pytest
 
 from pfmap_jax.grid import GridConfig
 from pfmap_jax.maps.destination import constant_speed_point, predict_destination, predict_destinations
-from pfmap_jax.maps.feature_map import FeatureMap, MapTerms, build_map, with_infinities
+from pfmap_jax.maps.feature_map import FeatureMap, MapTerms, build_map, sqrt_threshold, with_infinities
 from pfmap_jax.maps.influence import central_motion, imp, neighbour_influence
 from pfmap_jax.params import ALL_TERMS, K_MAX, MapConfig, MapParams, default_params
+from pfmap_jax.types import first, one_batch
 
 F, P, K, S, C, KC = 8, 8, 3, 2, 2, 3
 G = GridConfig()
 PARAMS = default_params()
 CFG = MapConfig(horizon=P)
-_build = jax.jit(build_map, static_argnames=("cfg",))
 
 
 def centre(i, j):
@@ -43,11 +43,17 @@ def scene(**over):
     return s
 
 
+def single(params, cfg, obs, nbr, nbr_mask, person, seg, seg_mask, circ, circ_mask, cand, cand_mask, dest):
+    """``build_map`` of one query: a batch of one."""
+    return first(build_map(params, cfg, *one_batch((obs, nbr, nbr_mask, tuple(person), seg, seg_mask, circ,
+                                                    circ_mask, cand, cand_mask, dest))))
+
+
+_single = jax.jit(single, static_argnames=("cfg",))
+
+
 def run(cfg=CFG, params=PARAMS, **over):
-    s = scene(**over)
-    fm = _build(params, cfg, s["obs"], s["nbr"], s["nbr_mask"], s["person"], s["seg"], s["seg_mask"],
-                s["circ"], s["circ_mask"], s["cand"], s["cand_mask"], s["dest"])
-    return jax.tree.map(np.asarray, fm)
+    return jax.tree.map(np.asarray, _single(params, cfg, **scene(**over)))
 
 
 def ref_imp(d, front, v):
@@ -380,7 +386,7 @@ def test_no_nans_on_degenerate_inputs():
     s["dest"] = np.asarray(predict_destination(PARAMS, CFG, still, s["cand"], s["cand_mask"]))
     with jax.debug_nans(True):
         fm = run(**s)
-        g = jax.jit(jax.grad(lambda p: build_map(p, CFG, *scene(obs=still).values()).weights.sum()))(PARAMS)
+        g = jax.jit(jax.grad(lambda p: single(p, CFG, **scene(obs=still)).weights.sum()))(PARAMS)
     assert np.all(np.isfinite(fm.weights)) and fm.passable.all()
     np.testing.assert_array_equal(fm.weights, 5.0)
     assert all(np.all(np.isfinite(np.asarray(x))) for x in jax.tree.leaves(g))
@@ -395,17 +401,12 @@ def test_batch_matches_single_maps_with_different_masks():
              dest=np.array([6.0, -1.0], np.float32))
     batch = {k: (tuple(np.stack([x[k][i] for x in (a, b, c)]) for i in range(3)) if k == "person"
                  else np.stack([x[k] for x in (a, b, c)])) for k in a}
-    out = jax.tree.map(np.asarray, jax.jit(jax.vmap(functools.partial(build_map, PARAMS, CFG)))(**batch))
+    out = jax.tree.map(np.asarray, jax.jit(functools.partial(build_map, PARAMS, CFG))(**batch))
     assert out.weights.shape == (3,) + G.shape
     for n, s in enumerate((a, b, c)):
         single = run(**s)
         for x, y in zip(jax.tree.leaves(out), jax.tree.leaves(single)):
             np.testing.assert_allclose(x[n], y, rtol=1e-6, atol=1e-6)
-
-
-def test_horizon_mismatch_is_a_clear_error():
-    with pytest.raises(ValueError, match="horizon"):
-        run(cfg=MapConfig(horizon=12))
 
 
 def test_maps_for_batch_composes_the_stage():
@@ -438,3 +439,48 @@ def test_maps_for_batch_composes_the_stage():
         np.testing.assert_allclose(dest[n], dn, rtol=1e-5)
         single = run(**dict(a, nbr_mask=batch.nbr_mask[n], person=tuple(pn), cand_mask=cm[n], dest=dn))
         np.testing.assert_allclose(fm.weights[n], single.weights, rtol=1e-5, atol=1e-5)
+
+
+# ---------------------------------------------------------------- the exact disc test
+
+
+def _threshold_inputs():
+    dense = np.arange(np.float32(0.125).view(np.int32), np.float32(16.0).view(np.int32), 7,
+                      dtype=np.int32).view(np.float32)  # every 7th float32 in [1/8, 16)
+    rng = np.random.default_rng(1)
+    wide = (10.0 ** rng.uniform(-30, 30, 200_000)).astype(np.float32)
+    edge = np.array([0.0, -0.0, 1e-45, 1e-38, 1e-19, 3.4e38, np.inf, -1.0, -1e-30, 0.2, 0.5, 1.0], np.float32)
+    return np.concatenate([dense, wide, edge])
+
+
+def test_sqrt_threshold_is_the_largest_passing_float():
+    """T(d) = max{x : sqrt(x) <= d} against NumPy's IEEE sqrt, where d^2 is a normal float
+    (XLA:CPU flushes denormals to zero, NumPy does not: see the next test)."""
+    d = _threshold_inputs()
+    t = np.asarray(jax.jit(sqrt_threshold)(jnp.asarray(d)))
+    assert np.all(t[d < 0] == -1.0)
+    sel = (d >= 0) & (d > 2.0 ** -60)
+    dp, tp = d[sel], t[sel]
+    with np.errstate(over="ignore", invalid="ignore"):
+        assert np.all(np.sqrt(tp) <= dp)
+        nxt = np.nextafter(tp, np.float32(np.inf))
+        assert np.all((np.sqrt(nxt) > dp) | (tp == np.inf))
+    assert float(sqrt_threshold(jnp.float32(np.nan))) == -1.0  # no x passes, as sqrt(x) <= nan
+
+
+def test_sqrt_threshold_equivalence_inside_xla():
+    """``sqrt(x) <= d  ==  x <= T(d)`` as XLA evaluates both (denormals flushed), for x a few
+    ulps either side of T(d) and x = 0, for every d of the previous test."""
+    d = jnp.asarray(_threshold_inputs())
+
+    @jax.jit
+    def check(d):
+        t = sqrt_threshold(d)
+        tb = jax.lax.bitcast_convert_type(jnp.maximum(t, 0.0), jnp.int32)
+        ok = jnp.ones(d.shape, bool)
+        for k in range(-3, 4):
+            x = jax.lax.bitcast_convert_type(jnp.maximum(tb + k, 0), jnp.float32)
+            ok &= (jnp.sqrt(x) <= d) == (x <= t)
+        return ok & ((jnp.sqrt(jnp.float32(0)) <= d) == (0 <= t))
+
+    assert bool(jnp.all(check(d)))

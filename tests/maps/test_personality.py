@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pfmap_jax.maps.personality import Personality, personalities, personality, segment_linearity
+from pfmap_jax.maps.personality import Personality, pack_history, personalities, personality, segment_linearity
 
 
 _personality = jax.jit(personality, static_argnames=("f", "min_points", "still_eps", "d_alone"))
@@ -163,3 +163,15 @@ def test_batched_matches_unbatched_with_different_masks():
         single = _personality(hist[b], mask[b], nn[b])
         for x, y in zip(batched, single):
             np.testing.assert_allclose(np.asarray(x)[b], np.asarray(y), rtol=1e-6)
+
+
+def test_pack_history_matches_stable_argsort():
+    rng = np.random.default_rng(2)
+    hist = rng.standard_normal((512, 64, 2)).astype(np.float32)
+    mask = rng.random((512, 64)) < rng.random((512, 1))
+    mask[0] = False
+    mask[1] = True
+    pts, msk = jax.jit(pack_history)(jnp.asarray(hist), jnp.asarray(mask))
+    order = np.argsort(mask.astype(np.int32), axis=1, kind="stable")
+    assert np.array_equal(np.asarray(msk), np.take_along_axis(mask, order, axis=1))
+    assert np.array_equal(np.asarray(pts), np.take_along_axis(hist, order[..., None], axis=1))  # every slot

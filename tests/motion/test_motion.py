@@ -13,8 +13,8 @@ from pfmap_jax.models import plus as mm
 from pfmap_jax.data.windows import WindowConfig, scene_batch
 from pfmap_jax.errors import DataError
 from pfmap_jax.maps.feature_map import build_map
-from pfmap_jax.maps.personality import personality
-from pfmap_jax.maps.scaled import scaled_map
+from pfmap_jax.maps.personality import personalities, personality
+from pfmap_jax.maps.query import scaled_map
 from pfmap_jax.motion import blended_velocity, group_weights, kinematic_profile, walk_at_profile
 from pfmap_jax.params import ALL_TERMS
 from pfmap_jax.types import query_arrays
@@ -105,13 +105,11 @@ def test_scaled_map_at_scale_one_is_build_map(val_batch):
     params = PARAMS.map._replace(cand_w=PARAMS.map.cand_w + 5.0, eta=jnp.asarray(-10.0))
 
     def both(qq, c, m, d):
-        person = personality(qq.hist, qq.hist_mask, qq.hist_nn, f=qq.obs.shape[0])
-        got = scaled_map(params, cfg, qq, person, c, m, d, jnp.asarray(1.0))
-        want = build_map(params, cfg, qq.obs, qq.nbr, qq.nbr_mask, tuple(person), qq.seg, qq.seg_mask, qq.circ,
-                         qq.circ_mask, c, m, d)
-        return got, want
+        person = tuple(personalities(qq.hist, qq.hist_mask, qq.hist_nn, f=qq.obs.shape[1]))
+        args = (qq.obs, qq.nbr, qq.nbr_mask, person, qq.seg, qq.seg_mask, qq.circ, qq.circ_mask, c, m, d)
+        return build_map(params, cfg, *args, scale=jnp.ones(d.shape[0])), build_map(params, cfg, *args)
 
-    got, want = jax.jit(jax.vmap(both))(q, cand, cmask, dest)
+    got, want = jax.jit(both)(q, cand, cmask, dest)
     for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(want)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     assert (~np.asarray(want.passable)).any()  # the obstacles were in play
