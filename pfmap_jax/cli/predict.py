@@ -20,7 +20,9 @@ from pfmap_jax.methods import check_name
               help="file frames per sample  [default: the most common frame difference inside a track]")
 @click.option("--horizon", type=click.IntRange(1, 48), default=12, show_default=True, help="predicted 0.4 s steps")
 @click.option("--method", default="cvm", show_default=True, help="see `pfmap methods`")
-@click.option("--obstacles", type=click.Path(dir_okay=False), default=None, help="OpenTraj map.xml in the file's coordinates")
+@click.option("--obstacles", type=click.Path(dir_okay=False), default=None,
+              help="OpenTraj map.xml in the file's coordinates, or 'none'  [default: the bundled map of a file in "
+                   "the coordinates of a bundled sequence that has one (said on stderr), else none]")
 @click.option("--params", type=click.Path(dir_okay=False), default=None, help="tuned weights (JSON from `pfmap tune`)")
 @click.option("--set", "settings", multiple=True, metavar="KEY=VALUE",
               help="method option, repeatable; `pfmap methods --options` lists them")

@@ -63,6 +63,7 @@ CHECK_FRACTION = 0.75  # share of the checked rows matched after the refits (oth
 MIN_AGENTS = 3  # agents among them (two walking side by side have look-alikes at another scale)
 UNITS_M = (1.0, 0.1, 0.01, 0.001, 1000.0, 0.3048, 0.9144, 0.0254)  # m, dm, cm, mm, km, ft, yd, in
 UNIT_TOL = 0.03  # a transform's scale is a unit's within this ratio (look-alikes: 0.13, 0.24, ...)
+SAME_FRAME_FRACTION = 0.99  # share of a table's rows at one bundled sequence's own positions: its coordinates
 
 def _position_keys(x, y) -> tuple[np.ndarray, np.ndarray]:
     """(keys, ok): one int64 per position on the 1 cm grid; ok False for coordinates off the key range."""
@@ -352,6 +353,18 @@ def overlap_counts(table: pd.DataFrame, *, root=None, exclude=(), shapes: bool =
         out.append((stems[int(s)], len(grp), rows, rows / len(table)))
     res = pd.DataFrame(out, columns=["stem", "agents", "rows", "fraction"])
     return res.sort_values(["rows", "stem"], ascending=[False, True], kind="stable").reset_index(drop=True)
+
+
+def bundled_frame(table: pd.DataFrame, *, root=None) -> str | None:
+    """The bundled sequence (``all/*.txt`` stem) in whose own coordinates ``table`` is: the one
+    whose positions, rounded to 1 cm, hold at least ``SAME_FRAME_FRACTION`` of the table's rows
+    (stage 1, no transform); None when no sequence does."""
+    stems, ref, *_ = _bundled(str(root or data_root()))
+    keys, ok = _position_keys(table["x"].to_numpy(), table["y"].to_numpy())
+    hits = pd.DataFrame({"key": keys[ok]}).merge(ref, on="key", how="inner")["stem"].value_counts()
+    if hits.empty or hits.iloc[0] < SAME_FRAME_FRACTION * len(table):
+        return None
+    return stems[int(hits.index[0])]
 
 
 def bundled_overlap(table: pd.DataFrame, *, root=None, exclude=()) -> list[str]:

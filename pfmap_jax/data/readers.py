@@ -65,10 +65,16 @@ def read_obstacles(path) -> tuple[np.ndarray, np.ndarray]:
     return segs, circs
 
 
+def bundled_map(stem: str) -> Path | None:
+    """The obstacle map file of a bundled sequence (``biwi_eth``...), or None where it has none."""
+    p = data_root() / "obstacles" / f"{stem}.map.xml"
+    return p if p.is_file() else None
+
+
 def bundled_obstacles(stem: str):
     """Obstacles of a bundled sequence (``biwi_eth``...), or empty arrays where none exist."""
-    p = data_root() / "obstacles" / f"{stem}.map.xml"
-    if p.is_file():
+    p = bundled_map(stem)
+    if p is not None:
         return read_obstacles(p)
     return np.zeros((0, 4)), np.zeros((0, 3))
 

@@ -23,6 +23,12 @@ Self-matching guard: the database of data-driven methods is all the bundled trai
 less every bundled sequence whose tracks the input holds (``data.overlap``, by content, on the
 resampled table): a user who predicts on a copy of ``students003.txt`` is not scored on the
 model's memory of the answer. A note on stderr names them.
+
+Obstacles: ``obstacles`` (an OpenTraj ``map.xml``) is read for every window; with none given,
+a file in the coordinates of a bundled sequence that has an obstacle map (its positions are
+the sequence's, ``data.overlap.bundled_frame``: a copy of ``biwi_hotel.txt`` or a part of it)
+gets that map, as ``evaluate`` gives it to the sequence's windows (a note says so);
+``obstacles="none"`` reads no map.
 """
 from __future__ import annotations
 
@@ -34,9 +40,9 @@ from pathlib import Path
 import numpy as np
 
 from pfmap_jax.data.formats import read_tracks
-from pfmap_jax.data.overlap import overlap_counts
+from pfmap_jax.data.overlap import bundled_frame, overlap_counts
 from pfmap_jax.data.rates import MODEL_DT, to_model_rate
-from pfmap_jax.data.readers import read_obstacles
+from pfmap_jax.data.readers import bundled_map, read_obstacles
 from pfmap_jax.data.scenes import plan_scenes, scene_windows, with_horizon
 from pfmap_jax.data.windows import WindowConfig, iter_windows
 from pfmap_jax.data.writers import PredictionWriter
@@ -129,6 +135,18 @@ def guard_notes(path, table, method: str) -> tuple[tuple, list]:
     ]
 
 
+def bundled_map_notes(path, table) -> tuple[tuple | None, list]:
+    """(obstacles, notes): the obstacle map of the bundled sequence in whose coordinates
+    ``table`` is, or (None, []) when it is in none that has a map."""
+    stem = bundled_frame(table)
+    where = bundled_map(stem) if stem is not None else None
+    if where is None:
+        return None, []
+    return read_obstacles(where), [
+        f"note: {path} is in the coordinates of bundled sequence {stem} (its positions are {stem}'s); its windows "
+        f"get {stem}'s obstacle map {where.name}, as in `pfmap evaluate` (--obstacles none: no map)"]
+
+
 def _out_format(out, out_format):
     name = Path(out).name.lower().removesuffix(".gz")
     return out_format or ("ndjson" if name.endswith((".ndjson", ".json")) else "csv")
@@ -176,7 +194,8 @@ def predict_file(path, out, *, horizon=12, method="cvm", fmt=None, fps=None, fra
         raise DataError(f"chunk must be a positive number of windows, got {chunk}")
     k = 0 if samples in (0, None) else check_count(samples, "--samples")
     seed = check_count(seed, "--seed", least=0)
-    obs = read_obstacles(obstacles) if obstacles else None  # every input checked before a note is printed
+    bundled = obstacles is None  # the bundled map of a file in a bundled sequence's coordinates
+    obs = None if bundled or str(obstacles) == "none" else read_obstacles(obstacles)  # before any note
     tracks = read_tracks(path, fmt=fmt, fps=fps, frame_step=frame_step)
     by_scene = bool(tracks.scenes) and not all_windows
     if neighbours and not by_scene:
@@ -201,6 +220,9 @@ def predict_file(path, out, *, horizon=12, method="cvm", fmt=None, fps=None, fra
     if k and not predictor.can_sample:
         raise DataError(f"--samples: method {method} is deterministic ({predictor.sampler_note}); it draws no samples")
     t_build = time.perf_counter() - t
+    if bundled and predictor.context:  # a method that reads only the own track sees no map
+        obs, found = bundled_map_notes(path, table)
+        guard = guard + found
     # every input checked: the notes, in the order of the steps that wrote them
     emit(tracks.notes + rate.notes + ([plan.note(path, window.obs_len)] if plan is not None else []) + guard)
     if plan is not None:

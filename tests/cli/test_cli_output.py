@@ -70,3 +70,24 @@ def test_the_repo_stands_alone_and_the_readme_says_what_the_default_run_leaves_o
     method = (root / "docs" / "method.md").read_text()
     assert all(f"## {n}." in method for n in range(1, 8))  # the sections the docstrings cite (s.2, s.5)
     assert "deselects" in readme and "python -m pytest -m slow" in readme
+
+
+def test_predict_gives_a_part_of_a_bundled_file_its_map_and_none_turns_it_off(tmp_path, capsys):
+    """A part of biwi_hotel.txt (frames 7000-7300, where the map bends agent 150's path) gets
+    hotel's obstacle map, said on stderr, the same file as with the map given; ``--obstacles
+    none`` reads no map and predicts another path."""
+    from pfmap_jax.data.readers import data_root, read_trajectories
+
+    df = read_trajectories(data_root() / "all" / "biwi_hotel.txt")
+    part = tmp_path / "part.txt"
+    df[df.frame.between(7000, 7300)].to_csv(part, sep=" ", header=False, index=False, float_format="%.17g")
+    runs = {}
+    for name, extra in (("auto", []), ("given", ["--obstacles", str(data_root() / "obstacles" / "biwi_hotel.map.xml")]),
+                        ("none", ["--obstacles", "none"])):
+        code, _, err = _run(["--no-cache", "predict", "--input", str(part), "--method", "pfmap_plus",
+                             "--out", str(tmp_path / f"{name}.csv"), *extra], capsys)
+        assert code in (0, None), err
+        runs[name] = ((tmp_path / f"{name}.csv").read_text(), err)
+    assert "obstacle map biwi_hotel.map.xml" in runs["auto"][1]
+    assert "obstacle map" not in runs["given"][1] + runs["none"][1]
+    assert runs["auto"][0] == runs["given"][0] != runs["none"][0]

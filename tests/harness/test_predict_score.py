@@ -42,12 +42,10 @@ def hotel_runs(tmp_path_factory):
     """predict (cvm, simk, pfmap, pfmap_plus; and K samples per window of cvm and pfmap) on the
     bundled hotel test file, and evaluate on the same scene (pfmap_plus: ``_reference_row``)."""
     d = tmp_path_factory.mktemp("hotel")
-    # evaluate's windows carry hotel's bundled obstacle map; predict reads a map only from --obstacles
-    obst = data_root() / "obstacles" / "biwi_hotel.map.xml"
-    reps = {m: predict_file(HOTEL, d / f"{m}.csv", method=m, obstacles=obst)
-            for m in ("cvm", "simk", "pfmap", "pfmap_plus")}
+    # no --obstacles: predict gives the file hotel's bundled map, as evaluate gives its windows
+    reps = {m: predict_file(HOTEL, d / f"{m}.csv", method=m) for m in ("cvm", "simk", "pfmap", "pfmap_plus")}
     for m in SAMPLED:
-        predict_file(HOTEL, d / f"{m}_k{K}.csv", method=m, samples=K, seed=0, obstacles=obst)
+        predict_file(HOTEL, d / f"{m}_k{K}.csv", method=m, samples=K, seed=0)
     ev = evaluate(["cvm", "simk", "pfmap"], ["hotel"], [12], progress=False)
     return d, reps, ev
 
@@ -114,6 +112,23 @@ def test_score_of_predict_equals_evaluate(hotel_runs):
         read = _read_back(d / f"{m}.csv", batch, 1)
         for c, v in _evaluate_scores(batch, read, window).items():
             assert sc.metrics[c] == pytest.approx(v, rel=TIGHT[c], abs=1e-12), (m, c)
+
+
+def test_predict_on_a_bundled_file_reads_its_obstacle_map(hotel_runs):
+    """predict on hotel's test file, no --obstacles: every window's pfmap_plus prediction is the
+    one of evaluate's hotel windows (which carry hotel's obstacle map), to the file's 4
+    decimals; the note says which map, and the map decides some windows."""
+    d, reps, _ = hotel_runs
+    window = WindowConfig(pred_len=12)
+    batch = scene_batch("hotel", "test", window)
+    assert batch.seg_mask.any(axis=1).all()
+    world = methods.make("pfmap_plus", methods.Context(window=window)).predict(batch).world
+    read = _read_back(d / "pfmap_plus.csv", batch, 1)[:, 0]
+    np.testing.assert_allclose(read, world, rtol=0, atol=5.01e-5)
+    assert any("obstacle map biwi_hotel.map.xml" in n for n in reps["pfmap_plus"].notes)
+    bare = methods.make("pfmap_plus", methods.Context(window=window)).predict(
+        batch._replace(seg_mask=np.zeros_like(batch.seg_mask), circ_mask=np.zeros_like(batch.circ_mask))).world
+    assert np.abs(bare - world).max() > 0.1
 
 
 @pytest.mark.parametrize("m", SAMPLED)
