@@ -16,11 +16,23 @@ same agent's next position one frame step later (``frame_step``); a point moving
 ``flow_heading`` is the direction term the speed model reads: at a world position, the mean
 direction of the memory's moving points whose heading agrees with the agent's (within 90
 deg, weighted by ``cos``), with a confidence ``n / (n + n0)`` from their count ``n``.
+
+The terms of ``pfmap_plus`` (``models.plus``), weighted by ``MemoryParams``; the layers stay
+in the world frame (``device_layers``: built on the host once per site) and every agent's
+grid reads them through its own origin and rotation (``MemoryInput``, batched):
+
+* ``memory_goal``: the goal centre D walks ``s(p)`` metres from x_f along the memory's
+  agreeing flow (``flow_rollout`` with weight ``goal_w``) instead of the straight line;
+* ``cell_factor``: each cell's entering cost is divided by
+  ``1 + path_w c_dir + density_w c_den``, ``c_dir = n / (n + n0)`` from the cos-weighted count
+  ``n`` of memory points there heading the agent's way, ``c_den = m / (m + n0)`` from the
+  count ``m`` of every point (where people walk or stand): paths prefer the memory's lanes.
 """
 from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -132,8 +144,6 @@ def flow_rollout(mem: MemoryLayers, x0, heading, s, w):
     ``heading`` [2], step j walks ``s_j - s_{j-1}`` along ``h_j = unit(h_{j-1} + w c_j d_j)``,
     (d_j, c_j) the ``flow_heading`` at the previous position. -> (positions [p, 2], final
     heading [2]); w = 0 is the straight walk ``x0 + s_j heading``."""
-    import jax
-
     u = jnp.diff(s, prepend=jnp.zeros((1,), s.dtype))
 
     def step(carry, uj):
@@ -157,3 +167,55 @@ def check_covers(mem: MemoryLayers, xy, name: str = "memory") -> float:
     if share == 0.0:
         raise DataError(f"{name} covers none of the input's positions (another site, or other coordinates?)")
     return share
+
+
+N0 = 2.0  # memory points at which a confidence reaches 1/2
+
+
+class MemoryParams(NamedTuple):
+    """Weights of the memory terms of ``pfmap_plus`` (array leaves, shape ``[]``; all 0: the
+    terms do nothing, but ``models.plus`` runs them only when a memory is given)."""
+
+    path_w: jax.Array  # []  direction term of the cell cost (lanes heading the agent's way)
+    density_w: jax.Array  # []  density term of the cell cost (where people are)
+    goal_w: jax.Array  # []  the goal centre's bend along the agreeing flow
+
+
+def memory_params(path_w=0.0, density_w=0.0, goal_w=0.0, dtype=jnp.float32) -> MemoryParams:
+    """A ``MemoryParams`` from numbers."""
+    return MemoryParams(*(jnp.asarray(x, dtype) for x in (path_w, density_w, goal_w)))
+
+
+class MemoryInput(NamedTuple):
+    """What the memory terms of a batch read: the site's world layers (no batch axis) and each
+    query's agent frame (``Batch.origin`` [B, 2], ``Batch.rotation`` [B, 2, 2])."""
+
+    layers: MemoryLayers
+    params: MemoryParams
+    origin: jax.Array
+    rotation: jax.Array
+
+
+def device_layers(mem: MemoryLayers) -> MemoryLayers:
+    """The layers as float32 JAX arrays (once per site; every batch reads the same buffers)."""
+    return MemoryLayers(*(jnp.asarray(a, jnp.float32) for a in mem))
+
+
+def memory_goal(layers: MemoryLayers, mp: MemoryParams, origin, rotation, x_f, heading, s):
+    """The goal centre of one query (agent frame): x_f [2] walked ``s`` [p] along the memory's
+    flow from the agent heading [2] with weight ``mp.goal_w``. -> D [2]."""
+    xw = rotation @ x_f + origin
+    xs, _ = flow_rollout(layers, xw, rotation @ heading, s, mp.goal_w)
+    return rotation.T @ (xs[-1] - origin)
+
+
+def cell_factor(layers: MemoryLayers, mp: MemoryParams, origin, rotation, centres, heading):
+    """The memory's divisor of one query's cell costs: centres [H, W, 2] (agent frame, metres)
+    and the agent heading [2] -> ``1 / (1 + path_w c_dir + density_w c_den)`` [H, W]."""
+    world = centres @ rotation.T + origin
+    hw = rotation @ heading
+    h = read(layers.hist, layers.lo, layers.cell, world)  # [H, W, 8]
+    agree = jnp.maximum(jnp.asarray(BIN_DIRS, h.dtype) @ hw, 0.0)  # [8]
+    n = h @ agree
+    m = read(layers.density, layers.lo, layers.cell, world)
+    return 1.0 / (1.0 + mp.path_w * n / (n + N0) + mp.density_w * m / (m + N0))

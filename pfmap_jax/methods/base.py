@@ -48,6 +48,8 @@ class Context:
     ``options``: (key, value) pairs of method settings, declared in ``methods.options``.
     ``exclude``: bundled sequence stems (``biwi_hotel``...) whose files leave the database,
     the self-matching guard of ``pfmap predict`` (``data.overlap``).
+    ``memory``: the site's scene memory (``maps.memory.MemoryLayers``, world frame, built from
+    history tracks of the same site) or None; only ``pfmap_plus`` reads it.
     """
 
     window: WindowConfig
@@ -55,6 +57,7 @@ class Context:
     params: str | None = None
     options: tuple = ()  # (key, value) pairs for method-specific settings
     exclude: tuple = ()  # sequence stems left out of the database
+    memory: object = None  # maps.memory.MemoryLayers of the site, or None
 
 
 class Forecast(NamedTuple):

@@ -178,6 +178,13 @@ OPTIONS: tuple[Option, ...] = (
     Option("social_sx", "float", None, "group term spatial spread, metres", PLUS, lo=0, lo_open=True),
     Option("social_sv", "float", None, "group term relative velocity spread", PLUS, lo=0, lo_open=True),
     Option("w_goal", "float", None, "goal bowl weight (w_goal / sigma^2 per m^2)", PLUS, lo=0),
+    # scene memory terms (maps/memory.py; read only with a memory: --memory); unset: methods.plus.MEMORY_LOSO
+    Option("memory_w", "float", None, "memory: weight of the lane term (cells whose memory flow heads the "
+           "agent's way are cheaper)", PLUS, lo=0),
+    Option("memory_density_w", "float", None, "memory: weight of the density term (cells where people are "
+           "are cheaper)", PLUS, lo=0),
+    Option("memory_goal_w", "float", None, "memory: the goal centre's bend along the memory's agreeing flow",
+           PLUS, lo=0),
     # the speed model's velocity (motion/velocity.py); unset: the table of methods/velocity_table.py
     Option("velocity", "choice", None, "speed model: the velocity estimator: the last displacement (last), the "
            "least-squares slope of the last velocity_steps steps (ls), or that slope over a window chosen from the "

@@ -33,6 +33,9 @@ alternative stays measurable, and overrides of the table's values):
   ``cand_scale``    weight of phi_c's residual candidates relative to the paper's 30/15/10
                     (default 0: no database and no matching at all)
   ``workers``       threads of the jitted chunks (results identical)
+  ``memory_w``, ``memory_density_w``, ``memory_goal_w``  the scene memory's term weights
+                    (``maps.memory``; read only when the context has a memory: ``--memory``;
+                    unset: the scene's row of ``MEMORY_LOSO``, ``MEMORY_POOLED`` without a scene)
   ``mix``, ``noise``, ``sigma_heading``, ``sigma_speed``  the sampler (``evaluate --samples K``,
                     ``methods.mixture``): the fraction of matched futures and the step noise
                     (unset: the calibrated ``mixture.MIX`` / ``noisy_steps.STEP_NOISE`` of the scene)
@@ -49,6 +52,7 @@ from pfmap_jax.data.database import build_database
 from pfmap_jax.errors import DataError
 from pfmap_jax.matching.candidates import candidates as match_candidates
 from pfmap_jax.matching.candidates import matcher_for
+from pfmap_jax.maps.memory import memory_params
 from pfmap_jax.methods.base import Context, Predictor, local_predictor
 from pfmap_jax.methods.mixture import MIX, mixture_note, mixture_sampler
 from pfmap_jax.methods.noisy_steps import step_noise
@@ -81,6 +85,18 @@ KINEMATIC_LOSO = {
 }
 KINEMATIC_POOLED = {"decel": 0.01, "kappa": 1.5}
 # ---- end of the selected tables
+
+MEMORY_KEYS = ("memory_w", "memory_density_w", "memory_goal_w")
+# ---- written by experiments/select_memory.py (results/memory_selection.csv); do not edit by hand
+MEMORY_LOSO = {
+    "eth": {"memory_w": 0.0, "memory_density_w": 0.0, "memory_goal_w": 0.0},
+    "hotel": {"memory_w": 0.0, "memory_density_w": 0.0, "memory_goal_w": 0.0},
+    "univ": {"memory_w": 0.0, "memory_density_w": 0.0, "memory_goal_w": 0.0},
+    "zara1": {"memory_w": 0.0, "memory_density_w": 0.0, "memory_goal_w": 0.0},
+    "zara2": {"memory_w": 0.0, "memory_density_w": 0.0, "memory_goal_w": 0.0},
+}
+MEMORY_POOLED = {"memory_w": 0.0, "memory_density_w": 0.0, "memory_goal_w": 0.0}
+# ---- end of the selected memory table
 
 
 def table_row(table: dict, pooled: dict, scene: str | None) -> dict:
@@ -141,12 +157,27 @@ def _candidate_source(ctx: Context, params: MotionParams, cfg: MotionConfig):
     return fn
 
 
+def memory_weights(ctx: Context, opts: dict):
+    """The memory's ``MemoryParams`` for the context (its scene's ``MEMORY_LOSO`` row, the options'
+    overrides), or None when the context has no memory or every weight is 0: then the model
+    is exactly the one without memory."""
+    if ctx.memory is None:
+        return None
+    row = table_row(MEMORY_LOSO, MEMORY_POOLED, ctx.scene)
+    row.update({k: opts[k] for k in MEMORY_KEYS if opts.get(k) is not None})
+    if not any(row[k] for k in MEMORY_KEYS):
+        return None
+    return memory_params(path_w=row["memory_w"], density_w=row["memory_density_w"], goal_w=row["memory_goal_w"])
+
+
 def plus_model(ctx: Context, opts: dict | None = None) -> MotionModel:
     """The ``MotionModel`` a context asks for under the typed ``opts`` (default: ``plus_options``)."""
     opts = plus_options(ctx) if opts is None else opts
     cfg = plus_config(ctx, opts)
     params = plus_params(ctx, opts)
-    return MotionModel(params, cfg, _candidate_source(ctx, params, cfg), workers=opts["workers"])
+    mp = memory_weights(ctx, opts)
+    return MotionModel(params, cfg, _candidate_source(ctx, params, cfg), workers=opts["workers"],
+                       memory=None if mp is None else (ctx.memory, mp))
 
 
 def sample_candidates(ctx: Context):

@@ -22,6 +22,12 @@ Per query (one agent, agent frame), every piece a named kernel of a lower stage:
    ends in D's cell; any-angle shortcut, ``smoothing``) walked at ``s(t)``; past its end the
    walk stops (``extend="stop"``) or continues (``"path"``, ``"kinematic"``).
 
+**Scene memory** (optional, ``maps.memory``: the site's world-frame layers and each query's
+frame, ``MemoryInput``): D walks ``s(p)`` along the memory's agreeing flow instead of the
+straight line (``memory_goal``), and every cell's cost is divided by the memory's lane and
+density confidence there (``cell_factor``). Without a memory (``mem=None``) none of it is
+traced: the model is the same program as before memory existed.
+
 ``predict_batch`` is the model for B queries, laid out for the batch (``batch_motion_field``,
 ``path.shortcut``); one query is a batch of one. It returns the ``Prediction``, the
 value function and everything the path stage read (``MotionField``, for figures) and the
@@ -48,6 +54,7 @@ from pfmap_jax.errors import DataError, check_choice
 from pfmap_jax.grid import GridConfig
 from pfmap_jax.maps.batch import batch_personality
 from pfmap_jax.maps.feature_map import FeatureMap
+from pfmap_jax.maps.memory import MemoryInput, cell_factor, device_layers, memory_goal
 from pfmap_jax.maps.region import region_distance, region_mask
 from pfmap_jax.maps.scaled import batch_scaled_map
 from pfmap_jax.models import common
@@ -196,24 +203,32 @@ class MotionField(NamedTuple):
     start_ij: jax.Array  # [2] int32 start cell on the scaled grid
 
 
-def _goal_setup(params: MotionParams, cfg: MotionConfig, q: Query, person):
+def _goal_setup(params: MotionParams, cfg: MotionConfig, q: Query, person, mem=None):
     """docs/method.md s.2's region, the speed model, D and the grid scale of one query:
-    -> (q with the region's neighbour mask, person with its d, s [p], heading [2], D [2], scale [])."""
+    -> (q with the region's neighbour mask, person with its d, s [p], heading [2], D [2], scale []).
+    ``mem``: (layers, MemoryParams, origin [2], rotation [2, 2]): D follows the memory's flow."""
     mcfg, g = cfg.map, cfg.map.grid
     if mcfg.neighbour_region != "all":
         person = person._replace(d=region_distance(q.obs, q.nbr, q.nbr_mask, mcfg.neighbour_region))
         q = q._replace(nbr_mask=region_mask(q.obs, q.nbr, q.nbr_mask, mcfg.neighbour_region))
     s, head = speed_model(params, cfg, q)
-    dest = q.obs[-1] + s[-1] * head
+    if mem is None:
+        dest = q.obs[-1] + s[-1] * head
+    else:
+        dest = memory_goal(*mem, q.obs[-1], head, s)
     scale = grid_scale(g, dest, s[-1], cfg.scale_margin) if cfg.scale_grid else jnp.asarray(1.0, dest.dtype)
     return q, person, s, head, dest, scale
 
 
-def _solve(params: MotionParams, cfg: MotionConfig, q: Query, fm: FeatureMap, s, head, dest, scale) -> MotionField:
-    """Costs, goal term and value function of one query's scaled map."""
+def _solve(params: MotionParams, cfg: MotionConfig, q: Query, fm: FeatureMap, s, head, dest, scale,
+           mem=None) -> MotionField:
+    """Costs, goal term and value function of one query's scaled map (``mem`` as
+    ``_goal_setup``'s: the cell costs divided by the memory's ``cell_factor``)."""
     mcfg, g = cfg.map, cfg.map.grid
     per_m = cell_cost(fm.weights, fm.passable, params.map.cost_scale, temperature=cfg.cost_temperature,
                       floor=cfg.cost_floor)
+    if mem is not None:
+        per_m = per_m * cell_factor(*mem, g.centres() * scale, head)
     cost = per_m * scale
     if cfg.goal == "region" and mcfg.on("destination"):
         init = terminal_cost(g, fm.passable, dest, scale, params.w_goal, params.sigma_goal)
@@ -226,18 +241,28 @@ def _solve(params: MotionParams, cfg: MotionConfig, q: Query, fm: FeatureMap, s,
     return MotionField(fm, per_m, cost, init, value, iters, s, head, dest, scale, jnp.stack([si, sj]))
 
 
-def batch_motion_field(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask) -> MotionField:
+def _per_query(mem: MemoryInput | None):
+    """(per-query memory tuple [B, ...] for a vmap, its in_axes): the layers and weights unbatched."""
+    if mem is None:
+        return None, None
+    return (mem.layers, mem.params, mem.origin, mem.rotation), (None, None, 0, 0)
+
+
+def batch_motion_field(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask,
+                       mem: MemoryInput | None = None) -> MotionField:
     """Speed model, scaled map, goal and value function of B queries, the personality and the map
     laid out for the batch (``maps.batch.batch_personality``, ``maps.scaled.batch_scaled_map``).
 
     Args:
       q: ``Query`` fields [B, ...]; cand [B, k, p, 2] residual candidates (masked off when
-        unused); cand_mask [B, k].
+        unused); cand_mask [B, k]; mem: the site's memory and the B queries' frames, or None.
     Returns:
       ``MotionField`` with leading axis B.
     """
     person = batch_personality(q.hist, q.hist_mask, q.hist_nn, f=q.obs.shape[1])
-    q, person, s, head, dest, scale = jax.vmap(lambda a, pr: _goal_setup(params, cfg, a, pr))(q, person)
+    m, m_axes = _per_query(mem)
+    q, person, s, head, dest, scale = jax.vmap(lambda a, pr, mm: _goal_setup(params, cfg, a, pr, mm),
+                                               in_axes=(0, 0, m_axes))(q, person, m)
     mconf = cfg.map.replace(neighbour_region="all")  # the region is applied above, once
     fm = batch_scaled_map(params.map, mconf, q, person, cand, cand_mask, dest, scale)
     # the map's weights and passability as buffers of their own (behind a cond on a predicate
@@ -245,7 +270,8 @@ def batch_motion_field(params: MotionParams, cfg: MotionConfig, q: Query, cand, 
     # its consumers (costs, goal term, the shortcut's cost map) and computes it several times
     w, ok = own_buffer((fm.weights, fm.passable), jnp.all(scale > 0))
     fm = fm._replace(weights=w, passable=ok)
-    return jax.vmap(lambda a, f, ss, h, d, sc: _solve(params, cfg, a, f, ss, h, d, sc))(q, fm, s, head, dest, scale)
+    return jax.vmap(lambda a, f, ss, h, d, sc, mm: _solve(params, cfg, a, f, ss, h, d, sc, mm),
+                    in_axes=(0, 0, 0, 0, 0, 0, m_axes))(q, fm, s, head, dest, scale, m)
 
 
 def raw_polyline(cfg: MotionConfig, field: MotionField, cells, length, start_xy):
@@ -289,17 +315,19 @@ def _finish(cfg: MotionConfig, q: Query, field: MotionField, des, verts, at_d) -
                       scale=field.scale, started=ok, inside_unscaled=fits1, truncated=des.truncated)
 
 
-def predict_batch(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask):
+def predict_batch(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask,
+                  mem: MemoryInput | None = None):
     """The model for B queries (agent frame): the map (``batch_motion_field``), the descent and
     the shortcut laid out for the batch (``path.shortcut``: it prices only the look-aheads
     of the vertex each row stands on).
 
     Args:
-      q: ``Query`` fields [B, ...]; cand [B, k, p, 2]; cand_mask [B, k].
+      q: ``Query`` fields [B, ...]; cand [B, k, p, 2]; cand_mask [B, k]; mem: the site's
+        memory (``MemoryInput``, origin/rotation [B, ...]) or None.
     Returns:
       (Prediction [B, ...], MotionField [B, ...], verts [B, n_path, 2] the path polylines).
     """
-    field = batch_motion_field(params, cfg, q, cand, cand_mask)
+    field = batch_motion_field(params, cfg, q, cand, cand_mask, mem)
     des, verts, n, at_d = jax.vmap(lambda a, f: _descended(cfg, a, f))(q, field)
     if cfg.smoothing == "shortcut":
         sc = field.scale[:, None, None]
@@ -310,15 +338,15 @@ def predict_batch(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_
 
 
 @cached_jit(static_argnames=("cfg",))
-def predict_chunk(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask) -> Prediction:
+def predict_chunk(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask, mem=None) -> Prediction:
     """``predict_batch``'s Prediction, jitted: q fields [B, ...], cand [B, k, p, 2], cand_mask [B, k]."""
-    return predict_batch(params, cfg, q, cand, cand_mask)[0]
+    return predict_batch(params, cfg, q, cand, cand_mask, mem)[0]
 
 
 @cached_jit(static_argnames=("cfg",))
-def fields_chunk(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask):
+def fields_chunk(params: MotionParams, cfg: MotionConfig, q: Query, cand, cand_mask, mem=None):
     """``predict_batch`` jitted with every field and path polyline (figures)."""
-    return predict_batch(params, cfg, q, cand, cand_mask)
+    return predict_batch(params, cfg, q, cand, cand_mask, mem)
 
 
 @cached_jit(static_argnames=("cfg",))
@@ -350,16 +378,29 @@ class MotionModel:
 
     ``candidates``: optional ``batch -> (cand [B, k, p, 2], mask [B, k])`` (residual candidates
     for phi_c); None when the candidate weights are 0 (no database, no matching).
-    ``workers``: threads running the jitted chunks (None: every CPU; results identical)."""
+    ``workers``: threads running the jitted chunks (None: every CPU; results identical).
+    ``memory``: optional (``maps.memory.MemoryLayers`` of the site, ``MemoryParams``): the
+    layers go to the device once and every chunk reads them with its queries' frames."""
 
     def __init__(self, params: MotionParams, cfg: MotionConfig = MotionConfig(), candidates=None,
-                 workers: int | None = None):
+                 workers: int | None = None, memory=None):
         self.params, self.cfg, self.candidates, self.workers = params, cfg, candidates, workers
+        self.memory = None if memory is None else (device_layers(memory[0]), memory[1])
 
     def _inputs(self, batch: Batch):
         p = self.cfg.map.horizon
         cand, mask = self.candidates(batch) if self.candidates else no_candidates(batch, p)
-        return query_arrays(batch), np.asarray(cand, np.float32), np.asarray(mask, bool)
+        base = (query_arrays(batch), np.asarray(cand, np.float32), np.asarray(mask, bool))
+        if self.memory is None:
+            return base
+        return base + (np.asarray(batch.origin, np.float32), np.asarray(batch.rotation, np.float32))
+
+    def _chunk_fn(self, fn):
+        """One chunk of ``_inputs`` -> fn(params, cfg, q, cand, mask[, MemoryInput])."""
+        if self.memory is None:
+            return lambda a: fn(self.params, self.cfg, *a)
+        layers, mp = self.memory
+        return lambda a: fn(self.params, self.cfg, a[0], a[1], a[2], MemoryInput(layers, mp, a[3], a[4]))
 
     def forecast_local(self, batch: Batch) -> LocalForecast:
         """Agent-frame trajectories [B, p, 2] and their ``Diagnostics``."""
@@ -369,8 +410,7 @@ class MotionModel:
         # always cfg.chunk rows per call (a smaller batch is padded): XLA compiles other shapes
         # with other fusions, whose float rounding can move a path (up to 0.38 m seen at univ
         # between chunks of 256 and 512), so a query's forecast must not depend on its batch
-        pred = map_chunks(lambda a: predict_chunk(self.params, self.cfg, *a), self._inputs(batch), self.cfg.chunk,
-                          self.workers)
+        pred = map_chunks(self._chunk_fn(predict_chunk), self._inputs(batch), self.cfg.chunk, self.workers)
         traj, bad = cvm_fallback(batch.obs, np.asarray(pred.traj))
         diag = Diagnostics(
             n=B, blocked_start=int((~pred.started).sum()), goal_unreached=int((~pred.reached).sum()),
@@ -384,7 +424,7 @@ class MotionModel:
         batch's own size: its path agrees with ``forecast_local``'s to float rounding, not bit
         for bit)."""
         chunk = min(self.cfg.chunk, batch.size)
-        return map_chunks(lambda a: fields_chunk(self.params, self.cfg, *a), self._inputs(batch), chunk, 1)
+        return map_chunks(self._chunk_fn(fields_chunk), self._inputs(batch), chunk, 1)
 
 
 def kinematic_local(params: MotionParams, cfg: MotionConfig, batch: Batch) -> np.ndarray:
