@@ -1,21 +1,14 @@
 """pfmap_jax: personality-aware probabilistic-map trajectory prediction, in JAX.
 
-The names a user needs::
-
     import pfmap_jax as pf
     window = pf.WindowConfig(pred_len=12)
     batch = pf.load_file("my_tracks.txt", window)          # host-side windows
     predict = pf.make_method("cvm", pf.Context(window=window))
     world_pred = predict(batch)                              # [B, p, 2]
 
-Everything else lives in a namespace per pipeline stage (``docs/architecture.md``):
-``pf.maps``, ``pf.path``, ``pf.matching``, ``pf.motion`` (kernels), ``pf.models``, ``pf.data``,
-``pf.methods``, ``pf.tune`` and ``pf.harness``.
-
-``import pfmap_jax`` imports JAX and the base modules only: a stage, and a name that lives in
-one, is imported the first time it is used, so that the host libraries (pandas for the data
-layer, tqdm for the harness, matplotlib for the figures) load only where they are used.
-"""
+Namespaces per stage (``docs/architecture.md``): ``pf.maps``, ``pf.path``, ``pf.matching``,
+``pf.motion``, ``pf.models``, ``pf.data``, ``pf.methods``, ``pf.tune``, ``pf.harness``, each
+imported on first use (pandas, tqdm and matplotlib load only where used)."""
 import importlib
 
 from pfmap_jax.errors import DataError

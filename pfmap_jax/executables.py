@@ -1,27 +1,16 @@
 """Compiled executables kept on disk across processes (warm start of the CLI).
 
-JAX's persistent compilation cache (``cli.cache``) saves XLA's compile step, but every new
-process still traces and lowers every jitted function for every signature it meets: in a
-second ``pfmap evaluate`` process that was about half of its run beyond the in-process time
-(``experiments/warm_start.py``). ``cached_jit`` is ``jax.jit`` that, once ``enable(folder)``
-is called, keeps the compiled executable of each signature in ``folder``
-(``jax.experimental.serialize_executable``), so a later process loads it instead of
-tracing, lowering and compiling.
+JAX's persistent cache (``cli.cache``) saves XLA's compile step, but a new process still
+traces and lowers every function (half of a second ``pfmap evaluate``'s extra time,
+``experiments/warm_start.py``). ``cached_jit`` is ``jax.jit`` that, once ``enable(folder)`` is
+called, keeps each signature's executable in ``folder`` (``serialize_executable``).
 
-Key of an entry (a SHA-256): the function (module and name); a hash of the package's own
-source (editing any module retires every entry); the JAX and jaxlib versions, the backend,
-its device kind and count, the x64 flag and ``XLA_FLAGS``; the machine and its CPU flags
-(XLA compiles for the host CPU); the static arguments' ``repr``; the pytree structure,
-shapes, dtypes and weak types of the array arguments. A loaded executable is the one a
-fresh compilation of that key produces, so results are the same arrays.
-
-Plain ``jax.jit`` is used (nothing read or written) while disabled (the default: the library
-API never touches the disk), under a trace (called inside another ``jit``/``vmap``), for
-arrays on a device other than the default one (``sharding``), and for a static argument
-whose ``repr`` is not stable across processes (an object address). An entry that cannot be
-read is compiled again and rewritten; a folder that cannot be written is used read-only.
-Entries are pickles: point the folder only at a cache of your own.
-"""
+An entry's key hashes the function, the package's source, the JAX/jaxlib versions, backend,
+devices, x64 flag, ``XLA_FLAGS``, the machine's CPU flags, the static arguments' ``repr`` and
+the array arguments' structure, shapes and dtypes. Plain ``jax.jit`` is used while disabled
+(the default), under a trace, off the default device and for an unstable static ``repr``. An
+unreadable entry is recompiled; an unwritable folder is read-only. Entries are pickles: point
+the folder only at a cache of your own."""
 from __future__ import annotations
 
 import dataclasses

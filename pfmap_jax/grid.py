@@ -1,12 +1,8 @@
-"""Geometry of the feature-map grid (static configuration, no arrays to tune), and ``safe_norm``.
+"""Geometry of the feature-map grid (static configuration), and ``safe_norm``.
 
-The paper's map covers the ``2w x w = 7 m x 3.5 m`` rectangle ahead of the agent with
-0.2 m cells. In the agent frame (x along the heading) row ``i`` spans
-``x in [x_min + i*cell, x_min + (i+1)*cell)`` and column ``j`` spans
-``y in [y_min + j*cell, y_min + (j+1)*cell)``. With the defaults that is
-35 rows (x from 0 to 7 m) by 18 columns (y from -1.8 to 1.8 m). The agent's own
-position (0, 0) lies in row 0, column 9.
-"""
+The 7 m x 3.5 m rectangle ahead of the agent in 0.2 m cells: row ``i`` spans ``x in
+[x_min + i cell, x_min + (i + 1) cell)``, column ``j`` likewise in y; 35 rows (x 0..7 m) by 18
+columns (y -1.8..1.8 m), the agent in row 0, column 9."""
 from __future__ import annotations
 
 import dataclasses
@@ -54,11 +50,7 @@ class GridConfig:
         return jnp.stack(jnp.meshgrid(xs, ys, indexing="ij"), axis=-1)
 
     def cell_of(self, xy):
-        """Cell indices of points, clipped into the grid. xy [..., 2] -> (i, j, inside).
-
-        ``inside`` [...] is False for points outside the rectangle (their indices are
-        clipped to the nearest border cell).
-        """
+        """Cell indices of points, clipped into the grid: xy [..., 2] -> (i, j, inside [...])."""
         fi = jnp.floor((xy[..., 0] - self.x_min) / self.cell)
         fj = jnp.floor((xy[..., 1] - self.y_min) / self.cell)
         inside = (fi >= 0) & (fi < self.rows) & (fj >= 0) & (fj < self.cols)

@@ -1,10 +1,6 @@
-"""A few-entry cache keyed by the identity of objects (host-side, no JAX).
-
-Batches, databases and their arrays are never changed in place once built, so a value
-computed from them (world-frame futures, padded scoring inputs, a fingerprint) can be kept
-by their identity. The entry holds references to the objects themselves, so an ``id`` is
-never reused while its entry lives, and a hit is checked object by object.
-"""
+"""A few-entry cache keyed by the identity of objects (host-side, no JAX): batches and databases
+are never changed in place, and an entry holds its objects, so an ``id`` is never reused while
+it lives."""
 from __future__ import annotations
 
 import weakref

@@ -1,16 +1,9 @@
 """Tunable parameters (array pytree) and static configuration of the feature map.
 
-``MapParams`` holds every number of section 3.2 that could be tuned (Table 1 and the
-text), as float arrays, so it is a pytree that ``optax`` can update. ``MapConfig`` holds
-what fixes shapes or switches code paths (grid, horizon, number of candidates, which terms
-of eq. 13 are on, the readings of ambiguous rules); it is hashable and meant to be a static
-argument of ``jax.jit``.
-
-Candidates beyond the paper's three (Table 3 ablates 1..5 candidates, but only
-30, 15, 10 and 0.30, 0.15, 0.10 are given): both weight lists follow the harmonic
-pattern that reproduces the paper's three exactly, ``w_c = w_1 / c``:
-candidate weights 30, 15, 10, 7.5, 6 and destination weights 0.30, 0.15, 0.10, 0.075, 0.06.
-"""
+``MapParams``: every number of section 3.2 that could be tuned, as float arrays (a pytree
+``optax`` can update). ``MapConfig``: what fixes shapes or switches code paths, hashable (a
+static argument of ``jax.jit``). Candidates beyond the paper's three follow its harmonic
+pattern ``w_c = w_1 / c``: weights 30, 15, 10, 7.5, 6 and 0.30, 0.15, 0.10, 0.075, 0.06."""
 from __future__ import annotations
 
 import dataclasses
@@ -80,47 +73,23 @@ def default_params(dtype=jnp.float32) -> MapParams:
 
 @dataclasses.dataclass(frozen=True)
 class MapConfig:
-    """Static (hashable) configuration of the feature map.
+    """Static (hashable) configuration of the feature map (docs/method.md gives the readings).
 
     Attributes:
-      grid: cell geometry (35 x 18 cells of 0.2 m by default).
-      horizon: p, predicted steps (8 or 12); sets ``D_cs`` and the phi_v radius ``v * p``.
-      n_candidates: k, how many candidates phi_c and eq. 14 use (1..K_MAX; paper 3).
-      terms: which terms of eq. 13 are on (names in ``TERM_NAMES``).
-      normalise_destination: eq. 14 divided by the sum of the weights used (METHOD
-        reading; the paper's weights sum to 1.35). ``False`` gives the literal sum,
-        taken in the agent frame (origin at the current position), where it scales the
-        weighted displacement by the weight sum.
-      dt: seconds per step (2.5 Hz data: 0.4); ``Imp`` uses speeds in m/s.
-      obstacle_rule: "touch" (default) blocks every cell whose square, grown by
-        ``obstacle_margin``, meets a segment or a circle, so that an 8-connected path can
-        never slip diagonally through a wall; "centre" blocks cells whose centre lies
-        within ``cell/2 + obstacle_margin`` of a segment or inside a circle grown by
-        ``obstacle_margin``.
-      obstacle_margin: metres added around obstacles (default 0).
-      linearity_rule: how ``Linearity(i, j)`` of phi_l is measured against the line from
-        the start to the destination (length ``L``): "band" (default) is the lateral
-        deviation divided by ``L`` (the paper's ``dx = |desx - orix|``, the same chord
-        measure as the personality ``l``), so the +mu cells form a band of half-width
-        ``l * L / 100`` along the segment; "cone" divides by the cell's own distance along
-        the line, a wedge of half-angle ``atan(l / 100)``. In both the deviation is that
-        of the nearest point of the cell (0 for the cells the line crosses).
-      dmin_reference: "neighbours" (default; figure 5f: cells within ``d`` of a
-        neighbour's last seen position get eta) or "agent" (the paper's phi_d formula literally: cells within
-        ``d`` of the central agent's current position).
-      dcs_rule: how eq. 14's ``D_cs`` is read. "symmetric" (default, the paper's "symmetric
-        starting point"): the observed start reflected through the current position and
-        scaled to the horizon, i.e. the mean observed velocity continued for p steps.
-        "recent" (a measured deviation, see results/): the mean of the last ``dcs_steps``
-        observed displacements continued for p steps (``dcs_steps=1`` is the
-        constant-velocity end point).
-      dcs_steps: displacements averaged by ``dcs_rule="recent"``.
-      neighbour_region: which of the K nearest neighbours the map (phi_in, phi_dmin) and
-        the personal distance ``d`` use (``maps.region``): "all" (default, today's rule and
-        Table 2's), "centred" (docs/method.md s.2's 7 m x 3.5 m rectangle centred on the agent;
-        ``d`` from the same rectangle over the observed window) or "ahead" (the rectangle
-        ahead, the map's own area). The matching descriptor is not affected.
-    """
+      grid: cell geometry (35 x 18 cells of 0.2 m). horizon: p (sets ``D_cs`` and phi_v's
+        radius). n_candidates: k of phi_c and eq. 14 (paper 3). terms: eq. 13's terms on.
+      normalise_destination: eq. 14 divided by its weight sum (False: the literal sum).
+      dt: seconds per step (0.4). obstacle_rule: "touch" blocks every cell whose square (grown
+        by ``obstacle_margin``) meets an obstacle, "centre" those whose centre is within
+        ``cell/2 + obstacle_margin``.
+      linearity_rule: phi_l's deviation over ``L``, "band" (the paper's chord measure) or
+        "cone" (over the cell's own distance along the line).
+      dmin_reference: phi_d around the neighbours' last positions ("neighbours", figure 5f) or
+        the agent's ("agent").
+      dcs_rule, dcs_steps: eq. 14's ``D_cs``, "symmetric" (the mean observed velocity
+        continued) or "recent" (the last ``dcs_steps`` displacements continued).
+      neighbour_region: which neighbours phi_in, phi_dmin and ``d`` use (``maps.region``):
+        "all", "centred" or "ahead" (docs/method.md s.2's rectangle)."""
 
     grid: GridConfig = GridConfig()
     horizon: int = 12

@@ -1,16 +1,9 @@
 """Host-side concurrency: one jitted function over fixed-size chunks of a batch, from threads.
 
-Why: on the CPU backend a single call spends much of its time splitting each small loop
-fusion of the relaxation across the intra-op thread pool and waiting for it. Independent
-calls issued from separate Python threads (JAX releases the GIL while a computation runs)
-run side by side instead. Measured on the 2-core CI machine (``results/bench.md``): the
-batched relaxation of 4096 queries in two concurrent halves takes well under the time of
-one call on all 4096. The results are the same arrays: each chunk is computed by the same
-compiled function, and chunks never interact.
-
-Every chunk has the same static shape (the last one is padded by repeating its first row,
-then cut), so the function compiles once.
-"""
+On the CPU backend one call spends much of its time splitting small loop fusions across the
+intra-op pool; calls from separate threads (JAX releases the GIL) run side by side
+(``results/bench.md``). Each chunk is the same compiled call (the last padded by repeating its
+first row), so the results are the same arrays and the function compiles once."""
 from __future__ import annotations
 
 import os
@@ -43,15 +36,9 @@ def pad_rows(tree, n: int):
 
 
 def map_chunks(fn, tree, chunk: int, workers: int | None = None):
-    """``fn`` over consecutive chunks of the leading axis of ``tree``; outputs concatenated.
-
-    fn: a function of one pytree of arrays with leading axis ``chunk`` returning a pytree
-    of arrays with leading axis ``chunk`` (typically jitted). tree: leaves [B, ...].
-    Every call sees exactly ``chunk`` rows (a batch smaller than ``chunk`` is padded up to
-    it), so a jitted ``fn`` compiles once whatever B is. Returns NumPy leaves [B, ...] in
-    input order. ``workers`` threads call ``fn`` concurrently (``None``:
-    ``default_workers()``; 1: a plain loop on this thread).
-    """
+    """``fn`` over consecutive ``chunk``-row chunks of ``tree``'s leaves [B, ...], outputs
+    concatenated as NumPy [B, ...] in order; ``workers`` threads (None: ``default_workers()``,
+    1: this thread)."""
     tree = jax.tree.map(np.asarray, tree)  # once: slicing a device array per chunk would copy it whole
     leaves = jax.tree.leaves(tree)
     if not leaves:
@@ -78,13 +65,8 @@ def map_chunks(fn, tree, chunk: int, workers: int | None = None):
 
 
 def run_split(items: list, work, workers: int | None = None) -> list:
-    """``work`` over ``items`` (a list) cut into ``workers`` contiguous runs, one per thread.
-
-    ``work(run)`` takes a list of items and returns one result per item, in order (a
-    typical ``work`` dispatches a jitted call per item before reading any back, so a
-    thread keeps its own calls in flight). Returns every result in the order of ``items``.
-    Each result is computed exactly as on one thread; only which thread calls is chosen.
-    """
+    """``work`` over ``items`` cut into ``workers`` contiguous runs, one per thread; ``work(run)``
+    returns one result per item. Returns the results in the order of ``items``."""
     workers = default_workers() if workers is None else max(1, int(workers))
     n = len(items)
     if workers == 1 or n <= 1:

@@ -1,28 +1,15 @@
 """Shared types and the shape glossary.
 
-Shape glossary (used in every docstring and ``# [..]`` comment of the package):
-
-  B  query structures (samples) in a batch
-  N  database structures
-  R  representative structures
-  K  neighbours kept per structure (static, ``WindowConfig.max_neighbours``)
-  L  long-term history length kept per agent (static, ``WindowConfig.history_len``)
-  f  observed steps (8), p predicted steps (8 or 12)
-  k  candidates returned by matching (3)
+  B  query structures (samples) in a batch      N  database structures
+  R  representative structures                  K  neighbours per structure (static)
+  L  long-term history length (static)          f  observed steps (8), p predicted (8 or 12)
+  k  candidates returned by matching (3)        S, C  obstacle segments, circles per structure
   H x W  grid cells of the feature map (35 x 18: rows along the heading, columns lateral)
-  S  obstacle segments per structure, C obstacle circles per structure
 
-All coordinates inside a ``Batch`` are in the agent's own frame (origin at its last
-observed position, x along its observed heading, metres). ``origin`` and ``rotation``
-take them back to the world: ``world = local @ rotation.T + origin``.
-
-The types every stage shares live here, at the bottom of the import order, so that a
-stage can name them without importing the stage that makes them:
-
-``Batch``     host-side query structures (made by ``data.windows``)
-``Query``     the per-query arrays the jitted stages read (``query_arrays(batch)``)
-``Database``  the crowd database (made by ``data.database``, read by ``matching`` and ``tune``)
-"""
+Inside a ``Batch`` coordinates are in the agent's own frame (origin at its last observed
+position, x along its heading, metres): ``world = local @ rotation.T + origin``. ``Batch``
+(``data.windows``), ``Query`` (``query_arrays``) and ``Database`` (``data.database``) live
+here, at the bottom of the import order."""
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -33,11 +20,8 @@ import numpy as np
 
 
 class Batch(NamedTuple):
-    """A batch of query structures, padded to fixed shapes, in agent frames.
-
-    Host-side arrays (NumPy); every field is converted to a JAX array by the jitted
-    stages that read it. Masks are ``True`` where the entry is real.
-    """
+    """A batch of query structures, padded to fixed shapes, in agent frames; host-side NumPy, masks
+    True where the entry is real."""
 
     obs: np.ndarray  # [B, f, 2]   central agent's observed track
     fut: np.ndarray  # [B, p, 2]   its true future (zeros when unknown)
@@ -100,12 +84,8 @@ def query_arrays(batch: Batch, dtype=jnp.float32) -> Query:
 
 
 class Database(NamedTuple):
-    """The crowd database: fixed-shape structures, agent frames, metres (section 3.1).
-
-    The array fields are a pytree that jitted code may take; ``scene``, ``start_frame``
-    and ``agent_id`` are host-side bookkeeping (NumPy, ``scene`` holds strings) and must
-    not be passed to ``jax.jit``.
-    """
+    """The crowd database: fixed-shape structures, agent frames, metres (section 3.1); ``scene``,
+    ``start_frame`` and ``agent_id`` are host-side bookkeeping, never passed to ``jax.jit``."""
 
     descriptor: np.ndarray  # [N, D] float32  similarity descriptor
     obs: np.ndarray  # [N, f, 2]  central agent's observed track
@@ -126,12 +106,8 @@ class Database(NamedTuple):
 
 
 def to_world(local, origin, rotation):
-    """Agent frame -> world. local [..., T, 2], origin [..., 2], rotation [..., 2, 2].
-
-    The einsum ``...ij,...tj->...ti`` plus origin written as its products and sums, in
-    einsum's order (``(0 + r_i0 l_0) + r_i1 l_1``: the same numbers, signed zeros included), at
-    less than half its time (it dominated ``pfmap predict --method cvm`` on Grand Central).
-    """
+    """Agent frame -> world: local [..., T, 2], origin [..., 2], rotation [..., 2, 2]; the einsum
+    ``...ij,...tj->...ti`` plus origin written as its products in einsum's order (same numbers)."""
     local = np.asarray(local, dtype=np.result_type(local, rotation, origin, np.float32))
     rotation, origin = np.asarray(rotation), np.asarray(origin)
     out = np.empty(np.broadcast_shapes(local.shape, rotation.shape[:-2] + (1, 2)), dtype=local.dtype)

@@ -1,22 +1,9 @@
-"""Stage: the data layer (host-side, NumPy and pandas; never run under ``jax.jit``).
+"""Stage: the data layer (host-side NumPy and pandas; the core never imports it).
 
-  ``readers``      obstacle maps, the bundled ETH/UCY copy and its splits, 4-column text files
-  ``parsing``      the field checks and tokenisers every track format shares (text, CSV)
-  ``ndjson``       TrajNet++ ndjson rows
-  ``formats``      ``read_tracks``: text, headed CSV or ndjson -> ``Tracks`` (with the fps rules)
-  ``rates``        the frame step, ``--fps`` checks and ``to_model_rate`` (resampling to 0.4 s)
-  ``writers``      ndjson tracks, prediction CSV / ndjson (whole arrays or streamed in chunks)
-  ``textout``      numeric columns to text bytes without a loop over rows (the writers' fast path)
-  ``predictions``  prediction files read back for scoring
-  ``overlap``      which bundled sequences a table's tracks come from (the self-matching guard)
-  ``scenes``       TrajNet++ scenes: checked against the tracks, their windows and their truth
-  ``windows``      tables -> padded ``types.Batch`` of query structures under a named protocol
-  ``others``       the others of each window (every agent seen in its observed frames), for Col-II
-  ``database``     the crowd database of a scene's training split (``types.Database``)
-
-The bundled data lives beside this code, in ``eth_ucy/`` and ``gc/`` (package data). The core
-never imports this layer; it reads the types of ``pfmap_jax.types``.
-"""
+readers, parsing, ndjson, formats (``read_tracks``), rates (``to_model_rate``), writers,
+textout, predictions, overlap (the self-matching guard), scenes (TrajNet++), windows
+(``types.Batch``), others (Col-II), database (``types.Database``), gc, sites. The bundled data
+is package data in ``eth_ucy/`` and ``gc/``."""
 from pfmap_jax.data.database import build_database, database_files, from_batch
 from pfmap_jax.data.formats import FORMATS, Tracks, read_tracks
 from pfmap_jax.data.overlap import bundled_overlap, overlap_counts

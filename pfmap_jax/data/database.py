@@ -1,29 +1,11 @@
-"""The crowd database (section 3.1): one trajectory database structure per training window.
+"""The crowd database (section 3.1): one structure per training window. Host-side.
 
-A structure (one row of a ``types.Database``) is a sample of the training windows
-(``windows.load_file``): the central agent's observed track, its neighbours' observed
-tracks (masked, at most K), and its true future, all in the structure's own agent frame,
-plus the similarity descriptor (``matching.similarity``). Obstacles are not part of the descriptor (the bundled obstacle maps
-cover only two scenes) and are not stored.
-
-Which data joins (leave-one-out): ``build_database(scene, ...)`` uses the files of the
-scene's **training** split (``readers.split_files(scene, "train")``), so the test scene never
-contributes. The validation split does **not** join the database: it is kept for tuning
-(``part="val"`` builds a database from it, for experiments only). ``scene=None`` uses
-every bundled training file (``data_root()/"train"/*.txt``); that is the database of
-``pfmap predict``. ``exclude`` names sequences (``biwi_hotel``...) whose files leave it: the
-self-matching guard of ``pfmap predict`` (a file holding the tracks of a bundled sequence is
-predicted from the other sequences only). All bundled training files but ``biwi_hotel``'s are
-exactly the hotel scene's leave-one-out training split, and the two share one cached database.
-
-Protocol: the database is always built from the ``sgan`` windows (at least two fully present
-agents), whatever ``window.protocol`` says. The scoring protocol (``--protocol single``)
-chooses which windows are *scored*; it must not change what the methods know, so a
-``single`` evaluation matches against the same structures as an ``sgan`` one.
-
-Host-side module: file I/O and NumPy; the descriptor is computed by the jitted
-``matching.similarity.descriptors``.
-"""
+A structure (one row of a ``types.Database``) is a training window's central agent's observed
+track, its neighbours' (at most K) and its true future, in its own agent frame, plus the
+similarity descriptor (``matching.similarity``); obstacles are not stored. ``scene`` builds
+from the scene's training split (``scene=None``: every bundled training file, ``pfmap
+predict``'s); ``exclude`` drops sequences (the self-matching guard). The windows are always
+the ``sgan`` ones, so the scoring protocol never changes what the methods know."""
 from __future__ import annotations
 
 import dataclasses
@@ -98,22 +80,11 @@ def database_window(window: WindowConfig) -> WindowConfig:
     return dataclasses.replace(window, protocol=DATABASE_PROTOCOL)
 
 
-def build_database(
-    scene: str | None,
-    window: WindowConfig,
-    part: str = "train",
-    desc_cfg: similarity.DescriptorConfig = similarity.DescriptorConfig(),
-    *,
-    exclude=frozenset(),
-) -> Database:
-    """One structure per window of the scene's training split (cached in-process).
-
-    ``scene=None``: all bundled training files. The validation split never joins the
-    training database (``part="val"`` builds the validation one, for tuning only). The
-    windows are the ``sgan`` ones whatever ``window.protocol`` is (module docstring).
-    ``exclude``: sequence stems whose files leave it. Cached by the list of files, so two
-    ways of naming the same files share one database.
-    """
+def build_database(scene: str | None, window: WindowConfig, part: str = "train",
+                   desc_cfg: similarity.DescriptorConfig = similarity.DescriptorConfig(), *,
+                   exclude=frozenset()) -> Database:
+    """One structure per window of the scene's training split (``part``), cached in-process by the
+    list of files (module docstring)."""
     files = tuple(str(p) for p in database_files(scene, part, frozenset(exclude)))
     return _build(files, database_window(window), desc_cfg)
 

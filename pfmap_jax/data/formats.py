@@ -1,25 +1,10 @@
-"""Track files in every format pfmap reads, behind one entry point, ``read_tracks``.
+"""Track files in every format pfmap reads, behind one entry point, ``read_tracks``. Host-side.
 
-Host-side NumPy/pandas; nothing here runs under ``jax.jit``. The format is chosen by ``fmt``
-(``--format``) or by the file name, a trailing ``.gz`` decompressed:
-
-``text``    4-column whitespace ``frame agent_id x y`` (ETH/UCY, Social-GAN): any other extension.
-            The rules of ``readers.read_trajectories``, message for message (``parsing.parse_text``).
-``csv``     headed CSV (``.csv``): columns frame, agent_id, x, y under common aliases
-            (``parsing.CSV_ALIASES``, case-insensitive); other columns are ignored with a note.
-``ndjson``  TrajNet++ (``.ndjson``, ``.json``): one JSON object a line,
-            ``{"scene": {"id", "p", "s", "e", "fps", "tag"}}`` and ``{"track": {"f", "p", "x", "y"}}``.
-
-Every problem with an input raises ``DataError`` with a one-line message naming the file and,
-where one is to blame, the line. Every format gets the same checks (``parsing.validate``).
-
-The file's rate: ``fps`` (samples per second, as in TrajNet++'s scene rows) comes from the
-``fps`` argument (``--fps``) if given, which wins over the file's own with a note; else from
-the ndjson scene rows (all must agree); else it is 2.5, the ETH/UCY convention, with a note on
-stderr. Whatever its source, the median walking speed it implies is said on stderr, as a
-warning naming a plausible rate when it is outside 0.3-2.5 m/s (``rates.speed_note``). The
-frame step and the move to the model's 0.4 s grid are ``rates``'.
-"""
+Formats, by ``fmt`` or by name (``.gz`` decompressed): ``text`` 4-column whitespace
+``frame agent_id x y``; ``csv`` headed CSV (``.csv``; ``parsing.CSV_ALIASES``); ``ndjson``
+TrajNet++ (``.ndjson``, ``.json``). Every format gets ``parsing.validate``'s checks. ``fps``:
+the argument, else the ndjson scene rows', else 2.5 (noted); the walking speed it implies is
+said on stderr (``rates.speed_note``)."""
 from __future__ import annotations
 
 import dataclasses
@@ -39,19 +24,9 @@ _FMT_ALIASES = {"text": "text", "txt": "text", "csv": "csv", "ndjson": "ndjson",
 
 @dataclasses.dataclass(frozen=True)
 class Tracks:
-    """What ``read_tracks`` returns.
-
-    table       DataFrame frame (int64), agent_id (float64), x, y (float64), sorted by (frame, agent_id)
-    fps         samples per second (float); one frame step is 1/fps seconds
-    frame_step  int: the most common frame difference inside one agent's track (rates' docstring)
-    fmt         'text', 'csv' or 'ndjson'
-    scenes      ndjson scene rows as dicts id, p, s, e, fps, tag (None where absent) and line
-                (its line number); [] for text and CSV
-    notes       one-line strings for stderr, each starting 'note: ' (or 'warning: ': an implausible
-                median walking speed, ``rates.speed_note``)
-    path        the file read
-    fps_source  'argument', 'file' or 'default'
-    """
+    """What ``read_tracks`` returns: table (frame, agent_id, x, y sorted by frame, agent_id), fps,
+    frame_step, fmt, scenes (ndjson scene dicts with ``line``; [] otherwise), notes (stderr lines),
+    path, fps_source ('argument', 'file' or 'default')."""
 
     table: pd.DataFrame
     fps: float
@@ -107,11 +82,7 @@ def _parse_ndjson(path, text):
 
 
 def read_tracks(path, *, fmt=None, fps=None, frame_step=None) -> Tracks:
-    """Read a track file in any supported format (module docstring) -> ``Tracks``.
-
-    ``fps`` (samples per second) overrides the file's rate; ``frame_step`` (file frames per
-    sample) overrides the detected step. Raises ``DataError`` with a one-line message.
-    """
+    """Read a track file in any supported format -> ``Tracks`` (one-line ``DataError`` on a problem)."""
     path = Path(path)
     if fps is not None:
         fps = check_fps(fps)

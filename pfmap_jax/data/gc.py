@@ -1,17 +1,9 @@
-"""Grand Central Station (the paper's figure-10 scene) as 2.5 Hz windows: the cross-site check.
+"""Grand Central Station as 2.5 Hz windows: the cross-site check, never in a split or selection.
 
-The shipped file (``gc/grand_central.txt.gz``, see its README) is annotated at 1.25 Hz
-(every 20th video frame). ``grand_central_tracks`` resamples each track inside itself to
-0.4 s (linear interpolation at the midpoints of its 0.8 s annotations, never extrapolated),
-drops tracks with a gap in their frames or a step faster than ``MAX_STEP_M`` per 0.4 s
-(4 m/s: the README's implausible jumps) and numbers frames in 2.5 Hz steps (video frame / 10).
-
-``grand_central_batch`` windows it under a ``WindowConfig`` (sgan protocol by default). To
-keep host-side windowing cheap the steps are cut into blocks of ``block`` steps and every
-``every``-th block is windowed on its own (a track crossing a block border is cut there);
-the samples are then thinned by a fixed stride to at most ``max_samples``. No obstacle map
-is given. Never part of a split, a database or any selection.
-"""
+The shipped 1.25 Hz file is resampled inside each track to 0.4 s (midpoints, never
+extrapolated), tracks with a gap or a step over ``MAX_STEP_M`` dropped, frames numbered in
+2.5 Hz steps. ``grand_central_batch`` windows every ``every``-th block of ``block`` steps and
+thins the samples to at most ``max_samples``. No obstacle map."""
 from __future__ import annotations
 
 import gzip

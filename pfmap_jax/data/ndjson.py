@@ -1,11 +1,7 @@
-"""TrajNet++ ndjson rows: one JSON object a line, ``{"scene": {...}}`` or ``{"track": {...}}``.
+"""TrajNet++ ndjson rows: ``{"scene": {...}}`` or ``{"track": {...}}``, one a line. Host-side.
 
-Host-side. ``ndjson_rows`` parses a whole file in one ``json.loads`` (line by line only to name
-the first line that is not JSON) and checks the row shapes: scene rows need id, p, s, e (fps
-and tag optional; fps a positive number), track rows f, p, x, y; prediction rows carry
-``prediction_number`` and are refused in a tracks file (and plain track rows in a predictions
-file). The field values are checked afterwards by ``parsing.validate`` with ``json_num``.
-"""
+``ndjson_rows`` parses a file in one ``json.loads`` (line by line only to name a bad line) and
+checks row shapes; values are checked by ``parsing.validate`` with ``json_num``."""
 from __future__ import annotations
 
 import json

@@ -1,22 +1,10 @@
 """The others of a window, for TrajNet++'s Col-II: every agent seen in the window's observed
 frames, with its true positions at the window's future frames. Host-side NumPy.
 
-Rule (TrajNet++'s evaluator, ``trajnet_evaluator.py``: a scene's ground truth is every track
-with a row in the scene's frames, and ``drop_post_obs`` keeps the tracks that start before
-the first predicted frame): the others of a window are **every** agent with a row in one of
-its ``f`` observed frames, however many and however far, with no cap. Nothing is chosen by
-distance, unlike the ``K`` nearest neighbours a method sees (``WindowConfig.max_neighbours``).
-
-A window is (file, first observed frame): its ``f + p`` frames are the consecutive frame
-numbers present in the file from that frame on (the windowing protocols' frames, ``windows``),
-so the future of an other is its rows at the window's frames ``f .. f + p - 1``. An agent
-present at fewer than two of them is left out: TrajNet++'s ``collision`` needs two frames in
-common with the prediction to form a segment, so it can never collide.
-
-Memory: [W, M, p, 2] for W windows and M the most others of one of them (univ's test files:
-947 windows, M = 75); ``window_others`` takes the windows to build, so that a caller with a
-large file (Grand Central) builds them a block at a time.
-"""
+TrajNet++'s rule (``drop_post_obs``): every agent with a row in one of the ``f`` observed
+frames, uncapped, not the K nearest a method sees. One present at fewer than two future
+frames is left out (it can form no collision segment). Memory [W, M, p, 2], built a block of
+windows at a time for large files."""
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -74,10 +62,8 @@ def all_starts(ix: TrackIndex, f: int, p: int) -> np.ndarray:
 
 
 def window_others(ix: TrackIndex, starts, f: int, p: int, *, name: str = "") -> WindowOthers:
-    """The others (module docstring) of the windows whose first observed frame has index
-    ``starts`` [W] in ``ix.frames``; each needs ``f + p`` frames from there, else a DataError.
-    Vectorised: no Python loop over windows or agents (blocks of at most ``_PAIR_BUDGET``
-    (window, row) pairs)."""
+    """The others of the windows starting at frame index ``starts`` [W] of ``ix.frames`` (each needs
+    ``f + p`` frames, else a DataError); vectorised in blocks of ``_PAIR_BUDGET`` pairs."""
     starts = np.asarray(starts, np.int64).reshape(-1)
     F = len(ix.frames)
     if starts.size and (starts.min() < 0 or starts.max() + f + p > F):

@@ -1,36 +1,18 @@
-"""The guard against predicting on bundled data: which bundled sequences a table's tracks come
-from, by content. Host-side NumPy/pandas.
+"""Which bundled sequences a table's tracks come from, by content: the self-matching guard.
 
-The matching compares agents in their own frames, so a bundled sequence moved by a similarity
-(rotated, translated, mirrored, in cm or mm), with new frame numbers and agent ids, a few
-centimetres of noise, or only some of its agents or frames, still finds its own answers. The
-guard recognises all of these, in two stages:
+The matching compares agents in their own frames, so a bundled sequence moved by a similarity,
+renumbered, noisy or cut still finds its answers. Two stages:
 
-1. *Positions.* Positions rounded to 1 cm (TrajNet++'s own rounding) are hash-joined with each
-   bundled sequence's: an exact copy, at any frame numbers and ids, matches here at no cost.
-2. *Shapes.* Each track is cut into segments of ``SEG`` consecutive points; a segment's shape in
-   its own frame (origin at its first point, x along its chord, lengths in chords) is invariant
-   under every similarity. The most curved segments of the input (``QUERIES``, one per agent)
-   are looked up among the bundled segments' shapes, a mirrored copy too; each near shape gives
-   a candidate similarity (least squares on the segment's points, Umeyama) and frame offset.
-   A candidate is kept when, refitted on the pairs it finds, it carries ``CHECK_FRACTION`` of
-   the input's other rows within ``CHECK_STEPS`` steps onto bundled rows of the mapped frames
-   (within ``MATCH_TOL_M``), those rows come from ``MIN_AGENTS`` agents or more, and its scale
-   is a unit's (``UNITS_M``: m, dm, cm, mm, km, ft, yd, in). A kept transform is applied to the
-   whole input. The last two rules are what keeps look-alikes out: two people walking side by
-   side, or a few moving together, have look-alikes elsewhere in the data at another scale
-   (``tests/data/test_overlap_guard.py`` keeps the ones found).
+1. *Positions*: positions rounded to 1 cm are hash-joined with each bundled sequence's.
+2. *Shapes*: the most curved ``SEG``-point segment of each input agent (``QUERIES``), in its
+   own frame, is looked up among the bundled segments' shapes (mirrored too); each near shape
+   gives a similarity (Umeyama) kept when, refitted, it carries ``CHECK_FRACTION`` of the rows
+   around the query onto bundled rows (``MATCH_TOL_M``) of ``MIN_AGENTS`` agents or more, at a
+   unit's scale (``UNITS_M``).
 
-An input agent belongs to a sequence when at least 8 of its distinct positions (an observation
-window's worth) and at least 20% of them are that sequence's, at one stage or the other. Frame
-numbers, agent ids and row order play no part. Pass the table the matcher sees
-(``to_model_rate``'s): stage 2 pairs the input's 0.4 s steps with the bundled 0.4 s steps.
-
-Stage 1, measured over the 56 ordered pairs of different bundled sequences: no agent of one
-shares more than 7 distinct positions with another, and none sharing 4 or more shares over 5.3%
-of its own; a copy shares 100% at 2.5 Hz, 50% once resampled from 1.25 Hz, 25% at 10 Hz (100%
-resampled). Both stages: ``experiments/overlap_guard.py`` (``results/overlap_guard.md``).
-"""
+An input agent belongs to a sequence when at least ``OVERLAP_MIN_POSITIONS`` of its distinct
+positions, and ``OVERLAP_MIN_FRACTION`` of them, are the sequence's. Pass ``to_model_rate``'s
+table. Measured: ``experiments/overlap_guard.py`` (``results/overlap_guard.md``). Host-side."""
 from __future__ import annotations
 
 import functools
@@ -313,15 +295,9 @@ def _shape_matches(table: pd.DataFrame, seqs, shapes, owner, skip) -> dict:
 
 
 def overlap_counts(table: pd.DataFrame, *, root=None, exclude=(), shapes: bool = True) -> pd.DataFrame:
-    """Per bundled sequence with any matching agent: stem, agents (input agents matched to it),
-    rows (the input rows of those agents) and fraction (rows / input rows), most rows first.
-
-    An input agent matches a bundled sequence when at least ``OVERLAP_MIN_POSITIONS`` of its
-    distinct positions, and at least ``OVERLAP_MIN_FRACTION`` of them, are positions of that
-    sequence: rounded to 1 cm, or once moved by a similarity that carries the input onto it
-    (module docstring). ``exclude``: stems not compared (to measure the guard on a bundled
-    sequence against the others); ``shapes=False``: stage 1 alone.
-    """
+    """Per bundled sequence with a matching agent: stem, agents, rows (those agents' input rows)
+    and fraction (rows / input rows), most rows first. ``exclude``: stems not compared;
+    ``shapes=False``: stage 1 alone."""
     stems, ref, seqs, shape_tab, owner = _bundled(str(root or data_root()))
     keep = [i for i, s in enumerate(stems) if s not in set(exclude)]
     ref = ref[ref["stem"].isin(keep)]
@@ -368,10 +344,5 @@ def bundled_frame(table: pd.DataFrame, *, root=None) -> str | None:
 
 
 def bundled_overlap(table: pd.DataFrame, *, root=None, exclude=()) -> list[str]:
-    """Stems of the bundled ETH/UCY sequences (``all/*.txt``, e.g. ``students003``) whose tracks
-    appear in ``table``, detected by content (``overlap_counts``), sorted by name.
-
-    Pass the table the matcher sees (``to_model_rate``'s): a copy of a bundled sequence at
-    another rate shares only some of its positions with it at the file's own rate.
-    """
+    """Stems of the bundled sequences whose tracks ``table`` holds (``overlap_counts``), sorted."""
     return sorted(overlap_counts(table, root=root, exclude=exclude)["stem"])

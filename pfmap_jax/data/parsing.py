@@ -1,16 +1,9 @@
 """The field checks and tokenisers every track format shares (text, headed CSV, predictions CSV).
 
-Host-side NumPy/pandas. Each reader hands ``validate`` parallel columns: the field as written
-(for messages) and its float value (NaN where it is not a number); ``validate`` applies the
-checks every format gets, in one order, so that every format names the first problem the same
-way: a number in every field, no NaN or infinity, integer frame numbers (at most 2**53), one
-row per (frame, agent). Every problem raises ``DataError`` with a one-line message naming the
-file and the line.
-
-Clean files take the C parser (``fast_table``, and the C branch of ``parse_delimited``); a
-file it cannot read cleanly goes through the careful line-by-line path, which finds the first
-problem and names its line. Both give the same values (pandas' default float parser).
-"""
+Host-side. Each reader hands ``validate`` the fields as written and their float values;
+``validate`` checks them in one order (numbers, finite, integer frames, one row per (frame,
+agent)) and raises a one-line ``DataError`` naming the file and line. Clean files take the C
+parser; others the line-by-line path, which names the first bad line (same values)."""
 from __future__ import annotations
 
 import csv
@@ -66,11 +59,8 @@ def _text_kind(val: str) -> str:
 
 def validate(path, raw: dict, num: dict, line_no, lines, *, where="column", names=None,
               show=repr, kind=_text_kind, ints=("frame",), unique=("frame", "agent_id")):
-    """The checks every format shares, on parallel columns; returns a DataFrame of ``num``.
-
-    ``raw[c]`` holds the field as written (for messages), ``num[c]`` its float value or NaN
-    where it is not a number. ``names[c]`` is the column's name in the file.
-    """
+    """The checks every format shares; returns a DataFrame of ``num``. ``raw[c]``: fields as
+    written; ``num[c]``: their floats (NaN: not a number); ``names[c]``: the file's column name."""
     names = names or {c: c for c in num}
     cols = list(num)
     df = pd.DataFrame(num)
@@ -114,11 +104,8 @@ def line_count(text: str) -> int:
 
 
 def fast_table(text, *, sep):
-    """The C parser's float table of a headerless file when it is clean, else None (the
-    careful path then finds the first problem and names its line). Clean: every line a row
-    (no blank lines, so line numbers are 1..N), no missing, non-numeric or infinite value.
-    Same values as the careful path (pandas' default float parser, which ``pd.to_numeric``
-    uses too)."""
+    """The C parser's float table of a clean headerless file (every line a numeric, finite row),
+    else None."""
     try:
         df = pd.read_csv(_io.StringIO(text), sep=sep, header=None, engine="c", dtype=np.float64)
     except (ValueError, pd.errors.ParserError, pd.errors.EmptyDataError, IndexError):

@@ -1,10 +1,4 @@
-"""Reading prediction files back for scoring: our CSV or TrajNet++ ndjson -> one table. Host-side.
-
-Our CSV: ``agent_id, start_frame, [sample,] [frame,] step, x, y`` (``PRED_ALIASES``; a file
-without ``frame`` or ``sample`` columns is read too). TrajNet++ ndjson: track rows with
-``prediction_number`` and ``scene_id``, the scene row's ``s`` the first observed frame.
-Problems raise ``DataError`` with a one-line message naming the file and the line.
-"""
+"""Reading prediction files back for scoring: our CSV or TrajNet++ ndjson -> one table. Host-side."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -21,13 +15,10 @@ from pfmap_jax.errors import DataError
 def read_predictions(path, *, fmt=None) -> pd.DataFrame:
     """A predictions file (our CSV or TrajNet++ ndjson) -> DataFrame.
 
-    Columns agent_id (float64), start_frame, sample (int64, 0 without a sample column), step
-    (int64, 1..p), frame, x, y (float64); ndjson adds scene_id (int64, -1 without one). frame
-    and start_frame are int64 when whole, else float64 (fractional, or NaN where the file has
-    none: a CSV without a frame column, an ndjson scene without a scene row). In ndjson,
-    sample = prediction_number, start_frame = the scene row's ``s`` and step = the rank of
-    the frame within (scene_id, sample, agent). Sorted by agent_id, start_frame, sample, step.
-    """
+    Columns agent_id, start_frame, sample (0 without a column), step (1..p), frame, x, y; ndjson
+    adds scene_id (-1 without one). Frames are int64 when whole, else float64 (NaN: not in the
+    file). ndjson: sample = prediction_number, start_frame = the scene row's ``s``, step = the rank
+    of the frame within (scene_id, sample, agent). Sorted by agent_id, start_frame, sample, step."""
     path = Path(path)
     kind = format_of(path, fmt)
     text = read_text(path)

@@ -1,32 +1,15 @@
-"""Frame rates: the ``--fps`` and ``--frame-step`` rules, and the move onto the model's 0.4 s grid.
+"""Frame rates: the ``--fps`` and ``--frame-step`` rules and the move onto the model's 0.4 s grid.
 
-Host-side NumPy/pandas; nothing here runs under ``jax.jit``.
+Host-side. *fps*: samples per second (2.5, the ETH/UCY rate, by default). *frame step*: the
+most common difference between consecutive frames of one agent's track (the smallest on a
+tie; a file where no agent is seen twice: the smallest difference between its distinct
+frames). Every difference inside a track must be a multiple of the step (else a one-line error
+naming the agent and frames); a larger one is a gap that splits the track.
 
-*fps* is samples per second, as in TrajNet++'s scene rows (``formats.read_tracks`` says where
-it comes from; 2.5, the ETH/UCY convention, by default).
-
-*frame step* is the most common difference between consecutive frame numbers of one agent's
-track (10 in ETH/UCY, 20 in Grand Central; the smallest of them on a tie); one step is ``1/fps``
-seconds. The most common, not the smallest: one row off the grid (frame 25 in a track at 20,
-30) would otherwise make the step 5 and silently halve the time base of the whole file. A file
-where no agent is seen twice falls back to the smallest difference between consecutive
-distinct frame numbers of the file (1 when it has one frame). Per agent rather than over the
-whole file, because agents annotated at the same rate but at offset frames (0, 10, 20 and 5,
-15, 25) have a step of 10, not 5. Every frame difference inside a track must be a multiple of
-the step, else a one-line error names the agent and the two frames and says what to pass
-(``--frame-step`` when the file really is at the finer step). A difference above one step is a
-*gap*: the track is split there.
-
-*Model rate*: the model works at 0.4 s per step. ``to_model_rate`` returns a file already on a
-0.4 s grid unchanged; any other file is resampled onto the grid ``origin + k * m`` (``origin``
-the first frame of the file, ``m = 0.4 * fps * frame_step`` file frames) by linear
-interpolation inside each gap-free segment of each track, never across a gap and never
-extrapolated. Output frame numbers are the file's own when ``m`` is an integer (10 Hz with
-step 1: every 4th frame; 1.25 Hz with step 20: every 10 frames, half of them new). When ``m``
-is a fraction ``num/den`` (1.25 Hz with step 1: 0.5 frames), the table's frames are the file's
-multiplied by ``den`` (still int64, exact); ``RateInfo.file_frame`` maps them back to the file's
-numbering (then fractional), and the prediction writers write those.
-"""
+``to_model_rate`` returns a file already on a 0.4 s grid unchanged and resamples any other onto
+``origin + k * m`` (``m = 0.4 * fps * frame_step`` file frames) by linear interpolation inside
+each gap-free segment, never extrapolated. A fractional ``m = num/den`` multiplies the table's
+frames by ``den``; ``RateInfo.file_frame`` maps them back to the file's numbering."""
 from __future__ import annotations
 
 import dataclasses
@@ -44,16 +27,9 @@ DEFAULT_FPS = 2.5  # samples per second assumed for text and CSV files
 
 @dataclasses.dataclass(frozen=True)
 class RateInfo:
-    """How ``to_model_rate`` mapped a file onto the 0.4 s grid.
-
-    fps, frame_step  the file's (as in ``Tracks``)
-    model_step       file frames per 0.4 s step: ``0.4 * fps * frame_step`` (int when whole)
-    frame_scale      table frame = file frame * frame_scale (1 unless model_step is fractional)
-    table_step       table frames per 0.4 s step (int; = model_step * frame_scale)
-    origin           file frame of the grid's first point (the file's first frame)
-    resampled        False when the table came back unchanged
-    notes            one-line strings for stderr
-    """
+    """How ``to_model_rate`` mapped a file onto the 0.4 s grid: fps, frame_step (the file's),
+    model_step (file frames per step, int when whole), frame_scale (table frame = file frame *
+    frame_scale), table_step, origin (file frame of the grid's start), resampled, notes."""
 
     fps: float
     frame_step: int
@@ -161,11 +137,8 @@ COMMON_FPS = (1, 1.25, 2, 2.5, 4, 5, 6, 7.5, 10, 12, 12.5, 15, 20, 24, 25, 30, 5
 
 
 def speed_note(path, speed, fps: float, frame_step: int, source: str) -> str:
-    """The implied median walking speed of a file as one line for stderr: a ``note:`` when it is
-    plausible for pedestrians (``WALKING``), else a ``warning:`` that names the rate at which it
-    would be (speeds scale with the rate: the common rate nearest to a ``TYPICAL_WALK`` median,
-    else the exact one) and asks whether positions are in metres. ``source``: where ``fps``
-    came from (``Tracks.fps_source``)."""
+    """The implied median walking speed as one stderr line: a ``note:`` when plausible
+    (``WALKING``), else a ``warning:`` naming the common rate that would make it a walk."""
     how = {"argument": "--fps", "file": "the file's scene rows", "default": "the default"}[source]
     at = f"at {fps:g} samples per second ({how}; one step of {frame_step} frames = {1 / fps:.3g} s)"
     if speed is None:
@@ -196,12 +169,7 @@ def model_step(fps: float, frame_step: int, dt: float = MODEL_DT):
 
 
 def to_model_rate(tracks):
-    """``(table, RateInfo)``: a ``formats.Tracks`` on the model's 0.4 s grid (module docstring).
-
-    Unchanged when the file already is on the grid (its step is 0.4 s and every frame is the
-    first frame plus a whole number of steps); otherwise linearly interpolated inside each
-    gap-free segment of each agent's track, never across a gap and never extrapolated.
-    """
+    """``(table, RateInfo)``: a ``formats.Tracks`` on the model's 0.4 s grid (module docstring)."""
     t = tracks.table
     path, fps, step = tracks.path, tracks.fps, tracks.frame_step
     ms, exact = model_step(fps, step)

@@ -1,9 +1,5 @@
-"""Host-side file readers: trajectory files, obstacle maps, the bundled ETH/UCY data and splits.
-
-Everything here is NumPy/pandas and never runs under ``jax.jit``. Every problem with an
-input file raises ``DataError`` with a one-line message naming the file (and the line,
-where one is to blame); the CLI turns it into exit status 2 without a traceback.
-"""
+"""Host-side readers: trajectory files, obstacle maps, the bundled ETH/UCY data and its splits.
+Problems raise a one-line ``DataError`` naming the file (the CLI's exit status 2)."""
 from __future__ import annotations
 
 import json
@@ -26,14 +22,8 @@ def data_root() -> Path:
 
 
 def read_trajectories(path) -> pd.DataFrame:
-    """Read a 4-column ``frame agent_id x y`` whitespace-separated file.
-
-    Returns a DataFrame with columns frame (int64), agent_id (float64), x, y (float64),
-    sorted by (frame, agent_id). Raises ``DataError`` for a missing or empty file, a line
-    with the wrong number of fields, a non-numeric field, NaN/inf, or a duplicate
-    (frame, agent) row. The rules are ``parsing.parse_text``'s, the text format of
-    ``formats.read_tracks`` (one implementation).
-    """
+    """A 4-column ``frame agent_id x y`` file -> DataFrame sorted by (frame, agent_id), with
+    ``parsing.parse_text``'s checks."""
     path = Path(path)
     df, _, _ = parse_text(path, read_text(path))
     return df.sort_values(["frame", "agent_id"], kind="stable").reset_index(drop=True)

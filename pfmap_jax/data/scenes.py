@@ -1,26 +1,9 @@
 """TrajNet++ scenes: which agents a scene asks for, from which frames, at which frames. Host-side.
 
-A TrajNet++ file defines each scene by a row ``{"scene": {"id", "p", "s", "e", "fps", "tag"}}``:
-its primary pedestrian ``p`` and its frames ``s, s + d, ..., e`` at the file's frame step ``d``
-(TrajNet++'s test files: 21 frames, 9 observed and 12 to predict; the step is 10 in files
-converted from ETH/UCY, 1 in others). With a horizon of ``p`` steps the last ``p`` frames are
-predicted and the ones before them are observed; the model reads the last ``f`` = 8 of those
-(the earlier ones enter the agent's history only). A scene is predicted from its own observed
-frames alone: rows after its last observed frame (the truth of a test_private file, or the
-observed frames of an overlapping scene) and rows before ``s`` are never read, as TrajNet++'s
-baselines drop them.
-
-The others of a scene are TrajNet++'s neighbours: every agent with a row in the scene's observed
-frames (its evaluator's ``drop_post_obs``). One seen at the last observed frame is predicted
-from its window ending there (front-padded when it has fewer than ``f`` frames); one last seen
-``g`` steps earlier is predicted from its window ending at its last row, at horizon ``p + g``,
-of which the last ``p`` steps fall on the scene's predicted frames (``gap``).
-
-``plan_scenes`` checks the scene rows against the tracks (one-line ``DataError`` for a scene
-whose span is not whole steps, too short for ``f`` observed frames, or whose primary is missing
-from its observed frames); ``scene_windows`` cuts the windows of a range of scenes;
-``scene_truth`` gives the truth of each scene's primary and of its neighbours for scoring.
-"""
+A scene row ``{"scene": {"id", "p", "s", "e", "fps", "tag"}}`` names its primary ``p`` and its
+frames ``s .. e``; the last ``horizon`` are predicted, from the observed frames before them
+alone (the model reads the last f = 8). Its others are every agent with a row in its observed
+frames; one last seen ``g`` steps early is predicted at horizon ``p + g`` (``gap``)."""
 from __future__ import annotations
 
 import dataclasses
@@ -36,17 +19,10 @@ from pfmap_jax.types import Batch
 
 @dataclasses.dataclass(frozen=True)
 class ScenePlan:
-    """The scenes of a file, checked (``plan_scenes``). Frames in the table's numbering, which
-    is the file's (scenes need a file already on the 0.4 s grid).
+    """The scenes of a file, checked (``plan_scenes``); frames in the file's numbering.
 
-    rows      the scene rows (dicts id, p, s, e, fps, tag, line), in file order
-    primary   [S] float64 primary agent id
-    start     [S] int64 first frame ``s``
-    last_obs  [S] int64 last observed frame (``e - horizon * step``)
-    n_obs     [S] int64 observed frames
-    step      file frames per step
-    horizon   predicted steps
-    """
+    rows: the scene dicts (with ``line``); primary [S]; start [S]; last_obs [S]; n_obs [S]; step;
+    horizon."""
 
     rows: list
     primary: np.ndarray
@@ -136,10 +112,8 @@ class SceneBatch(NamedTuple):
 
 def scene_windows(table: pd.DataFrame, plan: ScenePlan, window: WindowConfig, lo: int, hi: int, *,
                   neighbours: bool = False, name: str = "", obstacles=None, context: bool = True) -> SceneBatch:
-    """Windows of scenes ``lo .. hi - 1``: each scene's primary, and with ``neighbours`` its others
-    (module docstring), cut from the scene's observed frames alone. ``table`` sorted by frame
-    (``to_model_rate``'s); windows as ``windows_from_frame(future=False)``'s, whose ids and
-    frames are the file's."""
+    """Windows of scenes ``lo .. hi - 1``: each primary, with ``neighbours`` its others, cut from the
+    scene's observed frames alone (``windows_from_frame(future=False)``'s windows)."""
     frames = table["frame"].to_numpy()
     parts, scene, gap = [], [], []
     for i in range(lo, hi):
@@ -175,14 +149,11 @@ def with_horizon(batch: Batch, pred_len: int) -> Batch:
 
 
 def scene_truth(path, table: pd.DataFrame, plan: ScenePlan):
-    """The truth of every scene of ``plan`` for scoring, TrajNet++'s way.
+    """The truth of every scene for scoring, TrajNet++'s way.
 
-    Returns (truth [S, p, 2] the primary at the scene's predicted frames, frames [S, p] those
-    frames, others [S, M, p, 2] and others_mask [S, M, p]: the agents with a row in the scene's
-    observed frames, the primary aside, at the predicted frames where they have one). A primary
-    missing at a predicted frame is a one-line ``DataError`` (a TrajNet++ test file holds the
-    observed frames only; the truth is its test_private file).
-    """
+    Returns: truth [S, p, 2] the primary at the predicted frames; frames [S, p]; others
+    [S, M, p, 2] and others_mask [S, M, p]: the agents of the observed frames. A primary missing
+    at a predicted frame is a ``DataError``."""
     S, p, d = plan.size, plan.horizon, plan.step
     fr = plan.last_obs[:, None] + d * np.arange(1, p + 1)  # [S, p]
     pos = table.set_index(["agent_id", "frame"])[["x", "y"]]

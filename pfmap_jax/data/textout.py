@@ -1,17 +1,9 @@
-"""Numeric columns to text without a Python loop over rows: the fast path of the writers.
+"""Numeric columns to text without a Python loop over rows: the writers' fast path. Host-side.
 
-Host-side NumPy. A column becomes a ``[N, W]`` uint8 array of characters, right-aligned, the
-unused cells 0; ``join`` lays columns and separators side by side and drops the zeros, giving
-the bytes of N lines. Millions of rows a second on one core, where ``DataFrame.to_csv`` with a
-float format manages a few hundred thousand.
-
-Integers are written in full; ``fixed(x, d)`` writes ``d`` decimals, the value rounded half to
-even after scaling (``np.rint(x * 10**d)``: the same digits as ``"%.{d}f"`` except where x
-lies within about 1e-16 relative of a rounding tie), and a value that rounds to zero is written
-without a minus sign. ``exact(x)`` is Python's shortest round-trip ``repr`` of each float (slow
-path, pandas' ``astype(str)``); ``number(x)`` writes whole values as integers and others
-exactly, as JSON wants them.
-"""
+A column becomes an ``[N, W]`` uint8 array of right-aligned characters (0 unused); ``join``
+lays columns side by side and drops the zeros. ``fixed(x, d)``: ``d`` decimals, rounded half to
+even (``np.rint(x * 10**d)``, ``"%.{d}f"``'s digits but within ~1e-16 of a tie), no ``-0``;
+``exact(x)``: the shortest round-trip repr; ``number(x)``: whole values as integers (JSON)."""
 from __future__ import annotations
 
 import numpy as np

@@ -1,32 +1,15 @@
 """The vectorised windowing engine behind ``windows.windows_from_frame`` and ``iter_windows``.
 
-Over 400 lines: the index and the fill of its samples share one private row layout
-(``WindowIndex``); split, each half would have to document the other's internals.
+Host-side NumPy with no Python loop over samples or frames; the same samples, order and values,
+bit for bit, as the loop reference ``tests/data/windows_ref.py``. Layout (no dense frames x
+agents array):
 
-Host-side NumPy, no Python loop over samples or frames of a scene (a loop over them builds
-about 2.5k windows/s on Grand Central; this engine is measured in ``results/bench.md``). Same
-protocols, same sample order, same values bit for bit as the loop kept as the test reference (``tests/data/windows_ref.py``; ``tests/data/test_windows_vec.py``).
-
-Layout (no frames x agents dense array; Grand Central at 2.5 Hz is 11,471 x 19,508):
-
-* one sort of the rows by (agent, frame index): an agent's track is a contiguous run of
-  rows with increasing frame index (``astart``: CSR over agents); the rows by (frame,
-  agent) are a stable argsort of that (``fptr``: CSR over frames);
-* a fully present window of ``n`` frames starting at row ``j`` is ``T[j + n - 1] - T[j]
-  == n - 1`` within one agent (frame *indices*: consecutive frames present in the file);
-* nearest-other distance of every row: per frame, all pairs, frames of similar crowd
-  size stacked into padded [G, n, n] blocks;
-* neighbour candidates of a sample depend only on its last observed frame ``e`` (the
-  agents seen in frames ``e - f + 1 .. e``): one CSR over ``e`` of (agent, last row of it
-  in the window), built once;
-* per block of samples, a padded [Bc, M] matrix of distances to the candidates, the K
-  nearest by ``np.partition`` with the equal-value tie resolved by candidate order
-  (agent index), i.e. exactly ``argsort(kind="stable")[:K]``.
-
-The arithmetic is the loop version's: distances are ``sqrt(dx*dx + dy*dy)`` (what
-``np.linalg.norm(axis=-1)`` computes for 2-vectors) and the agent-frame transform is the
-einsum ``bji,btj->bti`` written as its two products and one sum.
-"""
+* the rows sorted by (agent, frame index), CSR over agents (``astart``) and over frames
+  (``fptr``); a window of ``n`` frames from row ``j`` is fully present when
+  ``T[j + n - 1] - T[j] == n - 1`` within one agent;
+* nearest-other distances per frame, frames of similar crowd size in padded [G, n, n] blocks;
+* neighbour candidates by last observed frame ``e`` (one CSR of (agent, last row)); the K
+  nearest by ``np.partition``, ties by agent index (``argsort(kind="stable")[:K]``)."""
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -66,9 +49,6 @@ class WindowIndex(NamedTuple):
     s_start: np.ndarray  # [B] frame index of the first observed step
 
 
-# ----------------------------------------------------------------------------- index
-
-
 def _nearest_other(T_f, XY_f, fptr):
     """Nearest-other distance of every row in frame-major order: [R] (inf when alone)."""
     R = len(T_f)
@@ -102,49 +82,21 @@ def _nearest_other(T_f, XY_f, fptr):
     return out
 
 
-def build_index(df: pd.DataFrame, cfg, *, future: bool = True, min_agents: int = 2,
-                context: bool = True) -> WindowIndex | None:
-    """Sort once, find the samples (loop version's order), precompute the per-frame index.
-
-    ``cfg`` is a ``windows.WindowConfig``; ``min_agents``: the fewest fully present agents a
-    window needs (its protocol's; 1 when ``future`` is False). None when there are no samples.
-    ``context=False`` skips the neighbour-candidate CSR and the nearest-other distances (for
-    batches without neighbours and history, ``window_batch(context=False)``).
-    """
-    f = cfg.obs_len
-    p = f + cfg.pred_len if future else f
-    fr_all = df["frame"].to_numpy()
-    ag_all = df["agent_id"].to_numpy()
-    xy_all = np.asarray(df[["x", "y"]].to_numpy(), dtype=np.float64)
-    frames, ti = np.unique(fr_all, return_inverse=True)
-    agents, ai = np.unique(ag_all, return_inverse=True)
-    F, A, R = len(frames), len(agents), len(fr_all)
-    if R == 0 or (future and F < p):
-        return None
-    ti = ti.reshape(-1).astype(np.int64)
-    ai = ai.reshape(-1).astype(np.int64)
-    o = np.argsort(ai * F + ti, kind="stable")  # agent-major
-    T, Ag, XY = ti[o], ai[o], xy_all[o]
-    cnt = np.bincount(Ag, minlength=A)
-    astart = np.concatenate([[0], np.cumsum(cnt)[:-1]]).astype(np.int64)
-    fo = np.argsort(T, kind="stable")  # frame-major order of the agent-major rows
-    fptr = np.concatenate([[0], np.cumsum(np.bincount(T, minlength=F))]).astype(np.int64)
-
-    # fully present windows of p frames starting at row j
+def _samples(T, Ag, astart, cnt, fo, F, f, p, thr, future):
+    """(agent, last row, real steps, first frame index) [B] each of the samples, or None: the
+    fully present windows of ``p`` frames by (start, agent) in frames with ``thr`` of them, and
+    without a future one front-padded sample per agent that has no full window."""
+    R = len(T)
     full = np.zeros(R, bool)
     if R >= p:
         j = np.arange(R - p + 1)
         full[: R - p + 1] = (Ag[j + p - 1] == Ag[j]) & (T[j + p - 1] - T[j] == p - 1)
-    thr = min_agents if future else 1
     counts = np.bincount(T[full], minlength=F)
     ok = full & (counts[T] >= thr)
-    js = fo[ok[fo]]  # full samples by (window start, agent)
-    s_agent = Ag[js]
-    s_last = js + f - 1
-    s_n = np.full(len(js), f, np.int64)
-    s_start = T[js]
+    js = fo[ok[fo]]
+    s_agent, s_last, s_n, s_start = Ag[js], js + f - 1, np.full(len(js), f, np.int64), T[js]
     if not future:
-        has = np.zeros(A, bool)
+        has = np.zeros(len(astart), bool)
         has[Ag[full]] = True
         short = np.flatnonzero(~has)
         if short.size:
@@ -156,18 +108,14 @@ def build_index(df: pd.DataFrame, cfg, *, future: bool = True, min_agents: int =
             s_start = np.concatenate([s_start, T[last] - n + 1])
     if len(s_agent) == 0:
         return None
+    return tuple(a.astype(np.int64) for a in (s_agent, s_last, s_n, s_start))
 
-    X = np.append(XY[:, 0], 0.0)
-    Y = np.append(XY[:, 1], 0.0)
-    samples = (s_agent.astype(np.int64), s_last.astype(np.int64), s_n.astype(np.int64), s_start.astype(np.int64))
-    if not context:
-        z, zf = np.zeros(1, np.int64), np.zeros(1)
-        return WindowIndex(frames, agents, T, Ag * F + T, Ag, X, Y, np.full(R + 1, np.inf), astart,
-                           np.zeros(F + 1, np.int64),
-                           z[:0], z[:0], z, zf, zf, np.full((1, f), -1, np.int32), np.zeros(R, np.int64), *samples)
 
-    # neighbour candidates by last observed frame e: row j is the last presence of its agent
-    # in frames e-f+1..e for e in [T[j], min(T[j] + f - 1, next T - 1, F - 1)]
+def _candidates(T, Ag, XY, astart, F, A, f):
+    """The neighbour candidates by last observed frame e (``WindowIndex``'s c_* fields): row j
+    is the last presence of its agent in frames e - f + 1 .. e for e in [T[j], min(T[j] + f - 1,
+    next T - 1, F - 1)]."""
+    R = len(T)
     nxt = np.full(R, np.iinfo(np.int64).max // 4)
     same = Ag[1:] == Ag[:-1]
     nxt[:-1][same] = T[1:][same]
@@ -196,24 +144,58 @@ def build_index(df: pd.DataFrame, cfg, *, future: bool = True, min_agents: int =
         good = (jj >= astart[c_agent]) & (stp >= 0)
         pair_rows[np.flatnonzero(good), stp[good]] = jj[good]
 
+    return cptr, c_agent, rows.astype(np.int64), c_step, c_x, c_y, pair_rows, self_pair
+
+
+def build_index(df: pd.DataFrame, cfg, *, future: bool = True, min_agents: int = 2,
+                context: bool = True) -> WindowIndex | None:
+    """Sort once, find the samples, precompute the per-frame index (None when there are no samples).
+
+    ``min_agents``: the fewest fully present agents a window needs (1 when ``future`` is False);
+    ``context=False`` skips the neighbour candidates and nearest-other distances."""
+    f = cfg.obs_len
+    p = f + cfg.pred_len if future else f
+    fr_all = df["frame"].to_numpy()
+    ag_all = df["agent_id"].to_numpy()
+    xy_all = np.asarray(df[["x", "y"]].to_numpy(), dtype=np.float64)
+    frames, ti = np.unique(fr_all, return_inverse=True)
+    agents, ai = np.unique(ag_all, return_inverse=True)
+    F, A, R = len(frames), len(agents), len(fr_all)
+    if R == 0 or (future and F < p):
+        return None
+    ti = ti.reshape(-1).astype(np.int64)
+    ai = ai.reshape(-1).astype(np.int64)
+    o = np.argsort(ai * F + ti, kind="stable")  # agent-major
+    T, Ag, XY = ti[o], ai[o], xy_all[o]
+    cnt = np.bincount(Ag, minlength=A)
+    astart = np.concatenate([[0], np.cumsum(cnt)[:-1]]).astype(np.int64)
+    fo = np.argsort(T, kind="stable")  # frame-major order of the agent-major rows
+    fptr = np.concatenate([[0], np.cumsum(np.bincount(T, minlength=F))]).astype(np.int64)
+
+    samples = _samples(T, Ag, astart, cnt, fo, F, f, p, min_agents if future else 1, future)
+    if samples is None:
+        return None
+    X = np.append(XY[:, 0], 0.0)
+    Y = np.append(XY[:, 1], 0.0)
+    if not context:
+        z, zf = np.zeros(1, np.int64), np.zeros(1)
+        return WindowIndex(frames, agents, T, Ag * F + T, Ag, X, Y, np.full(R + 1, np.inf), astart,
+                           np.zeros(F + 1, np.int64),
+                           z[:0], z[:0], z, zf, zf, np.full((1, f), -1, np.int32), np.zeros(R, np.int64), *samples)
+
+    cptr, c_agent, rows, c_step, c_x, c_y, pair_rows, self_pair = _candidates(T, Ag, XY, astart, F, A, f)
     nn_f = _nearest_other(T[fo], XY[fo], fptr)
     nn = np.full(R + 1, np.inf)
     nn[fo] = nn_f
-    return WindowIndex(frames, agents, T, Ag * F + T, Ag, X, Y, nn, astart, cptr, c_agent, rows.astype(np.int64),
-                       c_step, c_x, c_y, pair_rows, self_pair, *samples)
-
-
-# ----------------------------------------------------------------------------- samples
+    return WindowIndex(frames, agents, T, Ag * F + T, Ag, X, Y, nn, astart, cptr, c_agent, rows, c_step, c_x, c_y,
+                       pair_rows, self_pair, *samples)
 
 
 def _neighbours(ix: WindowIndex, ox, oy, sa, sl, K: int, f: int):
-    """The K nearest candidates of each sample, as candidate pairs [B, K] (``len(ix.c_row)``:
-    none); ``ix.pair_rows`` of them are its rows [B, K, f] (-1: absent).
+    """The K nearest candidates of each sample as candidate pairs [B, K] (``len(ix.c_row)``: none).
 
-    ox, oy [B, f]: the samples' observed tracks (world). Candidates of a sample: the agents
-    seen in its window's observed frames but itself, by the distance at their latest
-    observed step to the sample at that step; ties by agent index (stable argsort).
-    """
+    ox, oy [B, f]: the observed tracks (world); candidates are the others seen in the observed
+    frames, by distance at their latest observed step; ties by agent index."""
     B = len(sa)
     P = len(ix.c_row)
     e = ix.T[sl]
@@ -278,12 +260,8 @@ def _future_rows(ix: WindowIndex, pidx, e, P: int):
 
 
 def _to_local(px, py, ox0, oy0, rot, out, mask=None):
-    """World planes px, py [b, n] -> agent frame, written to out [b, n, 2] (0 where ~mask).
-
-    The same numbers as the einsum ``bji,btj->bti`` (einsum ``bji,btj->bti``: rot[b, 0, i]
-    w0 + rot[b, 1, i] w1, a -0 sum as +0). Masking multiplies by the mask (positions are
-    finite) and the final ``+ 0.0`` turns the -0 of a negative value times 0 into +0.
-    """
+    """World planes px, py [b, n] -> agent frame in out [b, n, 2] (0 where ~mask), the einsum
+    ``bji,btj->bti``'s numbers; ``+ 0.0`` turns the -0 of a masked negative value into +0."""
     wx = np.subtract(px, ox0[:, None])
     wy = np.subtract(py, oy0[:, None])
     t = np.empty_like(wx)
@@ -384,12 +362,8 @@ def _fill(ix: WindowIndex, lo: int, hi: int, cfg, obstacles, future: bool, out: 
 
 def window_batch(ix: WindowIndex, lo: int, hi: int, cfg, name, obstacles, future: bool, sub: int = 2048,
                  context: bool = True) -> Batch:
-    """Samples lo..hi as one Batch (built in sub-blocks of ``sub`` samples, cache-sized).
-
-    ``context=False``: the samples' own tracks only (obs, fut, origin, rotation, the same
-    numbers as with context); neighbours, history and obstacles are left empty (zeros, masks
-    False, ``hist_nn`` inf), for methods that read none of them (``Predictor.context``).
-    """
+    """Samples lo..hi as one Batch, built in sub-blocks of ``sub`` samples. ``context=False``: own
+    tracks only; neighbours, history and obstacles empty (masks False, ``hist_nn`` inf)."""
     f, P, L, K = cfg.obs_len, cfg.pred_len, cfg.history_len, cfg.max_neighbours
     B = hi - lo
     segs, circs = obstacles if obstacles is not None else (np.zeros((0, 4)), np.zeros((0, 3)))

@@ -1,22 +1,10 @@
 """Host-side windowing: trajectory files -> padded ``Batch`` of query structures.
 
-Protocols (named, printed and recorded with every evaluation):
-
-``sgan``   (default) the Social-GAN loader: slide a window of ``f + p`` consecutive frame
-           numbers (those present in the file), stride 1; an agent present in all of
-           them is fully present; the window counts when at least two agents are fully
-           present, and each of them is a sample.
-``single`` the same, but a window with a single fully present agent counts too.
-
-Neighbours are the other agents seen in the window's observed frames (the K nearest at
-the last observed step, each with a per-step mask). For scoring only, ``Batch.nbr_fut``
-holds the same K neighbours' true positions at the p future frames (masked where absent;
-zeros and False in prediction mode); no method reads it (``types.Query`` leaves it out).
-TrajNet++'s Col-II counts every agent seen in the observed frames, not the K nearest:
-``scene_others`` (``others``) holds them, per window. The long-term history of a sample
-is every position of its agent in the file up to its last observed frame (the most
-recent ``history_len``), with the distance to its nearest other agent at each of them.
-"""
+Protocols: ``sgan`` (default, the Social-GAN loader) slides a window of ``f + p`` consecutive
+frame numbers, stride 1, and counts it when at least two agents are present in all of them
+(each a sample); ``single`` counts a lone agent too. Neighbours are the K nearest others at the
+last observed step (per-step masks); ``Batch.nbr_fut`` holds their true futures for scoring
+only. The history is the agent's last ``history_len`` positions up to its last observed frame."""
 from __future__ import annotations
 
 import dataclasses
@@ -62,22 +50,14 @@ def windows_from_frame(
     df: pd.DataFrame, cfg: WindowConfig, *, name: str = "", obstacles=None, future: bool = True,
     context: bool = True,
 ) -> Batch:
-    """All samples of one trajectory table under ``cfg.protocol``. Host-side, vectorised
-    (``window_index``).
+    """All samples of one trajectory table under ``cfg.protocol``.
 
-    ``obstacles`` is ``(segments [S, 4], circles [C, 3])`` in world coordinates, or None.
-
-    ``future=False`` is the prediction mode of ``pfmap predict``: windows span only the
-    ``f`` observed frames, every agent fully present in one is a sample (a lone agent
-    too), ``fut`` is zeros and ``fut_known`` False. An agent seen in fewer than ``f``
-    consecutive frames is never dropped: it gets one sample ending at its last frame,
-    its track front-padded with its first position (so an agent seen once is predicted
-    to stand still); ``Batch.obs_steps`` counts its real observed steps.
-
-    ``context=False`` fills only the samples' own tracks (obs, fut, origin, rotation: the
-    same numbers) and leaves neighbours, history and obstacles empty (masks False), for
-    methods that read none of them (``methods.Predictor.context``); several times faster.
-    """
+    Args:
+      obstacles: ``(segments [S, 4], circles [C, 3])`` in world coordinates, or None.
+      future: False is ``pfmap predict``'s mode: windows of the f observed frames only, a lone
+        agent counts, ``fut`` zeros; an agent seen in fewer than f consecutive frames gets one
+        front-padded sample ending at its last frame (``Batch.obs_steps`` its real steps).
+      context: False fills only the own tracks (``window_batch``)."""
     ix = build_index(df, cfg, future=future, min_agents=PROTOCOLS[cfg.protocol], context=context)
     if ix is None:
         return empty_batch(cfg)
@@ -88,13 +68,8 @@ def iter_windows(
     df: pd.DataFrame, cfg: WindowConfig, *, chunk: int = 65536, name: str = "", obstacles=None, future: bool = True,
     context: bool = True,
 ) -> Iterator[Batch]:
-    """``windows_from_frame``'s samples in order, as Batches of at most ``chunk`` samples.
-
-    ``concat`` of what it yields equals ``windows_from_frame(df, cfg, ...)`` field by field.
-    Memory: the per-file index (a few arrays of the rows, of the samples and of the
-    (frame, candidate) pairs) plus one chunk. Yields one empty batch when there are none.
-    ``context`` as in ``windows_from_frame``.
-    """
+    """``windows_from_frame``'s samples as Batches of at most ``chunk`` (one empty batch if none);
+    memory is the file's index plus one chunk."""
     if chunk < 1:
         raise DataError(f"chunk must be a positive number of samples, got {chunk}")
     ix = build_index(df, cfg, future=future, min_agents=PROTOCOLS[cfg.protocol], context=context)
@@ -169,11 +144,8 @@ _PRINTS = IdentityCache(16)  # (scene, start_frame, agent_id) and the protocol -
 
 
 def fingerprint(batch: Batch, cfg: WindowConfig) -> str:
-    """Short hash of the protocol and the (scene, first frame, agent) of every sample.
-
-    A Python loop over the samples (the published hashes fix its byte format), so the last
-    few batches' hashes are kept, by the identity of the three arrays: an evaluation hashes
-    each scene's batch once per method."""
+    """Short hash of the protocol and each sample's (scene, first frame, agent), kept for the last
+    few batches by the identity of the three arrays."""
     src = (batch.scene, batch.start_frame, batch.agent_id)
 
     def make():

@@ -1,13 +1,6 @@
-"""Writers of track and prediction files (TrajNet++ ndjson and our CSV). Host-side.
-
-``write_ndjson`` writes observed tracks with exact positions (a round trip gives the same
-table); ``write_predictions_ndjson`` writes TrajNet++ prediction rows with
-``prediction_number`` and ``scene_id``, one scene row per predicted sample, as TrajNet++'s own
-writer does; ``write_predictions_csv`` writes ``agent_id, start_frame, [sample,] frame, step,
-x, y``; ``PredictionWriter`` streams either, chunk by chunk, with the text built by ``textout``
-(``pfmap predict``'s writer: memory bounded by a chunk). ``predictions.read_predictions`` reads
-them back for scoring. A ``.gz`` name is compressed.
-"""
+"""Writers of track and prediction files, TrajNet++ ndjson and our CSV (a ``.gz`` name is
+compressed). ``PredictionWriter`` streams either chunk by chunk (``pfmap predict``'s writer);
+``predictions.read_predictions`` reads them back. Host-side."""
 from __future__ import annotations
 
 import gzip
@@ -63,13 +56,9 @@ def _json_value(v):
 def write_ndjson(path, tracks, *, fps=None, scenes=None) -> int:
     """Write observed tracks as TrajNet++ ndjson; returns the number of track rows.
 
-    ``tracks`` is a ``Tracks`` or a DataFrame (frame, agent_id, x, y). ``fps`` defaults to the
-    Tracks' rate (2.5 for a DataFrame). ``scenes`` is a list of dicts id, p, s, e (fps, tag
-    optional); by default a Tracks' own ndjson scenes, else one scene per agent spanning its
-    track (id 0.., tag 0, TrajNet++'s value for an uncategorised scene). Scene rows come first
-    and carry ``fps``. Positions are written exactly (shortest round-trip repr), so reading the
-    file back gives the same table. A ``.gz`` name is compressed.
-    """
+    ``tracks``: a ``Tracks`` or a DataFrame (frame, agent_id, x, y); ``scenes``: dicts id, p, s, e
+    (default: the Tracks' own, else one per agent spanning its track). Positions are exact, so a
+    round trip gives the same table."""
     if isinstance(tracks, Tracks):
         table = tracks.table
         fps = tracks.fps if fps is None else fps
@@ -120,17 +109,9 @@ def _check_pred(pred, agent_id, start_frame, last_frame):
 class PredictionWriter:
     """Predictions streamed to one file, chunk by chunk: our CSV or TrajNet++ ndjson.
 
-    ``fmt``: ``csv`` or ``ndjson`` (default: ``ndjson`` for a ``.ndjson``/``.json`` name, else
-    ``csv``; a ``.gz`` name is compressed). ``decimals``: digits of x and y after the point
-    (``textout.fixed``), or None for each float's shortest exact repr (slower). ``k``: samples
-    per window (the CSV gains a ``sample`` column when k > 1). ``fps``: the ndjson scene rows'
-    rate (the predictions' own: 2.5 samples per second at the model's 0.4 s steps).
-
-    ``write(pred, agent_id, start_frame, last_frame, frame_step)`` appends one chunk (shapes and
-    frame rules as ``write_predictions_csv``) and returns its row count; scene ids count on
-    across chunks. Text is built by ``textout`` (no Python loop over rows); ``close()`` (or the
-    ``with`` block) finishes the file.
-    """
+    ``fmt`` by name when None (``.ndjson``/``.json``: ndjson); ``decimals``: digits of x and y
+    (None: exact); ``k``: samples per window; ``fps``: the ndjson scene rows' rate.
+    ``write(...)`` appends a chunk (arguments as ``write_predictions_csv``) and returns its rows."""
 
     def __init__(self, path, *, fmt=None, k: int = 1, decimals: int | None = 4, fps=DEFAULT_FPS):
         path = Path(path)
@@ -202,16 +183,11 @@ class PredictionWriter:
         return n
 
     def write_scenes(self, rows, pred, agent_id, scene, last_frame, frame_step) -> int:
-        """Append the predictions of whole TrajNet++ scenes (ndjson only); returns the track rows.
+        """Append whole TrajNet++ scenes' predictions (ndjson only); returns the track rows.
 
-        ``rows``: the input's scene dicts (id, p, s, e, fps, tag), written back as they are (fps
-        the writer's where a row has none, tag 0 where it has none), each before its tracks.
-        pred [B, k, p, 2] (world), agent_id [B], scene [B] (index into ``rows``, each scene's
-        windows together and in order), last_frame [B] (the scene's last observed frame): track
-        rows f = last_frame + j * frame_step (j = 1..p), p, x, y, prediction_number and
-        ``scene_id`` = the scene's id, ordered by scene, prediction number, window, frame (the
-        order of TrajNet++'s own writer).
-        """
+        Args: rows the input's scene dicts, written back; pred [B, k, p, 2]; agent_id [B]; scene [B]
+        index into ``rows``; last_frame [B] the scene's last observed frame. Rows are ordered as
+        TrajNet++'s own writer orders them."""
         if self.fmt != "ndjson":
             raise DataError("scene predictions are TrajNet++ ndjson rows; the writer is writing CSV")
         pred, agent_id, _, last_frame = _check_pred(pred, agent_id, np.zeros(len(agent_id)), last_frame)
@@ -253,13 +229,9 @@ class PredictionWriter:
 def write_predictions_csv(path, pred, agent_id, start_frame, last_frame, frame_step, *, decimals=4) -> int:
     """Write predictions as our CSV; returns the number of rows.
 
-    pred [B, p, 2] (world metres) or [B, k, p, 2] (k samples); agent_id [B]; start_frame [B]
-    (first observed frame) and last_frame [B] (last observed frame), both in the file's own
-    numbering (``RateInfo.file_frame``); frame_step: file frames per prediction step
-    (``RateInfo.model_step``). Step j (1..p) is at frame ``last_frame + j * frame_step``.
-    Columns: agent_id, start_frame, [sample 0..k-1 when k > 1], frame, step, x, y; x and y with
-    ``decimals`` digits (None: exact). Whole ids and frames are written as integers.
-    """
+    Args: pred [B, p, 2] or [B, k, p, 2] world metres; agent_id [B]; start_frame, last_frame [B]
+    in the file's numbering; frame_step file frames per step (step j at ``last_frame + j *
+    frame_step``). Columns agent_id, start_frame, [sample], frame, step, x, y."""
     pred, agent_id, start_frame, last_frame = _check_pred(pred, agent_id, start_frame, last_frame)
     with PredictionWriter(path, fmt="csv", k=pred.shape[1], decimals=decimals) as w:
         return w.write(pred, agent_id, start_frame, last_frame, frame_step)
@@ -267,13 +239,8 @@ def write_predictions_csv(path, pred, agent_id, start_frame, last_frame, frame_s
 
 def write_predictions_ndjson(path, pred, agent_id, start_frame, last_frame, frame_step, *, fps=DEFAULT_FPS,
                              decimals=None) -> int:
-    """Write predictions as TrajNet++ ndjson; returns the number of track rows.
-
-    Arguments as ``write_predictions_csv`` (x and y exact by default). Window b gets scene id
-    b and a scene row (id, p = its agent, s = start_frame, e = its last predicted frame, fps,
-    tag 0, as TrajNet++'s own prediction writer does), then track rows f, p, x, y,
-    prediction_number (0..k-1) and scene_id, frames continuing the observed spacing.
-    """
+    """Write predictions as TrajNet++ ndjson (arguments as ``write_predictions_csv``); returns the
+    track rows. Window b is scene b (p = its agent, s = start_frame, e = its last predicted frame)."""
     pred, agent_id, start_frame, last_frame = _check_pred(pred, agent_id, start_frame, last_frame)
     with PredictionWriter(path, fmt="ndjson", k=pred.shape[1], decimals=decimals, fps=fps) as w:
         return w.write(pred, agent_id, start_frame, last_frame, frame_step)

@@ -1,33 +1,17 @@
-"""Per-agent scores of one batch's predictions and samples, streamed in chunks.
+"""Per-agent scores of one batch's predictions and samples, streamed in chunks. Host-side driver
+of the jitted metrics in ``distribution``, ``collisions`` and ``categories``.
 
-``score_rows`` turns a method's single prediction [B, p, 2] and its samples [B, k', p, 2]
-(world frame) into one row of numbers per agent: ADE/FDE of the prediction, best-of-k,
-the KDE NLL, TrajNet++ Col-II (``col_gt``) and Col-I (``col_pred``) as fractions of the
-agent's samples, and its TrajNet++ type. The samples of a deterministic method are its
-prediction (k = 1). Host-side driver of the jitted metrics in ``distribution``,
-``collisions`` and ``categories``.
+``score_rows`` turns a prediction [B, p, 2] and samples [B, k', p, 2] (world) into one row per
+agent: ADE/FDE, best-of-k, KDE NLL, Col-II, Col-I and TrajNet++ type. Conventions (``RULES``,
+printed with every sampled run):
 
-Conventions (printed with every sampled run, ``RULES``):
+* ``min_ade_k`` / ``min_fde_k`` over the first ``k`` samples, ``nll_kde`` over the first ``s``;
+* ``col_gt`` (Col-II): the others are every agent seen in the window's observed frames
+  (``data.others``), uncapped, not the K nearest of ``Batch.nbr_fut``;
+* ``col_pred`` (Col-I): sample j against sample j of every other scored agent of the window;
+* ``type``: Types I-IV from the truth and the K nearest neighbours.
 
-* ``min_ade_k`` / ``min_fde_k`` over the first ``k`` samples (``distribution.MIN_OF_K_RULE``, float64);
-* ``nll_kde`` over the first ``s`` samples (Trajectron++; undefined, NaN, for k = 1);
-* ``col_gt`` (TrajNet++ Col-II): a sample collides when it comes within 2 x 0.1 m of the true
-  position of another agent at a common future frame (3 points per segment). The others are
-  **every** agent seen in the window's observed frames, with no cap and no choice by distance
-  (TrajNet++'s evaluator compares with every track of the scene that starts before the first
-  predicted frame), passed in as ``data.others.WindowOthers`` (``data.windows.scene_others``),
-  not the K nearest neighbours of ``Batch.nbr_fut``;
-* ``col_pred``: sample j against sample j of every other scored agent of the same window
-  (same scene file and first observed frame) in the batch (TrajNet++ pairs prediction j of
-  all agents of a scene); an agent alone in its window (or whose window mates were left
-  out by a subsample) never collides;
-* ``type``: TrajNet++ Types I-IV from the truth and the window's K nearest neighbours
-  (``Batch.nbr``, ``Batch.nbr_fut``).
-
-Memory: the collision tests hold [pairs, k, p] arrays (Col-II: the (row, other) pairs near
-enough to collide, in blocks; Col-I: at most rows x largest window / 2 pairs); the rows are cut
-into chunks of whole windows so that these stay under ``_BUDGET`` elements.
-"""
+Rows are cut into chunks of whole windows so that the pair arrays stay under ``_BUDGET``."""
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -139,15 +123,9 @@ def _flat_others(others: WindowOthers):
 
 
 def gt_collisions(pred, win, agent_id, others: WindowOthers) -> np.ndarray:
-    """TrajNet++ Col-II of each sample: pred [n', k, p, 2] world (n' >= n; rows past n are padding,
-    kept so that the compiled shapes stay few), win [n] the row's window in ``others``
-    (``data.others.window_of``), agent_id [n] the row's own agent (never its own other)
-    -> [n, k] bool.
-
-    Only the (row, other) pairs whose bounding boxes come within 2 x the radius (plus a margin
-    for float32 rounding) are tested: every point the test compares lies inside its path's box,
-    so a pair further apart can never collide and the result is the all-pairs one. The pairs
-    are sent in blocks of at most ``_BUDGET`` / (k p) (a power of two: few compiled shapes)."""
+    """Col-II of each sample: pred [n', k, p, 2] (rows past n padding), win [n] the row's window in
+    ``others``, agent_id [n] -> [n, k] bool. Only pairs whose bounding boxes come within twice the
+    radius are tested (the all-pairs result), in power-of-two blocks under ``_BUDGET``."""
     win = np.asarray(win, np.int64)
     n, k, p = len(win), pred.shape[1], pred.shape[2]
     box, big, fut, mask = _flat_others(others)
@@ -201,10 +179,8 @@ _CHUNKS = IdentityCache(8)
 
 
 def _chunks(batch: Batch, wid, cap: int, truth):
-    """Every chunk's method-independent inputs (``_Chunk``), kept for the last few batches: the
-    methods scored on one batch share them (the same arrays, so the same numbers), and each
-    is padded and sent to the device once rather than once per method. A batch whose true
-    futures exceed ``_KEEP`` elements is streamed instead (memory bounded by the chunk)."""
+    """Every chunk's method-independent inputs (``_Chunk``), kept for the last few batches so that
+    the methods scored on one batch share them; a batch over ``_KEEP`` elements is streamed."""
     if truth.size > _KEEP:
         return (_chunk(wid, rows, cap, truth) for rows in window_chunks(wid, cap))
     src = (batch.fut, batch.origin, batch.rotation, batch.scene, batch.start_frame)
@@ -223,12 +199,9 @@ def _chunk(wid, rows, cap: int, truth) -> _Chunk:
 
 def score_rows(batch: Batch, world, samples, *, k: int, s: int, others: WindowOthers,
                types: bool = False) -> RowScores:
-    """Scores of every row. world [B, p, 2] the single prediction, samples [B, k', p, 2] with
-    k' >= max(k, s) (a deterministic method passes world[:, None] and k = s = 1); ``others``
-    holds the window of every row (``data.windows.scene_others``), else a one-line DataError.
-
-    Every chunk is padded to the same number of rows, and its lists of pairs to a power of
-    two, so the jitted metrics compile once per (k, s, p) and a few pair counts."""
+    """Scores of every row: world [B, p, 2], samples [B, k', p, 2] with k' >= max(k, s) (a
+    deterministic method passes world[:, None], k = s = 1); ``others`` from
+    ``data.windows.scene_others``. Padded shapes compile once per (k, s, p)."""
     world, samples = np.asarray(world, np.float64), np.asarray(samples, np.float64)
     B, p = world.shape[:2]
     truth = world_future(batch)

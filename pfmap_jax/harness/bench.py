@@ -1,45 +1,18 @@
-"""Benchmark harness: per-stage throughput of the full model and the shortest-path references.
+"""Benchmark harness (``pfmap bench``): per-stage throughput of the full model and the
+shortest-path references; the report is ``bench_report``. Host-side.
 
-Host-side module (timing, NumPy, SciPy); nothing here is imported by the core. The
-markdown report of a result is ``bench_report``.
+Stages, per batch size B (one scene's test queries, tiled): ``matching`` (``PFMap.candidates``),
+``map`` (personality, destination and map in one jitted call), ``relaxation`` (Bellman-Ford
+to convergence, one call), ``relaxation_threads`` (``relax_batch`` from threads, checked
+bit-equal), ``path`` (descent + walk) and ``predictor`` (``PFMap.predict_local``). Jitted stages
+are compiled ahead of time (compile timed apart) and run ``repeats`` times; host loops report
+the first call and the median of later ones.
 
-What is timed, for each batch size B (queries taken from one scene's test split, tiled
-when the split is smaller than B):
-
-``matching``       ``PFMap.candidates`` (descriptors + representative-tree top-k, host loop
-                   over fixed query chunks).
-``map``            personality, eq. 14 destination and eq. 13 map for the whole batch in
-                   one jitted call, as the predictor runs it (``maps.batch``).
-``relaxation``     Bellman-Ford to convergence (``distance_to_target`` vmapped) on the cost
-                   maps of that batch, one jitted call.
-``relaxation_threads``  the same through the host API ``relax_batch`` (one chunk per worker,
-                   chunks run from concurrent threads); asserted bit-equal to the single call.
-``path``           greedy descent + arc-length walk, as the predictor runs it (``path.walk``).
-``predictor``      the whole ``PFMap.predict_local`` (matching included, chunked as shipped).
-
-Compile time is reported apart from run time: a jitted stage is lowered and compiled
-ahead of time (``jit(...).lower(...).compile()``, timed) and the compiled executable is
-then run ``repeats`` times with ``block_until_ready``; the steady-state figure is the
-median. Host-loop stages (matching, predictor) report the first call (which compiles)
-and the median of later calls.
-
-References on the *same cost maps* as the relaxation stage:
-
-* ``scipy``: ``scipy.sparse.csgraph.dijkstra`` per query, one call per query, including
-  the time to build that query's sparse graph (all B queries are run).
-* ``scipy_procs``: the same SciPy loop split over as many processes as ``relax_batch``
-  has threads (the like-for-like ratio for the threaded figure; cost maps sent to the
-  workers and distances sent back are timed, worker start-up is not).
-* ``numpy``: the heapq Dijkstra of ``path/reference.py``, per query, on a subsample
-  of the batch (``numpy_sample`` queries), extrapolated per query.
-
-Both references must agree with the JAX distances to 1e-4 relative (same unreachable
-cells); the harness raises otherwise.
-
-Peak memory is the process's peak resident set size (``resource.getrusage`` max RSS),
-which is monotone over the run: the figure after a batch size is the peak of everything
-up to and including it.
-"""
+References on the same cost maps: ``scipy`` (``csgraph.dijkstra`` per query, graph building
+included), ``scipy_procs`` (that loop over as many processes as ``relax_batch`` has threads)
+and ``numpy`` (``path/reference.py`` on ``numpy_sample`` queries, extrapolated); both must
+agree with JAX to 1e-4 relative, else the harness raises. Peak memory is the process's max RSS
+so far."""
 from __future__ import annotations
 
 import dataclasses
@@ -73,9 +46,6 @@ from pfmap_jax.types import Batch, query_arrays
 REL_TOL = 1e-4
 
 
-# ----------------------------------------------------------------------------- helpers
-
-
 def peak_rss_mib() -> float:
     """Peak resident set size of this process so far (MiB; Linux reports KiB)."""
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
@@ -86,11 +56,8 @@ def _block(tree):
 
 
 def time_jitted(fn, args, repeats: int = 3) -> dict:
-    """AOT-compile ``fn(*args)`` (array arguments only; bind static ones beforehand) and time it.
-
-    Returns {"compile_s", "run_s" (best of ``repeats`` steady-state calls, wall),
-    "median_s", "cpu_s" (best process CPU time: all threads of this process), "out"}.
-    """
+    """AOT-compile ``fn(*args)`` (array arguments only) and time it: {"compile_s", "run_s" (best of
+    ``repeats``), "median_s", "cpu_s" (best process CPU time), "out"}."""
     t0 = time.perf_counter()
     compiled = jax.jit(fn).lower(*args).compile()
     compile_s = time.perf_counter() - t0
@@ -131,9 +98,6 @@ def tile_batch(batch: Batch, n: int) -> Batch:
     return batch.take(idx)
 
 
-# ----------------------------------------------------------------------------- references
-
-
 def _assert_same(ref, got, what: str):
     ref = np.asarray(ref, np.float64)
     got = np.asarray(got, np.float64)
@@ -144,9 +108,6 @@ def _assert_same(ref, got, what: str):
     if err.size and err.max() > REL_TOL:
         raise AssertionError(f"{what}: distances differ by {err.max():.2e} relative (tolerance {REL_TOL})")
     return float(err.max()) if err.size else 0.0
-
-
-# ----------------------------------------------------------------------------- stages
 
 
 @functools.partial(jax.jit, static_argnames=("temperature", "floor"))
@@ -225,38 +186,7 @@ def bench_batch(model, batch: Batch, cfg: BenchConfig) -> dict:
     pt = time_jitted(functools.partial(_paths, grid=grid, p=mcfg.horizon), (dist, cost, obs_last, dest), cfg.repeats)
     row["path"] = _stage(pt, B)
 
-    # references on the same cost maps
-    n_sp = B if cfg.scipy_sample is None else min(B, cfg.scipy_sample)
-    reference.scipy_distance(cost_np[0], target_np[0], grid.cell)  # builds the cached edge pattern outside the timing
-    sp = _time_loop(lambda b: reference.scipy_distance(cost_np[b], target_np[b], grid.cell), n_sp, cfg.repeats)
-    err_sp = max(_assert_same(sp["out"][b], dist_np[b], f"scipy query {b}") for b in range(n_sp))
-    # the same SciPy loop split over as many processes as relax_batch has threads (like for like)
-    if cfg.scipy_procs:
-        spt = _time_procs(cost_np[:n_sp], target_np[:n_sp], grid.cell, cfg.repeats, workers)
-        err_spt = max(_assert_same(spt["out"][b], dist_np[b], f"scipy (processes) query {b}") for b in range(n_sp))
-    n_np = min(B, cfg.numpy_sample)
-    npy = _time_loop(lambda b: reference.dijkstra_to_target(cost_np[b], target_np[b], cell=grid.cell),
-                     n_np, 1)
-    err_np = max(_assert_same(npy["out"][b], dist_np[b], f"numpy query {b}") for b in range(n_np))
-    jax_pq = _per_query(rx["run_s"], B)
-    row["scipy"] = {"queries": n_sp, "s_per_query": _per_query(sp["run_s"], n_sp),
-                    "cpu_s_per_query": _per_query(sp["cpu_s"], n_sp), "max_rel_err": err_sp}
-    row["numpy"] = {"queries": n_np, "s_per_query": _per_query(npy["run_s"], n_np),
-                    "cpu_s_per_query": _per_query(npy["cpu_s"], n_np), "max_rel_err": err_np,
-                    "extrapolated_s": _per_query(npy["run_s"], n_np) * B}
-    if cfg.scipy_procs:
-        row["scipy_procs"] = {"queries": n_sp, "workers": workers, "s_per_query": _per_query(spt["run_s"], n_sp),
-                              "max_rel_err": err_spt}
-    row["speedup_vs_scipy"] = row["scipy"]["s_per_query"] / jax_pq
-    thr_pq = row["relaxation_threads"]["s_per_query"]
-    row["speedup_threads_vs_scipy"] = row["scipy"]["s_per_query"] / thr_pq
-    if cfg.scipy_procs:
-        row["speedup_threads_vs_scipy_procs"] = row["scipy_procs"]["s_per_query"] / thr_pq
-    row["speedup_threads_vs_numpy"] = row["numpy"]["s_per_query"] / thr_pq
-    row["speedup_vs_numpy"] = row["numpy"]["s_per_query"] / jax_pq
-    jax_cpu = _per_query(rx["cpu_s"], B)
-    row["speedup_vs_scipy_cpu"] = row["scipy"]["cpu_s_per_query"] / jax_cpu
-    row["speedup_vs_numpy_cpu"] = row["numpy"]["cpu_s_per_query"] / jax_cpu
+    row.update(_references(cfg, cost_np, target_np, dist_np, grid.cell, rx, workers, row))
 
     # the whole predictor, as shipped (chunked)
     pr = time_host(lambda: model.predict_local(batch), repeats=max(1, cfg.repeats - 1))
@@ -267,6 +197,45 @@ def bench_batch(model, batch: Batch, cfg: BenchConfig) -> dict:
     row["stages_match_predictor_max_abs"] = float(np.nanmax(np.abs(traj_stages - pr["out"])))
     row["peak_rss_mib"] = peak_rss_mib()
     return row
+
+
+def _references(cfg, cost_np, target_np, dist_np, cell, rx, workers, row) -> dict:
+    """The SciPy and NumPy references on the relaxation's cost maps, checked against its distances,
+    and the speedups of the relaxation (``rx``) and of ``row``'s threaded one over them."""
+    B = len(cost_np)
+    out = {}
+    n_sp = B if cfg.scipy_sample is None else min(B, cfg.scipy_sample)
+    reference.scipy_distance(cost_np[0], target_np[0], cell)  # builds the cached edge pattern outside the timing
+    sp = _time_loop(lambda b: reference.scipy_distance(cost_np[b], target_np[b], cell), n_sp, cfg.repeats)
+    err_sp = max(_assert_same(sp["out"][b], dist_np[b], f"scipy query {b}") for b in range(n_sp))
+    # the same SciPy loop split over as many processes as relax_batch has threads (like for like)
+    if cfg.scipy_procs:
+        spt = _time_procs(cost_np[:n_sp], target_np[:n_sp], cell, cfg.repeats, workers)
+        err_spt = max(_assert_same(spt["out"][b], dist_np[b], f"scipy (processes) query {b}") for b in range(n_sp))
+    n_np = min(B, cfg.numpy_sample)
+    npy = _time_loop(lambda b: reference.dijkstra_to_target(cost_np[b], target_np[b], cell=cell),
+                     n_np, 1)
+    err_np = max(_assert_same(npy["out"][b], dist_np[b], f"numpy query {b}") for b in range(n_np))
+    jax_pq = _per_query(rx["run_s"], B)
+    out["scipy"] = {"queries": n_sp, "s_per_query": _per_query(sp["run_s"], n_sp),
+                    "cpu_s_per_query": _per_query(sp["cpu_s"], n_sp), "max_rel_err": err_sp}
+    out["numpy"] = {"queries": n_np, "s_per_query": _per_query(npy["run_s"], n_np),
+                    "cpu_s_per_query": _per_query(npy["cpu_s"], n_np), "max_rel_err": err_np,
+                    "extrapolated_s": _per_query(npy["run_s"], n_np) * B}
+    if cfg.scipy_procs:
+        out["scipy_procs"] = {"queries": n_sp, "workers": workers, "s_per_query": _per_query(spt["run_s"], n_sp),
+                              "max_rel_err": err_spt}
+    out["speedup_vs_scipy"] = out["scipy"]["s_per_query"] / jax_pq
+    thr_pq = row["relaxation_threads"]["s_per_query"]
+    out["speedup_threads_vs_scipy"] = out["scipy"]["s_per_query"] / thr_pq
+    if cfg.scipy_procs:
+        out["speedup_threads_vs_scipy_procs"] = out["scipy_procs"]["s_per_query"] / thr_pq
+    out["speedup_threads_vs_numpy"] = out["numpy"]["s_per_query"] / thr_pq
+    out["speedup_vs_numpy"] = out["numpy"]["s_per_query"] / jax_pq
+    jax_cpu = _per_query(rx["cpu_s"], B)
+    out["speedup_vs_scipy_cpu"] = out["scipy"]["cpu_s_per_query"] / jax_cpu
+    out["speedup_vs_numpy_cpu"] = out["numpy"]["cpu_s_per_query"] / jax_cpu
+    return out
 
 
 def _time_loop(fn, n: int, repeats: int) -> dict:
@@ -287,12 +256,8 @@ def _scipy_chunk(args):
 
 
 def _time_procs(cost, target, cell: float, repeats: int, workers: int) -> dict:
-    """The SciPy loop split over ``workers`` processes (one chunk each), best of ``repeats``.
-
-    Processes, not threads: the loop holds the GIL for much of each query. Worker start-up
-    is excluded (the pool is warmed first); sending the cost maps and the distances back
-    is included. cost [n, H, W], target [n, 2].
-    """
+    """The SciPy loop over ``workers`` processes (the loop holds the GIL), best of ``repeats``;
+    start-up excluded, transfers included. cost [n, H, W], target [n, 2]."""
     n = len(cost)
     bounds = np.linspace(0, n, workers + 1).astype(int)
     chunks = [(cost[a:b], target[a:b], cell) for a, b in zip(bounds[:-1], bounds[1:])]

@@ -1,18 +1,11 @@
-"""Matching benchmark: brute force, fast (slab range search) and exact-pruned on the same
-queries in the same run (host-side; the ``matching`` section of ``results/bench.json`` and
-the rows of the database-size scaling test).
+"""Matching benchmark: brute force, fast and exact-pruned on the same queries in one run
+(host-side; ``results/bench.json``'s ``matching`` section and the database-size rows).
 
-Each mode is called once to compile, then ``repeats`` rounds run every mode in turn
-(interleaved, so a change of machine load hits all of them alike); the figure is the median
-over rounds, in seconds per query, and ``ratio_to_brute`` is the ratio of the medians.
-``recall_at_k`` is the mean fraction of brute force's k structures found; ``exact_equal``
-whether idx and res equal brute force's bit for bit; ``fraction_scored`` the structures
-whose Res was computed for a query over N (for ``fast`` the paper's count: representatives
-and window members; for ``exact_pruned`` the representatives and the blocks of 128 rows its
-query chunk scored); ``fraction_computed`` the distances the kernel actually evaluated
-(whole tiles, shared by a query chunk); ``replayed_fraction`` the queries re-run to settle
-their answer exactly.
-"""
+Each mode compiles once, then ``repeats`` interleaved rounds run every mode in turn; figures
+are medians in seconds per query. ``recall_at_k``: the share of brute force's k found;
+``exact_equal``: idx and res equal brute force's; ``fraction_scored``: structures whose Res was
+computed per query over N; ``fraction_computed``: distances the kernel evaluated (whole
+tiles); ``replayed_fraction``: queries re-run to settle their answer."""
 from __future__ import annotations
 
 import time

@@ -10,6 +10,10 @@ from pathlib import Path
 from pfmap_jax.harness.sections import keep_sections
 
 
+def _us(s: float) -> str:
+    return f"{s * 1e6:.1f}"
+
+
 def to_markdown(res: dict, gpu_note: str | None = None) -> str:
     """results/bench.md from a ``run_bench`` result (plus ``evaluation`` when present)."""
     mi = res["machine"]
@@ -34,12 +38,20 @@ def to_markdown(res: dict, gpu_note: str | None = None) -> str:
         "| batch | matching | map | relaxation | path+resample | predictor | predictor q/s | peak RSS MiB |",
         "|---|---|---|---|---|---|---|---|",
     ]
-    us = lambda s: f"{s * 1e6:.1f}"  # noqa: E731
     for b, r in res["batches"].items():
-        cells = [f"{us(r[k]['s_per_query'])} ({r[k]['compile_s']:.1f})" for k in
+        cells = [f"{_us(r[k]['s_per_query'])} ({r[k]['compile_s']:.1f})" for k in
                  ("matching", "map", "relaxation", "path", "predictor")]
         lines.append(f"| {b} | " + " | ".join(cells) + f" | {r['queries_per_s']:.0f} | {r['peak_rss_mib']:.0f} |")
-    lines += [
+    lines += _relaxation_lines(res) + _evaluation_lines(res.get("evaluation"))
+    lines += matching_lines(res)
+    if gpu_note:
+        lines += ["", "## GPU (optional)", "", gpu_note]
+    return "\n".join(lines) + "\n"
+
+
+def _relaxation_lines(res: dict) -> list:
+    """The two tables of the relaxation against SciPy and NumPy."""
+    lines = [
         "",
         "## Relaxation against the references (same cost maps)",
         "",
@@ -54,8 +66,8 @@ def to_markdown(res: dict, gpu_note: str | None = None) -> str:
     ]
     for b, r in res["batches"].items():
         lines.append(
-            f"| {b} | {us(r['relaxation']['s_per_query'])} | {r['relaxation']['max_iterations']} | "
-            f"{us(r['scipy']['s_per_query'])} | {us(r['numpy']['s_per_query'])} ({r['numpy']['queries']}) | "
+            f"| {b} | {_us(r['relaxation']['s_per_query'])} | {r['relaxation']['max_iterations']} | "
+            f"{_us(r['scipy']['s_per_query'])} | {_us(r['numpy']['s_per_query'])} ({r['numpy']['queries']}) | "
             f"{r['speedup_vs_scipy']:.1f}x / {r['speedup_vs_scipy_cpu']:.1f}x | "
             f"{r['speedup_vs_numpy']:.0f}x / {r['speedup_vs_numpy_cpu']:.0f}x | "
             f"{r['scipy']['max_rel_err']:.1e} / {r['numpy']['max_rel_err']:.1e} |"
@@ -78,38 +90,39 @@ def to_markdown(res: dict, gpu_note: str | None = None) -> str:
     ]
     for b, r in res["batches"].items():
         rt = r["relaxation_threads"]
-        sp_us = us(r["scipy_procs"]["s_per_query"]) if "scipy_procs" in r else "not run"
+        sp_us = _us(r["scipy_procs"]["s_per_query"]) if "scipy_procs" in r else "not run"
         sp_x = f"{r['speedup_threads_vs_scipy_procs']:.1f}x" if "scipy_procs" in r else "-"
         lines.append(
-            f"| {b} | {rt['workers']} | {us(rt['s_per_query'])} | {r['speedup_threads_vs_scipy']:.1f}x | "
+            f"| {b} | {rt['workers']} | {_us(rt['s_per_query'])} | {r['speedup_threads_vs_scipy']:.1f}x | "
             f"{sp_us} | {sp_x} | "
             f"{r['speedup_threads_vs_numpy']:.0f}x |"
         )
-    ev = res.get("evaluation")
-    if ev:
-        lines += [
-            "",
-            f"## Whole evaluation (five scenes, horizon {ev['horizon']}, methods {', '.join(ev['methods'])})",
-            "",
-            "`evaluate(...)` timed twice in one process: the first run compiles and builds the databases and "
-            "their indices, the second reuses them, the compiled code and the cached windows. Every per-batch "
-            "cache (`memo.IdentityCache`: descriptors, matches, scoring inputs, fingerprints) is emptied before "
-            "each run, so the second computes every prediction and score again.",
-            "",
-            f"- first run: {ev['first_s']:.1f} s; **second run: {ev['second_s']:.1f} s** "
-            f"({ev['samples']} test samples)",
-            "- per method, second run (prediction only): "
-            + ", ".join(f"{k} {v:.2f} s" for k, v in ev["second_per_method_s"].items()),
-            f"- the rest of the second run, host work (windows, databases, matchers, metrics): "
-            f"{ev['second_s'] - sum(ev['second_per_method_s'].values()):.1f} s",
-            f"- peak RSS: {ev['peak_rss_mib']:.0f} MiB",
-            "- average ADE/FDE: " + ", ".join(
-                f"{k} {ev['avg_ade'][k]:.3f}/{ev['avg_fde'][k]:.3f}" for k in ev["avg_ade"]),
-        ]
-    lines += matching_lines(res)
-    if gpu_note:
-        lines += ["", "## GPU (optional)", "", gpu_note]
-    return "\n".join(lines) + "\n"
+    return lines
+
+
+def _evaluation_lines(ev: dict | None) -> list:
+    """The whole-evaluation section (none without ``ev``)."""
+    if not ev:
+        return []
+    return [
+        "",
+        f"## Whole evaluation (five scenes, horizon {ev['horizon']}, methods {', '.join(ev['methods'])})",
+        "",
+        "`evaluate(...)` timed twice in one process: the first run compiles and builds the databases and "
+        "their indices, the second reuses them, the compiled code and the cached windows. Every per-batch "
+        "cache (`memo.IdentityCache`: descriptors, matches, scoring inputs, fingerprints) is emptied before "
+        "each run, so the second computes every prediction and score again.",
+        "",
+        f"- first run: {ev['first_s']:.1f} s; **second run: {ev['second_s']:.1f} s** "
+        f"({ev['samples']} test samples)",
+        "- per method, second run (prediction only): "
+        + ", ".join(f"{k} {v:.2f} s" for k, v in ev["second_per_method_s"].items()),
+        f"- the rest of the second run, host work (windows, databases, matchers, metrics): "
+        f"{ev['second_s'] - sum(ev['second_per_method_s'].values()):.1f} s",
+        f"- peak RSS: {ev['peak_rss_mib']:.0f} MiB",
+        "- average ADE/FDE: " + ", ".join(
+            f"{k} {ev['avg_ade'][k]:.3f}/{ev['avg_fde'][k]:.3f}" for k in ev["avg_ade"]),
+    ]
 
 
 def matching_lines(res: dict) -> list:

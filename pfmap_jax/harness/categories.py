@@ -67,33 +67,18 @@ def trajectory_type(obs, fut, nbr_obs, nbr_obs_mask, nbr_fut, nbr_fut_mask, *,
                     stride: int = 3) -> jax.Array:
     """TrajNet++ category of each agent: 1 static, 2 linear, 3 interacting, 4 other non-linear.
 
-    obs [B, f, 2] (f >= 2), fut [B, p, 2] (p >= 1): the agent's observed and true future
-    positions, complete. nbr_obs [B, K, f, 2] with nbr_obs_mask [B, K, f], nbr_fut
-    [B, K, p, 2] with nbr_fut_mask [B, K, p]: the neighbours' positions and presence (the
-    masks play the part of TrajNet++'s NaNs). Returns [B] int32; names in ``TYPE_NAMES``.
+    Args: obs [B, f, 2] (f >= 2), fut [B, p, 2]; nbr_obs [B, K, f, 2], nbr_obs_mask [B, K, f];
+    nbr_fut [B, K, p, 2], nbr_fut_mask [B, K, p]. Returns [B] int32 (``TYPE_NAMES``).
 
-    The rules of TrajNet++ ``get_type`` (trajnetplusplusdataset trajnetdataset/get_type.py),
-    checked in this order, the first that holds deciding (an if/elif chain):
-
-    1. static: |first observed position - last future position| < static_threshold (1 m).
-    2. linear: a constant-velocity extrapolation ends within linear_threshold (1 m) of the
-       last true position. TrajNet++ extrapolates with a Kalman filter (trajnetplusplustools
-       kalman.py: EM-fitted, smoothed over the observation, 5 sampled rollouts averaged);
-       here the velocity is the last observed displacement obs[-1] - obs[-2], unsmoothed.
-       The 1 m is the original get_type's; trajnetplusplusdataset's current
-       convert.py defaults --linear_threshold to 0.5 m.
-    3. interacting (trajnetplusplustools interactions.py ``check_interaction``, choice
-       'pos', obs_len = f): at some future frame t, a present neighbour is closer than
-       inter_dist_thresh (5 m) and its bearing from the agent lies in (-15, 15] degrees
-       of the agent's heading path[t] - path[t - stride] (stride 3 frames; t - stride is
-       clamped to the first observed frame when f < stride). With ``groups`` (TrajNet++
-       does this too: get_type's ``or np.any(group(...))``), also interacting when some
-       neighbour is a group member (``check_group``): beside the agent (bearing in
-       (45, 135] or (225, 315] degrees, closer than 5 m) at some future frame, and present
-       at every frame of the window with mean distance < grp_dist_thresh (0.8 m) and
-       standard deviation (ddof 0) < grp_std_thresh (0.2 m) over all f + p frames.
-    4. non-linear: none of the above.
-    """
+    TrajNet++ ``get_type``'s rules, the first that holds deciding:
+    1. static: first observed to last future position < static_threshold (1 m).
+    2. linear: constant velocity (the last observed displacement, where TrajNet++ uses a Kalman
+       filter) ends within linear_threshold (1 m) of the truth.
+    3. interacting (``check_interaction``, 'pos'): a present neighbour closer than
+       inter_dist_thresh (5 m) within (-15, 15] degrees of the heading path[t] - path[t - 3] at
+       some future frame; with ``groups``, or a group member (``check_group``: beside the agent,
+       mean distance < 0.8 m, std < 0.2 m over all frames).
+    4. non-linear: none of the above."""
     obs, fut, nbr_obs, nbr_fut = (as_float(a) for a in (obs, fut, nbr_obs, nbr_fut))
     om, fm = jnp.asarray(nbr_obs_mask, bool), jnp.asarray(nbr_fut_mask, bool)
     check_xy(obs, 3, "trajectory_type obs", "[B, f, 2]")

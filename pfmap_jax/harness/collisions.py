@@ -22,17 +22,10 @@ INTER_PARTS = 2  # TrajNet++ collision(inter_parts=2): 3 points per segment
 
 @cached_jit(static_argnames=("parts",))
 def _collide(path, other, mask, radius, parts):
-    """path, other [..., p, 2], mask [..., p] (same leading shape) -> [...] bool.
+    """path, other [..., p, 2], mask [..., p] -> [...] bool (TrajNet++'s test, ``collisions``).
 
-    TrajNet++: keep the frames where both paths exist (``path`` exists everywhere, ``other``
-    where ``mask``), take consecutive entries of that list as segments, and compare
-    ``parts + 1`` evenly spaced points of the two segments pairwise in order.
-
-    One backward pass over the p frames (unrolled; p is static): ``fx, fy`` hold the offset at the
-    first common frame after t, so frame t starts a segment when it is common and such a frame
-    exists. x and y are separate time-major arrays, not a minor axis of 2, so XLA vectorises
-    over the pairs (12x faster on the CPU than a gather of the next common frame, same values).
-    """
+    One unrolled backward pass over the p frames: ``fx, fy`` hold the offset at the next common
+    frame. x and y are separate time-major arrays so XLA vectorises over the pairs."""
     p = path.shape[-2]
     other = jnp.where(mask[..., None], other, 0.0)  # masked frames may hold NaN
     d0 = path - other
@@ -60,22 +53,13 @@ def collisions(pred, others, others_mask, *, person_radius: float = PERSON_RADIU
                inter_parts: int = INTER_PARTS) -> jax.Array:
     """Which samples collide with some other agent, TrajNet++ style.
 
-    pred [B, k, p, 2]: sample j of agent b, present at every future frame.
-    others [B, K, p, 2] (the same others for every sample) or [B, k, K, p, 2] (per sample).
-    others_mask [B, K, p] or [B, k, K, p] bool: other n exists at future frame t.
-    Returns [B, k] bool: sample j of agent b collides with at least one of its K others.
+    Args: pred [B, k, p, 2]; others [B, K, p, 2] or per sample [B, k, K, p, 2]; others_mask
+    [B, K, p] or [B, k, K, p] (present at future frame t). Returns [B, k] bool.
 
-    For each (sample, other) pair the frames both have in common are kept in order, each
-    two consecutive kept frames form a segment (even across a gap in the other's track,
-    as TrajNet++ does), ``inter_parts + 1`` evenly spaced points are placed on the sample's
-    and on the other's segment, and the pair collides when some i-th point of one is within
-    2 * person_radius (<=) of the i-th point of the other. A pair with fewer than two common
-    frames never collides; K = 0 or an all-false mask gives False.
-
-    ``col_gt`` (TrajNet++ Col-II): others = ground-truth futures of the neighbours seen in
-    the observed frames, mask = present at that future frame. ``col_pred`` (Col-I): see
-    ``col_pred_pairs``. Rates are means of the returned booleans.
-    """
+    Per (sample, other) pair the common frames are kept in order, consecutive ones form segments
+    (across the other's gaps, as TrajNet++), ``inter_parts + 1`` points are placed on each
+    segment, and the pair collides when some i-th points are within 2 * person_radius (<=).
+    Fewer than two common frames never collide."""
     pred, others = as_float(pred), as_float(others)
     mask = jnp.asarray(others_mask, bool)
     check_xy(pred, 4, "collisions pred", "[B, k, p, 2]")
@@ -131,15 +115,8 @@ def window_pairs(window_id) -> tuple[np.ndarray, np.ndarray]:
 
 def col_pred_pairs(window_id, pred, *, person_radius: float = PERSON_RADIUS,
                    inter_parts: int = INTER_PARTS) -> jax.Array:
-    """TrajNet++ Col-I: collisions of each agent's samples with the other agents' predictions.
-
-    window_id [B] int (agents of one window share scene and start frame), pred [B, k, p, 2]
-    -> [B, k] bool. The others of agent b are the other rows with the same window id; sample
-    j of b is paired with sample j of each of them (TrajNet++: prediction_number j of all
-    agents forms one predicted scene). Predictions exist at every future frame, so every
-    frame is common. Memory: P * k * p * 2 floats for P pairs (``window_pairs``); chunk the
-    rows by window when that is too large.
-    """
+    """TrajNet++ Col-I: window_id [B], pred [B, k, p, 2] -> [B, k] bool; sample j of agent b against
+    sample j of every other row of its window (``window_pairs``)."""
     pred = as_float(pred)
     check_xy(pred, 4, "col_pred_pairs pred", "[B, k, p, 2]")
     a, b = window_pairs(window_id)
@@ -150,11 +127,8 @@ def col_pred_pairs(window_id, pred, *, person_radius: float = PERSON_RADIUS,
 
 def pair_collisions(pred, a, b, valid, *, person_radius: float = PERSON_RADIUS,
                     inter_parts: int = INTER_PARTS) -> jax.Array:
-    """Col-I with the pairs given: pred [B, k, p, 2]; a, b [P] int rows of pred and valid [P]
-    bool (``window_pairs``, padded) -> [B, k] bool: sample j of a row collides with sample j
-    of some row it is validly paired with, on either side. Each unordered pair is tested once:
-    the test is symmetric bit for bit (swapping the two paths negates every offset, exactly).
-    The gathers happen inside the jit (no [P, k, p, 2] copies on the host)."""
+    """Col-I with the pairs given: pred [B, k, p, 2]; a, b, valid [P] (``window_pairs``) ->
+    [B, k] bool. Each unordered pair is tested once (the test is symmetric bit for bit)."""
     pred = as_float(pred)
     check_xy(pred, 4, "pair_collisions pred", "[B, k, p, 2]")
     a, b, valid = jnp.asarray(a, jnp.int32), jnp.asarray(b, jnp.int32), jnp.asarray(valid, bool)
@@ -176,10 +150,8 @@ def _pair_collisions(pred, a, b, valid, radius, parts):
 
 def other_collisions(pred, others, others_mask, row, other, valid, *, person_radius: float = PERSON_RADIUS,
                      inter_parts: int = INTER_PARTS) -> jax.Array:
-    """Col-II with the pairs given: pred [B, k, p, 2]; others [Q, p, 2] true futures with
-    others_mask [Q, p] (present at future frame t); row, other [P] int (row of pred, entry of
-    others) and valid [P] bool -> [B, k] bool: sample j of a row collides with some other it is
-    validly paired with (``collisions``' rule, pair by pair). The gathers happen inside the jit."""
+    """Col-II with the pairs given: pred [B, k, p, 2]; others [Q, p, 2], others_mask [Q, p]; row,
+    other, valid [P] -> [B, k] bool (``collisions``' rule, pair by pair, gathered inside the jit)."""
     pred, others = as_float(pred), as_float(others)
     check_xy(pred, 4, "other_collisions pred", "[B, k, p, 2]")
     check_xy(others, 3, "other_collisions others", "[Q, p, 2]")

@@ -1,29 +1,10 @@
-"""Metrics of sampled predictions: best-of-k and the KDE likelihood.
+"""Metrics of sampled predictions: best-of-k and the KDE likelihood. Jitted, batched over agents.
 
-Pure functions on arrays: NumPy or JAX in, JAX arrays out, jitted and batched over agents.
-Shapes use one glossary (shared with ``collisions`` and ``categories``):
-
-    B  agents (rows of a batch)          k  samples per agent
-    S  samples the KDE is built from     p  future steps (0.4 s each on ETH/UCY)
-    f  observed steps                    K  neighbours (other agents) per agent
-
-Positions are metres in one common frame. Nothing here depends on pandas or on the rest
-of pfmap_jax; bad shapes and empty axes raise ``DataError`` with a one-line message.
-
-The conventions, and the published code each one follows:
-
-* ``min_of_k``: per agent, the ADE minimum and the FDE minimum over its k samples, taken
-  independently (Trajectron++). ``MIN_OF_K_RULE`` and ``SGAN_MIN_NOTE`` are the lines the
-  harness prints with every run.
-* ``kde_nll``: Trajectron++ ``compute_kde_nll`` (trajectron/evaluation/evaluation.py):
-  per agent and future step a Gaussian KDE of the S samples with Scott's bandwidth
-  (``scipy.stats.gaussian_kde``), log-density of the true position clipped below at -20,
-  mean over steps, negated. A degenerate kernel covariance gets the isotropic jitter
-  described under ``KDE_MIN_VAR`` instead of SciPy's LinAlgError (Trajectron++ then
-  reports NaN).
-
-Collisions (TrajNet++ Col-I / Col-II) are in ``collisions``, Types I-IV in ``categories``.
-"""
+Shapes (shared with ``collisions`` and ``categories``): B agents, k samples, S samples of the
+KDE, f observed and p future steps, K others. Bad shapes raise a one-line ``DataError``.
+``min_of_k`` follows Trajectron++ (ADE and FDE minima taken independently); ``kde_nll``
+follows Trajectron++'s ``compute_kde_nll`` (Scott's bandwidth, log-density clipped at -20),
+with the jitter of ``KDE_MIN_VAR`` where SciPy would raise."""
 from __future__ import annotations
 
 import math
@@ -59,12 +40,8 @@ def _min_of_k(samples, truth):
 
 
 def min_of_k(samples, truth) -> tuple[jax.Array, jax.Array]:
-    """Best-of-k displacement errors per agent.
-
-    samples [B, k, p, 2], truth [B, p, 2] -> (min_ade [B], min_fde [B]): for each agent,
-    min over j of mean_t |samples[b, j, t] - truth[b, t]|, and, independently, min over j
-    of |samples[b, j, p-1] - truth[b, p-1]|. k = 1 gives the plain ADE / FDE.
-    """
+    """Best-of-k errors: samples [B, k, p, 2], truth [B, p, 2] -> (min_ade [B], min_fde [B]), each
+    its own minimum over the k samples."""
     samples, truth = as_float(samples), as_float(truth)
     check_xy(samples, 4, "min_of_k samples", "[B, k, p, 2]")
     check_xy(truth, 3, "min_of_k truth", "[B, p, 2]")
@@ -135,17 +112,11 @@ def _kde_nll(samples, truth, lower, min_var):
 
 
 def kde_nll(samples, truth, *, lower: float = LOG_PDF_LOWER, min_var: float = KDE_MIN_VAR) -> jax.Array:
-    """Trajectron++ KDE negative log-likelihood per agent.
+    """Trajectron++ KDE negative log-likelihood: samples [B, S, p, 2], truth [B, p, 2] -> nll [B].
 
-    samples [B, S, p, 2], truth [B, p, 2] -> nll [B]. For agent b and step t, a Gaussian
-    KDE of the S points samples[b, :, t] with SciPy's Scott bandwidth (kernel covariance
-    = unweighted sample covariance, ddof = 1, times S^(-1/3)) is evaluated at truth[b, t];
-    the log-density is clipped below at ``lower`` (-20); nll[b] = -(mean over t). The
-    returned value is already negated per agent: Trajectron++'s reported ``nll_kde`` is
-    the mean of nll over agents. Degenerate samples and S = 1 follow ``KDE_MIN_VAR``
-    (``min_var`` m^2, > 0), never NaN or inf. Computed in the inputs' float dtype
-    (float64 under ``jax.enable_x64``).
-    """
+    Per agent and step a Gaussian KDE of the S points (Scott: sample covariance, ddof 1, times
+    S^(-1/3)) at the truth, log-density clipped at ``lower``, negated mean over steps. Degenerate
+    samples and S = 1 use ``min_var`` (``KDE_MIN_VAR``): never NaN or inf."""
     samples, truth = as_float(samples), as_float(truth)
     check_xy(samples, 4, "kde_nll samples", "[B, S, p, 2]")
     check_xy(truth, 3, "kde_nll truth", "[B, p, 2]")
@@ -169,11 +140,8 @@ def _kde_density(samples, x, lower, min_var):
 
 
 def kde_density(samples, x, *, min_var: float = KDE_MIN_VAR) -> jax.Array:
-    """Where one agent's samples say it will be: the density of ``kde_nll``'s per-step KDEs
-    (the same Scott bandwidth and jitter), averaged over the p steps, at points x.
-
-    samples [S, p, 2], x [M, 2] -> [M] (1 / m^2; each step's KDE integrates to 1, so the
-    average does too). For drawing the samples over a map (``pfmap show --samples``)."""
+    """The mean over the p steps of ``kde_nll``'s per-step KDE densities: samples [S, p, 2],
+    x [M, 2] -> [M] (1 / m^2), for ``pfmap show --samples``."""
     samples, x = as_float(samples), as_float(x)
     check_xy(samples, 3, "kde_density samples", "[S, p, 2]")
     check_xy(x, 2, "kde_density points", "[M, 2]")

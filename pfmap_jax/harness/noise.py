@@ -1,14 +1,6 @@
-"""Synthetic tracker noise: a split's windows with Gaussian noise on every position, scored
-against the clean positions.
-
-Every row (frame, agent) of each file of the split gets one draw of ``N(0, sigma^2)`` per
-coordinate (seeded per file and sigma), before windowing, so an agent's observed track, its
-neighbours and its history are noisy the way a tracker's output is. The windows of a
-protocol depend only on which agents are present in which frames, so the noisy file has
-exactly the clean file's windows (checked); the truth is the clean future, and the noisy
-batch's ``fut`` holds it too (in the noisy batch's agent frames), so any scorer of the batch
-(``harness.evaluate``'s ``noise``) scores against the clean positions.
-"""
+"""Synthetic tracker noise: a split's windows with Gaussian noise on every position (one
+``N(0, sigma^2)`` draw per row and coordinate, seeded per file and sigma, before windowing),
+scored against the clean futures; the noisy file has exactly the clean file's windows."""
 from __future__ import annotations
 
 import functools

@@ -1,21 +1,13 @@
-"""Figures: the weight-updating panels of the paper's figure 5, a query's samples and a figure-10 scene view.
+"""Figures: the map panels of the paper's figure 5, a query's samples, and a figure-10 scene view.
 
-Matplotlib lives only here (the core never imports this module; the CLI imports it only
-inside the commands that draw). Host-side throughout. Over 400 lines: the three figures share
-one colour table and their drawing helpers (matplotlib lives only here), and each alone
-would be a thin module.
+Host-side; matplotlib lives only here (the CLI imports it inside the drawing commands). The
+three figures share one colour table and their drawing helpers.
 
-* ``plot_sample``: one query in its agent frame (x along the observed heading, y to its
-  left): a heat map per finite map term (``MapTerms``), the obstacle mask
-  (``passable``) and the final weight map, with the shortest path, the truth, the
-  observed track, the neighbours, the matched candidates, the destination and any
-  baselines drawn on the final panel. The model is a ``PFMap`` (pfmap) or a
-  ``MotionModel`` (pfmap_plus: its per-agent scaled grid, its goal bowl in place of an
-  all-zero phi_c panel, the descended path and the trajectory walked along it).
+* ``plot_sample``: one query in its agent frame, a heat map per map term, the obstacle mask
+  and the final map with the path, truth, track, neighbours, candidates, destination and
+  baselines (pfmap_plus: its scaled grid, goal bowl, descended path and walked trajectory).
 * ``plot_samples``: one query's K sampled futures and their KDE density over its final map.
-* ``plot_scene``: predictions of several methods against the truth for a selection of a
-  scene's samples, in world coordinates, over the scene's obstacles.
-"""
+* ``plot_scene``: several methods' predictions against the truth over a scene's obstacles."""
 from __future__ import annotations
 
 import copy
@@ -66,13 +58,9 @@ def per_sample_ade(pred, truth) -> np.ndarray:
 
 
 def sample_outputs(batch: Batch, i: int, model, predictors: dict | None = None) -> dict:
-    """Everything ``plot_sample`` draws for sample ``i`` (agent frame, NumPy).
-
-    Runs the model on that one sample (chunk of 1, so no padding to the model's chunk).
-    Baseline predictors are world-frame (``methods.make``) and are brought back to the
-    agent frame here. ``out["pfmap"]`` is the model's trajectory whichever model it is
-    (``out["method"]`` names it).
-    """
+    """Everything ``plot_sample`` draws for sample ``i`` (agent frame, NumPy), the model run on that
+    sample alone; world-frame baseline ``predictors`` brought to the agent frame. ``out["pfmap"]``
+    is the model's trajectory, ``out["method"]`` its name."""
     one = batch.take([i])
     out = _motion_outputs(one, model) if hasattr(model, "fields_local") else _pfmap_outputs(one, model)
     for name, predictor in (predictors or {}).items():
@@ -235,13 +223,11 @@ def _impassable_overlay(ax, passable, grid, *, label=False):
 
 def plot_sample(batch: Batch, i: int, model, predictors: dict | None, out_png, *, title: str = "", dpi: int = 110,
                 close: bool = True):
-    """Figure 5 for sample ``i`` of ``batch``: one panel per map term and the final map.
+    """Figure 5 for sample ``i``: one panel per map term and the final map.
 
-    ``model``: a ``PFMap``; ``predictors``: name -> world-frame predictor (e.g. linear,
-    cvm, simk from ``methods.make``), drawn on the final panel. Writes ``out_png`` and
-    returns the figure's data (``sample_outputs``, plus ``size_px`` (height, width)) so
-    callers and tests can check it; with ``close=False`` returns ``(data, figure)``.
-    """
+    Args: model a ``PFMap`` or pfmap_plus's model; predictors name -> world-frame predictor drawn
+    on the final panel. Writes ``out_png``; returns ``sample_outputs`` plus ``size_px`` (height,
+    width), or ``(data, figure)`` with ``close=False``."""
     s = sample_outputs(batch, i, model, predictors)
     grid = s["grid"]
     one = s["batch"]
@@ -281,50 +267,7 @@ def plot_sample(batch: Batch, i: int, model, predictors: dict | None, out_png, *
         note = "" if np.any(vals) else "  [all zero]"
         ax.set_title(f"({letter}) {ttl}{note}", fontsize=10)
 
-    # (g) final weights with everything on it
-    ax = final
-    # a few candidate cells dwarf the rest (hundreds against w0 ~ 10): a symmetric-log
-    # scale keeps the small terms visible without clipping the large ones
-    w = s["weights"]
-    vals = w[s["passable"]] if s["passable"].any() else w.ravel()
-    lo, hi = float(vals.min()), float(vals.max())
-    hi = hi if hi > lo else lo + 1.0
-    _heat(ax, fig, w, grid, cmap="viridis", norm=mcolors.SymLogNorm(linthresh=1.0, vmin=lo, vmax=hi, base=10),
-          label=r"final weight $w_{ij}$ (eq. 13, symlog scale)")
-    handles = [_impassable_overlay(ax, s["passable"], grid, label=True)]
-    _draw_obstacles_local(ax, one, color="#8b0000")
-    _draw_context(ax, s, label=True)
-    _draw_candidates(ax, s, label=True)
-    ti, tj = s["target_ij"]
-    ax.add_patch(plt.Rectangle((grid.x_min + ti * grid.cell, grid.y_min + tj * grid.cell), grid.cell, grid.cell,
-                               fill=False, ec="gold", lw=2, zorder=7))
-    truth = _with_start(one.fut[0])
-    ax.plot(truth[:, 0], truth[:, 1], "o-", color=METHOD_COLOURS["truth"], ms=4, lw=2.5, zorder=9.5,
-            label="ground truth")
-    for name, path in s["baselines"].items():
-        p = _with_start(path)
-        ax.plot(p[:, 0], p[:, 1], "s--", color=METHOD_COLOURS.get(name), ms=3, lw=1.6, zorder=9,
-                label=f"{name} (ADE {_ade(path, one.fut[0]):.2f} m)")
-    method = s["method"]
-    if "path" in s:  # pfmap_plus: the descended map path, then the trajectory walked along it
-        ax.plot(s["path"][:, 0], s["path"][:, 1], ":", color=METHOD_COLOURS[method], lw=1.8, zorder=9.8,
-                label=f"{method} map path (descended, shortcut)", gid=f"{method}_map_path")
-        what, star = "walked at its speed profile", "goal centre D (speed model)"
-    else:
-        what, star = "shortest path", "predicted destination"
-    path = _with_start(s["pfmap"])
-    ax.plot(path[:, 0], path[:, 1], "D-", color=METHOD_COLOURS[method], ms=4, lw=2.5, zorder=10,
-            label=f"{method} {what} (ADE {_ade(s['pfmap'], one.fut[0]):.2f} m)", gid=f"{method}_path")
-    ax.plot(*s["dest"], "*", color="gold", mec="k", ms=16, zorder=11,
-            label=star + ("" if s["reached"] else " (not reached)"))
-    leg_h, leg_l = ax.get_legend_handles_labels()
-    leg_h += [h for h in handles if h is not None]
-    leg_l += [h.get_label() for h in handles if h is not None]
-    legend_ax.legend(leg_h, leg_l, loc="center left", fontsize=10, frameon=True)
-    scaled = f", {s['scale']:.2f} x metres per cell" if s.get("scale", 1.0) > 1.0 else ""
-    ax.set_title(f"(g) final map and predictions (dotted box: map extent{scaled}; gold box: destination cell)",
-                 fontsize=11)
-
+    _final_panel(final, legend_ax, fig, s)
     for ax in panels + [final]:
         ax.set_xlim(*xlim)
         ax.set_ylim(*ylim)
@@ -351,6 +294,53 @@ def plot_sample(batch: Batch, i: int, model, predictors: dict | None, out_png, *
     return s
 
 
+def _final_panel(ax, legend_ax, fig, s: dict):
+    """Panel (g): the final weights with the obstacles, context, candidates, truth, baselines
+    and the model's path and destination; its legend on ``legend_ax``."""
+    grid, one = s["grid"], s["batch"]
+    # a few candidate cells dwarf the rest (hundreds against w0 ~ 10): a symmetric-log
+    # scale keeps the small terms visible without clipping the large ones
+    w = s["weights"]
+    vals = w[s["passable"]] if s["passable"].any() else w.ravel()
+    lo, hi = float(vals.min()), float(vals.max())
+    hi = hi if hi > lo else lo + 1.0
+    _heat(ax, fig, w, grid, cmap="viridis", norm=mcolors.SymLogNorm(linthresh=1.0, vmin=lo, vmax=hi, base=10),
+          label=r"final weight $w_{ij}$ (eq. 13, symlog scale)")
+    handles = [_impassable_overlay(ax, s["passable"], grid, label=True)]
+    _draw_obstacles_local(ax, one, color="#8b0000")
+    _draw_context(ax, s, label=True)
+    _draw_candidates(ax, s, label=True)
+    ti, tj = s["target_ij"]
+    ax.add_patch(plt.Rectangle((grid.x_min + ti * grid.cell, grid.y_min + tj * grid.cell), grid.cell, grid.cell,
+                               fill=False, ec="gold", lw=2, zorder=7))
+    truth = _with_start(one.fut[0])
+    ax.plot(truth[:, 0], truth[:, 1], "o-", color=METHOD_COLOURS["truth"], ms=4, lw=2.5, zorder=9.5,
+            label="ground truth")
+    for name, path in s["baselines"].items():
+        p = _with_start(path)
+        ax.plot(p[:, 0], p[:, 1], "s--", color=METHOD_COLOURS.get(name), ms=3, lw=1.6, zorder=9,
+                label=f"{name} (ADE {per_sample_ade(path, one.fut[0]):.2f} m)")
+    method = s["method"]
+    if "path" in s:  # pfmap_plus: the descended map path, then the trajectory walked along it
+        ax.plot(s["path"][:, 0], s["path"][:, 1], ":", color=METHOD_COLOURS[method], lw=1.8, zorder=9.8,
+                label=f"{method} map path (descended, shortcut)", gid=f"{method}_map_path")
+        what, star = "walked at its speed profile", "goal centre D (speed model)"
+    else:
+        what, star = "shortest path", "predicted destination"
+    path = _with_start(s["pfmap"])
+    ax.plot(path[:, 0], path[:, 1], "D-", color=METHOD_COLOURS[method], ms=4, lw=2.5, zorder=10,
+            label=f"{method} {what} (ADE {per_sample_ade(s['pfmap'], one.fut[0]):.2f} m)", gid=f"{method}_path")
+    ax.plot(*s["dest"], "*", color="gold", mec="k", ms=16, zorder=11,
+            label=star + ("" if s["reached"] else " (not reached)"))
+    leg_h, leg_l = ax.get_legend_handles_labels()
+    leg_h += [h for h in handles if h is not None]
+    leg_l += [h.get_label() for h in handles if h is not None]
+    legend_ax.legend(leg_h, leg_l, loc="center left", fontsize=10, frameon=True)
+    scaled = f", {s['scale']:.2f} x metres per cell" if s.get("scale", 1.0) > 1.0 else ""
+    ax.set_title(f"(g) final map and predictions (dotted box: map extent{scaled}; gold box: destination cell)",
+                 fontsize=11)
+
+
 def _goal_panel(ax, fig, s: dict, letter: str):
     """pfmap_plus's goal bowl (the terminal cost of stopping in a cell; +inf: impassable)."""
     goal = s["goal"]
@@ -375,10 +365,6 @@ def _draw_candidates(ax, s: dict, *, label=False):
         first = False
 
 
-def _ade(path, truth) -> float:
-    return float(np.linalg.norm(np.asarray(path) - np.asarray(truth), axis=-1).mean())
-
-
 def _fmt_id(a) -> str:
     try:
         f = float(a)
@@ -387,20 +373,13 @@ def _fmt_id(a) -> str:
         return str(a)
 
 
-# ----------------------------------------------------------------------------- samples
-
-
 def plot_samples(batch: Batch, i: int, model, samples, method: str, out_png, *, dpi: int = 110,
                  close: bool = True):
-    """The K sampled futures of sample ``i`` (``pfmap show --samples K``) over its final map.
+    """The K sampled futures of sample ``i`` over its final map (``pfmap show --samples K``).
 
-    samples [K, p, 2] in the agent frame (``to_local`` of a method's world samples). One
-    panel: the final weight map in grey, the density of the samples (``distribution.
-    kde_density``: the per-step KDEs of ``nll_kde``, averaged over the steps) in colour, the
-    samples, the truth and pfmap's prediction. Writes ``out_png``; returns the drawn data
-    (``sample_outputs`` plus ``samples``, ``density`` [X, Y] on ``mesh`` (xs, ys)), or
-    ``(data, figure)`` with ``close=False``.
-    """
+    samples [K, p, 2] in the agent frame, drawn with their density (``distribution.kde_density``),
+    the truth and pfmap's prediction. Returns ``sample_outputs`` plus ``samples``, ``density``
+    [X, Y] on ``mesh`` (xs, ys), or ``(data, figure)`` with ``close=False``."""
     s = sample_outputs(batch, i, model)
     samples = np.asarray(samples, np.float64)
     grid, one = s["grid"], s["batch"]
@@ -448,16 +427,9 @@ def plot_samples(batch: Batch, i: int, model, samples, method: str, out_png, *, 
     return s
 
 
-# ----------------------------------------------------------------------------- figure 10
-
-
 def spread_samples(batch: Batch, n: int = 15, *, min_travel: float = 1.0) -> np.ndarray:
-    """Indices of ``n`` samples spread over the sequence, one per agent, that move.
-
-    Rule: keep samples whose true future travels at least ``min_travel`` metres, sort by
-    (scene file, start frame), and take the one nearest each of ``n`` evenly spaced
-    positions, skipping agents already taken.
-    """
+    """Indices of ``n`` moving samples (future travel >= ``min_travel``) spread over the sequence by
+    (file, start frame), one per agent."""
     travel = np.linalg.norm(batch.fut[:, -1] - np.zeros(2), axis=-1)
     ok = np.flatnonzero(travel >= min_travel)
     if len(ok) == 0:
@@ -479,12 +451,9 @@ def plot_scene(scene: str, batch: Batch, predictions: dict, out_png, *, idx=None
                obstacles=None, background=None, title: str = "", dpi: int = 110):
     """Figure 10: methods' predictions vs the truth for a selection of one scene's samples.
 
-    ``predictions``: method name -> world-frame predictions [B, p, 2] for every sample
-    of ``batch`` (or NaN rows where not computed). ``idx``: the samples to draw (default
-    ``spread_samples(batch, n)``). ``obstacles``: (segments [S, 4], circles [C, 3]) in
-    world coordinates; ``background``: optional list of world tracks [T, 2] drawn faintly
-    to show where people walk. Returns the indices drawn.
-    """
+    Args: predictions name -> world [B, p, 2] (NaN rows: not computed); idx the samples drawn
+    (default ``spread_samples``); obstacles (segments [S, 4], circles [C, 3]); background world
+    tracks drawn faintly. Returns the indices drawn."""
     idx = spread_samples(batch, n) if idx is None else np.asarray(idx, int)
     obs_w = to_world(batch.obs[idx], batch.origin[idx], batch.rotation[idx])
     fut_w = to_world(batch.fut[idx], batch.origin[idx], batch.rotation[idx])
@@ -519,7 +488,7 @@ def plot_scene(scene: str, batch: Batch, predictions: dict, out_png, *, idx=None
             pw = np.asarray(pred[j])
             if not np.isfinite(pw).all():
                 continue
-            ades[name].append(_ade(pw, fut_w[r]))
+            ades[name].append(float(per_sample_ade(pw, fut_w[r])))
             p = np.concatenate([start, pw])
             solid = name.startswith("pfmap")  # the map models solid, the baselines dashed
             ax.plot(p[:, 0], p[:, 1], "-" if solid else "--", color=METHOD_COLOURS.get(name),

@@ -1,42 +1,19 @@
 """``pfmap score``: any model's predictions scored against a track file, under our protocol.
 
-Host-side. Which windows are scored: the truth file is read like ``pfmap predict`` reads its
-input (any format, put on the 0.4 s grid) and cut into the windows of the printed protocol
-(``sgan`` by default: Social-GAN's rule, as ``pfmap evaluate``); a prediction is scored when
-its (agent_id, start_frame) is one of those samples. Predictions of other windows are counted
-(``no_truth``), never scored; truth windows without a prediction are counted too.
+Host-side. The truth is read as ``pfmap predict`` reads its input and cut into the windows of
+the protocol (``sgan`` by default, as ``pfmap evaluate``); a prediction is scored when its
+(agent_id, start_frame) is one of them, others are counted (``no_truth``), as are truth windows
+without one. Metrics: ADE, FDE and success rates of each window's first sample (TrajNet++'s
+prediction 0), ``min_ade_k`` / ``min_fde_k`` (``distribution.min_of_k``) and ``col_gt``
+(``agent_scores``' Col-II, as ``evaluate``).
 
-Metrics, with the conventions they follow:
+TrajNet++ scenes (scene rows in the truth, scene-keyed ndjson predictions): each scene's
+primary is scored as TrajNet++'s evaluator does, prediction 0 at the scene's last p frames,
+``col_gt`` against every agent of its observed frames; ``all_windows`` joins by windows.
 
-* ``ade``, ``fde``, ``success_1_2s``, ``success_final`` (``harness.metrics.summarize``) of the
-  first sample of each window (the lowest ``sample`` / ``prediction_number``: TrajNet++ scores
-  prediction 0 as the model's prediction and the others only in its multimodal metrics);
-* ``min_ade_k``, ``min_fde_k``: best of the k samples per window, ADE and FDE each their own
-  minimum (Trajectron++; ``harness.distribution.min_of_k``);
-* ``col_gt``: TrajNet++ Col-II, the fraction of samples that come within 2 x 0.1 m of the true
-  future of another agent, the others being every agent seen in the window's observed frames
-  (TrajNet++ compares with every other track of the scene; ``data.others``, no cap), over the
-  frames both exist (``harness.agent_scores.gt_collisions``, as ``pfmap evaluate``).
-
-TrajNet++ scenes: when the truth file has scene rows and the predictions are ndjson keyed by
-``scene_id`` (``pfmap predict`` on the scenes' test file), each truth scene is scored as
-TrajNet++'s evaluator scores it: prediction 0 of the scene's primary pedestrian (the truth
-scene's ``p``, among the prediction rows with that ``scene_id``) against the primary's truth at
-the scene's last p frames, which the predicted frames must equal; ``col_gt`` against every
-agent with a row in the scene's observed frames (its ``drop_post_obs``). A window join cannot
-give these numbers: TrajNet++ scores each scene's primary once, keyed by scene id, including
-scenes that are no window of the protocol and leaving out the other agents' windows.
-``min_ade_k`` / ``min_fde_k`` stay this module's (best of all k, each its own minimum; TrajNet++'s
-Top-3 takes predictions 0-2 and the FDE of the best ADE). Predictions of the others of a scene
-are not scored (TrajNet++'s Col-I is not reported here). ``all_windows`` scores by windows.
-
-Predictions must line up with the truth, else a one-line ``DataError``: every window has the
-same k samples of the same p steps 1..p (``--horizon`` p when given), and where the file has
-a frame column each frame is on the truth's grid (its first frame plus whole 0.4 s steps) and
-step j of a scored window is the truth's j-th future frame. A truth window whose frames are not
-evenly spaced (SGAN counts a window across a frame nobody was annotated in) is left out with
-a note: its step j is not j x 0.4 s after the last observation.
-"""
+Predictions must line up with the truth (the same k and steps 1..p everywhere, frames on the
+truth's grid), else a one-line ``DataError``; a truth window whose frames are unevenly spaced
+is left out with a note."""
 from __future__ import annotations
 
 import dataclasses
@@ -250,12 +227,9 @@ def _score_scenes(pred_path, truth_path, preds, tracks, table, rate, horizon, no
 
 
 def _why_unmatched(keys: pd.DataFrame, table: pd.DataFrame, rate, f: int, p: int, protocol: str) -> str:
-    """Why the predicted windows ``keys`` (agent_id, start_frame; file numbering) are no window of
-    the truth ``table`` (model rate): one reason each, counted, with an example of each, as one
-    line. In order: the start frame is not one of the truth's frames; the truth has no such
-    agent; the agent is not in the truth's f frames from there; it is, but the truth has fewer
-    than p future frames of it (the most it has is said: another horizon); it has the whole
-    window, but the protocol does not count it (alone in its window under sgan)."""
+    """Why the predicted windows ``keys`` (agent_id, start_frame) are no window of the truth, as one
+    line: each reason counted, with an example (start frame not a truth frame; no such agent; not
+    in the f frames; too few future frames; alone under sgan)."""
     frames = np.unique(table["frame"].to_numpy())
     agents, ai = np.unique(table["agent_id"].to_numpy(np.float64), return_inverse=True)
     F = len(frames)

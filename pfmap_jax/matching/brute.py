@@ -1,14 +1,8 @@
 """Brute-force top-k (mode ``exact``) and the two helpers every matching kernel shares.
 
-``exact_kernel`` scores every structure by the matrix product ``|q|^2 + |a|^2 - 2 q.a`` in
-fixed-size chunks of the database (``lax.scan`` with a ``lax.top_k`` merge), so a [B, N]
-matrix is never held whole, and re-scores the k winners by explicit differences
-(``finish``: float32 cancellation makes the product formula unfit for the reported Res).
-
-Ties: ``lax.top_k`` puts the lower position first, and a merge puts the running list before
-the new chunk, so among equal values the lower database index wins; ``finish`` sorts
-stably. ``matching.pruned`` relies on exactly this rule.
-"""
+``exact_kernel`` scores every structure by ``|q|^2 + |a|^2 - 2 q.a`` in fixed-size database
+chunks (``lax.scan`` with a ``lax.top_k`` merge) and re-scores the k winners by explicit
+differences (``finish``). Ties: the lower database index wins (``pruned`` relies on it)."""
 from __future__ import annotations
 
 import jax

@@ -1,12 +1,8 @@
 """Matched candidates of a batch of queries, the Sim-k weights, and the one matcher cache.
 
-The database is a ``types.Database`` (built by ``data.database``; this stage only reads
-it). A structure's future is stored in its own agent frame, which is the frame a
-prediction is made in, so a candidate's future *is* the query's predicted future in the
-query's frame. ``candidates`` serves the matching baselines (``methods.sim``) and the full
-model (``models.pfmap.PFMap``); ``matcher_for`` is the only cache of representative indices, used
-by both and by ``tune`` (leave-one-sequence-out indices, ``without=``). Host-side.
-"""
+A structure's future is stored in its own agent frame, the frame a prediction is made in, so a
+candidate's future is the query's predicted future. ``matcher_for`` is the only cache of
+representative indices (``without=``: leave-one-sequence-out, for ``tune``). Host-side."""
 from __future__ import annotations
 
 import jax.numpy as jnp
@@ -30,12 +26,8 @@ _MATCHES = IdentityCache(16)
 
 
 def matcher_for(db: Database, n_reps: int = DEFAULT_REPS, *, without: str | None = None) -> Matcher:
-    """The (cached, in-process) representative index of a database.
-
-    ``without``: index only the rows whose ``scene`` is not that sequence (``rows_without``),
-    the leave-one-sequence-out database of ``tune``; its row ``r`` is database row
-    ``rows_without(db, without)[r]``. Raises ``DataError`` when no row is left.
-    """
+    """The cached representative index of a database; ``without``: of the rows not from that
+    sequence (its row r is ``rows_without(db, without)[r]``; ``DataError`` when none is left)."""
     key = (id(db.descriptor), int(n_reps), without)
     hit = _MATCHERS.get(key)
     if hit is None or hit[0] is not db.descriptor:
@@ -56,30 +48,16 @@ def rows_without(db: Database, stem: str) -> np.ndarray:
     return np.flatnonzero(db.scene != stem)
 
 
-def candidates(
-    batch,
-    db: Database,
-    matcher: Matcher,
-    k: int = 3,
-    *,
-    mode: str = "fast",
-    delta: float = 2.0,
-    capacity: int | None = None,
-    desc_cfg: similarity.DescriptorConfig = similarity.DescriptorConfig(),
-    residual: bool = False,
-):
+def candidates(batch, db: Database, matcher: Matcher, k: int = 3, *, mode: str = "fast", delta: float = 2.0,
+               capacity: int | None = None, desc_cfg: similarity.DescriptorConfig = similarity.DescriptorConfig(),
+               residual: bool = False):
     """Top-k matched futures of every query (agent frames, best first).
 
-    ``residual=True`` (a measured deviation, off in the paper) hands the query each
-    match's deviation from its own constant-velocity extrapolation, added to the query's:
-    ``fut_i(t) - t * v_i + t * v_q`` with v the last observed displacement of the match
-    and of the query.
+    ``residual=True`` hands each match's deviation from its own constant-velocity extrapolation,
+    added to the query's: ``fut_i(t) - t v_i + t v_q``.
 
-    Returns ``cand_fut [B, k, p, 2]`` (zeros where masked), ``cand_mask [B, k]`` (False
-    where the database holds fewer than k structures), ``res [B, k]`` (Res units, inf
-    where masked) and ``scored [B]`` (structures whose Res was computed); p is the
-    database's horizon (it is built for the window the queries come from).
-    """
+    Returns: cand_fut [B, k, p, 2] (zeros where masked), cand_mask [B, k], res [B, k] (Res, inf
+    where masked), scored [B] (structures scored); p is the database's horizon."""
     p = db.fut.shape[1]
     if batch.size == 0:
         return np.zeros((0, k, p, 2)), np.zeros((0, k), bool), np.zeros((0, k)), np.zeros(0, np.int64)

@@ -1,34 +1,18 @@
-"""Top-k matching of query structures against the database (section 3.1.1): the index
-(``Matcher``, built once per database by ``build_matcher``) and ``match``, whose modes are
+"""Top-k matching against the database (section 3.1.1): the index (``Matcher``, ``build_matcher``)
+and ``match``. Modes:
 
-``exact``  brute force (``brute.exact_kernel``): every structure scored by the matrix product,
-           the k winners re-scored by explicit differences.
-``fast_slab`` the slab kernel alone, without the replays that make ``fast`` the gathered
-           kernel's answer bit for bit: the same candidates, its top-k from the shortlist of
-           bucket winners; where the certificate fails (exact duplicates, near-ties: common once
-           mirror images are pooled) it may return another of equal structures, or miss one
-           that lost its bucket to a better one. Beyond the paper; its recall is measured.
-``exact_pruned``  the same answer as ``exact``, with LAESA pruning over all representatives
-           (``pruned``): block bounds, a certificate, brute force for what it cannot prove.
-``fast``   the paper's representative trees (``ranges``): ``m`` representatives (default 28)
-           chosen by farthest-point sampling (**Reading** of "differ considerably"; the first
-           is the structure farthest from the database mean, so the choice does not depend on
-           the order of the database). Every other structure joins the group of its most
-           similar representative; each group is sorted by Res to its representative (a
-           sorted array + ``jnp.searchsorted`` is the array form of the balanced search
-           tree). A query computes ``eta_r = Res(Q, rep_r)`` for every r and scores exactly
-           the structures of group r whose key lies in ``[eta_r - delta, eta_r + delta]``.
-           Scored on contiguous slabs (``ranges.slab_kernel``); with a ``capacity``, by the
-           gathered-slot kernel (``ranges.gather_kernel``), which returns the same answer
-           when the capacity is N.
+``exact``  brute force (``brute``).
+``fast``   the paper's representative trees (``ranges``): ``m`` representatives by
+           farthest-point sampling (the first farthest from the database mean); every other
+           structure joins its most similar representative's group, sorted by Res to it (a
+           sorted array + ``searchsorted`` is the array form of the search tree). A query
+           scores the members of group r whose key lies in ``[eta_r - delta, eta_r + delta]``;
+           Res is a metric, so the answer is exact whenever the k-th best Res is <= delta.
+``fast_slab`` ``fast``'s slab kernel without the replays that make ``fast`` the gathered
+           kernel's answer bit for bit (recall measured, results/bench.md).
+``exact_pruned`` ``exact``'s answer with certified LAESA pruning (``pruned``).
 
-Because Res is a metric, ``|Res(A, rep) - eta_r| <= Res(Q, A)``: every structure within
-``delta`` of the query is scored, so the fast path returns the exact top-k whenever the
-k-th best Res is <= delta (and delta = inf reproduces brute force).
-
-``scored`` counts the structures whose Res was computed for a query: m representatives
-plus the windows' members (figure 12's "search times").
-"""
+``scored`` counts the structures whose Res was computed for a query (figure 12's work)."""
 from __future__ import annotations
 
 import functools
@@ -92,17 +76,10 @@ class MatchResult(NamedTuple):
     replayed: np.ndarray  # [B] bool  re-run through another kernel to settle its answer exactly
 
 
-# ----------------------------------------------------------------------------- index
-
-
 @cached_jit(static_argnames="m")
 def farthest_point_sampling(desc, *, m: int):
-    """m mutually distant structures: desc [N, D] -> indices [m] (m <= N).
-
-    Starts from the structure farthest from the mean; each next one maximises the Res to
-    the nearest already chosen. Chosen ones are marked so none is picked twice, even
-    among duplicates.
-    """
+    """m mutually distant structures: desc [N, D] -> indices [m] (m <= N), from the one farthest
+    from the mean, each next maximising the Res to the nearest chosen (none chosen twice)."""
     first = jnp.argmax(res_direct(desc, desc.mean(axis=0)))
     mind = res_direct(desc, desc[first]).at[first].set(-1.0)  # [N]
     idx = jnp.zeros(m, jnp.int32).at[0].set(first)
@@ -154,11 +131,8 @@ def _slabs(desc, order, sizes, rep_np, N: int):
 
 
 def build_matcher(desc, n_reps: int = 28) -> Matcher:
-    """Representatives, groups and sorted keys for descriptors [N, D] (preprocessing).
-
-    The farthest-point sampling and the assignment are jitted; packing the groups into
-    padded [R, G] arrays and the slab layout is host-side (G, the largest group, fixes a shape).
-    """
+    """Representatives, groups and sorted keys for descriptors [N, D]; the sampling and assignment
+    jitted, the padded [R, G] packing and the slab layout host-side."""
     desc = jnp.asarray(desc, jnp.float32)
     N = int(desc.shape[0])
     if N == 0:
@@ -194,9 +168,6 @@ def build_matcher(desc, n_reps: int = 28) -> Matcher:
     )
 
 
-# ----------------------------------------------------------------------------- API
-
-
 def _chunks(q_sorted, query_chunk: int):
     """Fixed-shape chunks (the last padded by repeating its last row): (start, n, chunk)."""
     for s in range(0, q_sorted.shape[0], query_chunk):
@@ -208,15 +179,11 @@ def _chunks(q_sorted, query_chunk: int):
 
 
 def _run(kernel, q_sorted, query_chunk: int):
-    """``kernel`` over fixed-shape chunks of q_sorted [B, D]: its outputs concatenated, cut to B.
+    """``kernel`` over fixed-shape chunks of q_sorted [B, D]: outputs concatenated, cut to B.
 
-    The chunks are cut into one contiguous run per CPU, each run issued from its own thread
-    (``threads.run_split``: on the CPU backend one call spends much of its time splitting
-    small fusions across the intra-op pool, and concurrent calls run side by side; measured
-    1.6x on the 2-core machine, results/bench.md). Within a run every chunk is dispatched
-    before any result is read back, so the host's work overlaps the computation. Each chunk
-    is the same compiled call as on one thread, so the answer does not depend on the threads.
-    """
+    One contiguous run of chunks per CPU, each from its own thread (``threads.run_split``: 1.6x on
+    2 cores, results/bench.md), every chunk dispatched before any result is read; each chunk is
+    the same compiled call, so the answer does not depend on the threads."""
     def work(run):
         pending = [(nb, kernel(q)) for nb, q in run]
         return [[np.asarray(x)[:nb] if np.ndim(x) else np.full(nb, np.asarray(x)) for x in o] for nb, o in pending]
@@ -247,10 +214,9 @@ def _finish(matcher, q, top, k, query_chunk):
 
 
 def _pruned(matcher, q_all, order, k, query_chunk, db_chunk, cfg):
-    """``pruned.pruned_kernel`` over q_all[order] (chunks of similar queries); then, in the
-    queries' own order and on chunks of brute force's shape, brute force's re-scoring of
-    the top-k found, the certificate, and brute force for the queries it cannot prove.
-    Returns idx, res, scored [B], replayed [B] in the order of q_all[order]."""
+    """``pruned.pruned_kernel`` over q_all[order], then brute force's re-scoring, the certificate and
+    brute force for the unproved queries, on brute force's chunks. Returns idx, res, scored,
+    replayed [B] in the order of q_all[order]."""
     K2 = max(cfg["list_len"], k + 1)
     kern = functools.partial(pruned.pruned_kernel, m=matcher, k=k, K2=K2, T=TILE, S=cfg["blocks_per_step"],
                              CB=cfg["bound_batch"], H=cfg["home_blocks"])
@@ -268,33 +234,55 @@ def _pruned(matcher, q_all, order, k, query_chunk, db_chunk, cfg):
     return idx[order], res[order], scored[order], ~ok[order]
 
 
-def match(
-    matcher: Matcher,
-    query_desc,
-    k: int = 3,
-    mode: str = "fast",
-    *,
-    delta: float = 2.0,
-    capacity: int | None = None,
-    query_chunk: int = 128,
-    db_chunk: int = 4096,
-    slot_chunk: int = 512,
-    shortlist: int = 8,
-    tiles_per_step: int = 4,
-    buckets: int = 128,
-) -> MatchResult:
+def _slab(matcher, q_sorted, k, delta, mode, query_chunk, slot_chunk, shortlist, tiles_per_step, buckets):
+    """``fast``/``fast_slab`` on q_sorted [B, D]: the slab kernel as asked, then (``fast``, for the
+    queries its certificate did not cover) with one bucket per row of a step, then the gathered
+    kernel. Returns idx, res, scored, computed, replayed [B]."""
+    B, N = len(q_sorted), matcher.size
+    replayed = np.zeros(B, bool)
+    W, CT = int(buckets), int(tiles_per_step)
+    if W < TILE or W % TILE or (CT * TILE) % W:
+        raise DataError(f"buckets must be a multiple of {TILE} dividing {TILE} x tiles_per_step, got {W}")
+    tiers = [(W, int(shortlist), CT), (REPLAY_TILES * TILE, 2 * int(shortlist), REPLAY_TILES)]
+    if mode == "fast_slab":  # the first tier's answer, certified or not
+        tiers = tiers[:1]
+    todo = np.arange(B)
+    for t, (W, K2, CT) in enumerate(tiers):
+        K2 = min(max(K2, k), W)
+        o = _run(lambda qc: ranges.slab_kernel(qc, matcher, delta, k=k, K2=K2, TF=TILE, CT=CT, W=W),
+                 q_sorted[todo], query_chunk if t == 0 else min(query_chunk, REPLAY_CHUNK[0]))
+        if t == 0:
+            idx, res, scored, _, computed = o
+            computed = computed + matcher.n_reps
+        else:
+            idx[todo], res[todo] = o[0], o[1]
+            computed[todo] += o[4] + matcher.n_reps
+            replayed[todo] = True
+        todo = todo[~o[3]] if mode == "fast" else todo[:0]
+        if not todo.size:
+            break
+    if todo.size:  # still not covered: the gathered kernel decides
+        replayed[todo] = True
+        r = _gather(matcher, q_sorted[todo], k, delta, N, min(query_chunk, REPLAY_CHUNK[1]), slot_chunk)
+        idx[todo], res[todo] = r[0], r[1]
+        computed[todo] += r[2]
+    if replayed.any():  # replays ran on smaller chunks: re-score on query_chunk rows, as the first try
+        rp = np.flatnonzero(replayed)
+        idx[rp], res[rp] = _finish(matcher, q_sorted[rp], idx[rp], k, query_chunk)
+    return idx, res, scored, computed, replayed
+
+
+def match(matcher: Matcher, query_desc, k: int = 3, mode: str = "fast", *, delta: float = 2.0,
+          capacity: int | None = None, query_chunk: int = 128, db_chunk: int = 4096, slot_chunk: int = 512,
+          shortlist: int = 8, tiles_per_step: int = 4, buckets: int = 128) -> MatchResult:
     """Top-k structures for each query descriptor [B, D] (host loop over query chunks).
 
-    ``mode="exact"``: brute force (``scored`` = N, never overflows). ``mode="exact_pruned"``:
-    brute force's idx and res, pruned by the triangle inequality (``pruned``; ``scored``
-    counts the representatives and the blocks its query chunk scored). ``mode="fast_slab"``:
-    ``fast``'s slab kernel without its replays (module docstring). ``mode="fast"``:
-    representative trees with window half-width ``delta`` (metres of Res) and at most
-    ``capacity`` window members scored per query (None: N, on the slab layout; a capacity
-    uses the gathered-slot kernel). ``shortlist``, ``tiles_per_step`` and ``buckets`` size
-    the slab kernel (``ranges.slab_kernel``; ``buckets`` a multiple of 128 dividing
-    128 ``tiles_per_step``); they never change the answer.
-    """
+    Args:
+      mode: see the module docstring (``check_choice`` against ``MATCH_MODES``).
+      delta: ``fast``'s window half-width (Res); capacity: most window members scored per query
+        (None: N, the slab layout; else the gathered-slot kernel).
+      shortlist, tiles_per_step, buckets: size the slab kernel; never change the answer.
+    Returns a ``MatchResult`` (idx, res [B, k], scored [B], ...)."""
     check_choice("mode", mode, MATCH_MODES)
     q_all = np.asarray(query_desc, np.float32)
     B, N = q_all.shape[0], matcher.size
@@ -328,37 +316,8 @@ def match(
         idx, res, scored, over, inw = _gather(matcher, q_sorted, k, delta, cap, query_chunk, slot_chunk)
         computed = scored
     else:
-        # the slab kernel as asked, then (for the few queries its certificate could not
-        # cover) with one bucket per row of a step, then today's kernel decides the rest
-        W, CT = int(buckets), int(tiles_per_step)
-        if W < TILE or W % TILE or (CT * TILE) % W:
-            raise DataError(f"buckets must be a multiple of {TILE} dividing {TILE} x tiles_per_step, got {W}")
-        tiers = [(W, int(shortlist), CT), (REPLAY_TILES * TILE, 2 * int(shortlist), REPLAY_TILES)]
-        if mode == "fast_slab":  # the first tier's answer, certified or not
-            tiers = tiers[:1]
-        todo = np.arange(B)
-        for t, (W, K2, CT) in enumerate(tiers):
-            K2 = min(max(K2, k), W)
-            o = _run(lambda qc: ranges.slab_kernel(qc, matcher, delta, k=k, K2=K2, TF=TILE, CT=CT, W=W),
-                     q_sorted[todo], query_chunk if t == 0 else min(query_chunk, REPLAY_CHUNK[0]))
-            if t == 0:
-                idx, res, scored, _, computed = o
-                computed = computed + matcher.n_reps
-            else:
-                idx[todo], res[todo] = o[0], o[1]
-                computed[todo] += o[4] + matcher.n_reps
-                replayed[todo] = True
-            todo = todo[~o[3]] if mode == "fast" else todo[:0]
-            if not todo.size:
-                break
-        if todo.size:  # still not covered: today's kernel decides
-            replayed[todo] = True
-            r = _gather(matcher, q_sorted[todo], k, delta, N, min(query_chunk, REPLAY_CHUNK[1]), slot_chunk)
-            idx[todo], res[todo] = r[0], r[1]
-            computed[todo] += r[2]
-        if replayed.any():  # replays ran on smaller chunks: re-score on query_chunk rows, as the first try
-            rp = np.flatnonzero(replayed)
-            idx[rp], res[rp] = _finish(matcher, q_sorted[rp], idx[rp], k, query_chunk)
+        idx, res, scored, computed, replayed = _slab(matcher, q_sorted, k, delta, mode, query_chunk, slot_chunk,
+                                                     shortlist, tiles_per_step, buckets)
         over, inw = np.zeros(B, bool), scored
     inv = np.empty(B, np.int64)
     inv[order] = np.arange(B)

@@ -1,32 +1,16 @@
 """Brute force's top-k, pruned by the triangle inequality (mode ``exact_pruned``).
 
-The slab layout of the fast path (``ranges.Slabs``: groups one after the other, each sorted
-by key and starting on a multiple of T rows) is cut into blocks of T rows. Every block
-carries, for every representative (pivot) r, the range [min_r, max_r] of Res(A, rep_r) over
-its rows (``Blocks``, from the [N, R] table of every structure to every representative).
-Res is a metric, so for a query with ``eta_r = Res(Q, rep_r)``::
+The slab layout (``ranges.Slabs``) is cut into blocks of T rows; each block carries, per
+representative r, the range [min_r, max_r] of Res(A, rep_r) over its rows (``Blocks``). Res
+is a metric, so ``Res(Q, A) >= max_r dist(eta_r, [min_r, max_r])`` for every A of a block
+(LAESA at block granularity). A chunk of similar queries scores the representatives and its
+home blocks, then the blocks of the own-pivot shell whose bound beats the threshold, least
+bound first, S at a time.
 
-    Res(Q, A) >= max_r dist(eta_r, [min_r, max_r])   for every A in the block
-
-(LAESA over all pivots, at block granularity: per row the bound would cost as much as the
-distance itself here, D = 30 against R = 28). A chunk of similar queries (the host sorts
-them by nearest representative) first scores the representatives and the chunk's home
-blocks (where each query's key falls in its own group); the threshold so found limits the
-candidate blocks to the own-pivot shell of every group (a run of blocks, by binary search
-on the block key ranges); their full bound picks the needed blocks, scored least bound
-first, S at a time, each re-tested against the thresholds reached so far.
-
-Exactness. Brute force (``brute.exact_kernel``) picks its k by the float32 product formula
-``|q|^2 + |a|^2 - 2 q.a`` (ties: lower index) and re-scores them by explicit differences;
-its rounding depends on the shapes of the product, so no other computation reproduces its
-choice among near-ties bit for bit. ``certify`` therefore proves per query, with the rigorous
-bound ``|d_mp - d^2| <= C_BF (|q|^2 + |a|^2)``, that brute force's k-set (and the order it
-hands its re-scoring, where that shows) is the one found: a strict gap between the k-th and
-everything else, scored or pruned. The queries it cannot prove (near-ties within rounding,
-duplicates across the boundary) are re-run through brute force itself (``replayed``), and the
-re-scoring is brute force's own ``finish`` on chunks of its shape: ``idx`` and ``res`` equal
-``match(mode="exact")``'s.
-"""
+Exactness: brute force's float32 choice among near-ties depends on its shapes, so
+``certify`` proves per query, with ``|d_mp - d^2| <= C_BF (|q|^2 + |a|^2)``, that brute
+force's k-set (and the order it hands its re-scoring) is the one found; the rest are re-run
+through brute force (``replayed``), so ``idx`` and ``res`` equal ``match(mode="exact")``'s."""
 from __future__ import annotations
 
 import functools
@@ -109,9 +93,6 @@ def build_blocks(desc, rep_desc, rows, gstart, sizes, T: int) -> Blocks:
                   gbkmin=f32(gbkmin), gbkmax=f32(gbkmax), amax=jnp.float32(amax))
 
 
-# ----------------------------------------------------------------------------- kernel
-
-
 def _seed(vals, idx, n):
     """The n smallest of vals [Bq, R] (indices idx [R]), padded with inf / -1 to n."""
     m = min(n, vals.shape[1])
@@ -138,12 +119,8 @@ def _topk(d, ids, K, g: int = 8):
 
 
 def _lower(eta, qq, bmin, bmax, baamax):
-    """Least value brute force can give any structure of the blocks: [Bq, R] -> [Bq, n].
-
-    Res(Q, A) >= max_r dist(eta_r, [min_r, max_r]) - 1e-5 (eta_r + max_r + 1) (float32
-    rounding of eta and of the table); brute force's squared value is
-    >= Res^2 - C_BF (|q|^2 + max |a|^2 of the block).
-    """
+    """Least value brute force can give any structure of the blocks: [Bq, R] -> [Bq, n] (the LAESA
+    bound less float32 rounding, squared less ``C_BF (|q|^2 + max |a|^2)``)."""
     e = eta[:, None, :]
     gap = jnp.maximum(jnp.maximum(bmin[None] - e, e - bmax[None]), 0.0) - 1e-5 * (e + bmax[None] + 1.0)
     lb = jnp.maximum(jnp.max(gap, axis=-1), 0.0)
@@ -241,9 +218,6 @@ def pruned_kernel(q, m, *, k: int, K2: int, T: int, S: int, CB: int, H: int):
     return bd, bi, thr, am, nsc + jnp.sum(hs < nb)
 
 
-# ----------------------------------------------------------------------------- certificate
-
-
 def certify(desc, rep_idx, q, bd, bi, thr, amax_scored, res, k: int, chunk: int = 2048) -> np.ndarray:
     """``certify_chunk`` over chunks of ``chunk`` queries (its float64 temporaries stay small
     enough to be reused from the heap rather than mapped afresh for every call)."""
@@ -253,14 +227,11 @@ def certify(desc, rep_idx, q, bd, bi, thr, amax_scored, res, k: int, chunk: int 
 
 
 def certify_chunk(desc, rep_idx, q, bd, bi, thr, amax_scored, res, k: int) -> np.ndarray:
-    """[B] bool: brute force's k-set, and the order it hands its re-scoring where that order
-    shows (equal re-scored values), are provably the found ones, whatever its float32
-    rounding (host, float64).
+    """[B] bool: brute force's k-set (and its order where equal re-scored values show it) is
+    provably the found one, whatever its float32 rounding (host, float64).
 
-    desc [N, D] float32 (host), rep_idx [R]; bd, bi [B, K2]: the kernel's lists, thr [B] its
-    final thresholds, amax_scored [B] the largest |a|^2 it scored; res [B, k] the re-scored
-    values of the top-k (``brute.finish``'s, sorted).
-    """
+    Args: desc [N, D], rep_idx [R]; bd, bi [B, K2] the kernel's lists; thr [B] its thresholds;
+    amax_scored [B] the largest |a|^2 scored; res [B, k] the sorted re-scored top-k."""
     top = bi[:, :k]
     ok = np.all(top >= 0, axis=1) & np.all(np.isfinite(bd[:, :k]), axis=1)
     q64 = q.astype(np.float64)

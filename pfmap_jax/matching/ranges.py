@@ -1,32 +1,20 @@
 """The paper's range search (mode ``fast``): two kernels over the same representative groups.
 
-A query computes ``eta_r = Res(Q, rep_r)`` for every representative r (the representatives
-are thereby scored too) and scores exactly the members of group r whose key (Res to rep r)
-lies in ``[eta_r - delta, eta_r + delta]``; the top-k of those candidates is its answer.
+A query scores the members of group r whose key lies in ``[eta_r - delta, eta_r + delta]``
+(and the representatives); the top-k of those is its answer.
 
-``slab_kernel`` (the default): the groups are laid out one after the other in one permuted
-[M, D] array (``Slabs``), each sorted by key, so a query's range in a group is one contiguous
-slab. A chunk of similar queries (the host sorts them by nearest representative) scores the
-union of its slabs tile by tile (``TF`` rows, ``CT`` tiles per step, one dense
-``[Bq, D] x [D, CT TF]`` product), each query masked to its own slabs, and keeps a shortlist
-of its ``K2`` best by the product formula. The shortlist is then re-scored by explicit
-differences and ordered exactly as ``gather_kernel`` orders its candidates (below), so both
-return the same top-k in the same order. That is guaranteed per query by a certificate: every
-candidate left out of the shortlist has a product value whose rigorous float32 error bound
-(``C_MP (|q|^2 + max |a|^2)``) still puts its true Res strictly above the k-th answer. A query
-the certificate cannot cover (a full shortlist of near-equal values) is flagged and the host
-re-runs it through ``gather_kernel``.
+``slab_kernel`` (default): the groups lie one after the other, each sorted by key (``Slabs``),
+so a query's range is one contiguous slab; a chunk of similar queries scores the union of its
+slabs tile by tile (one dense product per step), keeps a shortlist by the product formula,
+re-scores it by explicit differences and orders it as ``gather_kernel`` does. A certificate
+(float32 error bound ``C_MP (|q|^2 + max |a|^2)``) proves nothing left out beats the k-th;
+queries it cannot cover are re-run through ``gather_kernel``.
 
-``gather_kernel`` (the kernel before the slab layout; kept for ``capacity`` and for the
-replays): the windows are laid end to end, nearest representative first, into one budget of
-``capacity`` candidate slots per query, each slot's descriptor gathered row by row and
-scored by explicit differences, merged into the top-k with ``lax.top_k``. Its order is
-therefore: by explicit Res; ties by arrival (the representatives first, by index r; then the
-members by the rank of their group in the query's nearest-first order of representatives,
-then by position in the group). A window that does not fit the capacity is cut to the slots
-left, keeping the structures whose key is nearest ``eta_r``; such a query is flagged in
-``overflow``.
-"""
+``gather_kernel`` (for ``capacity`` and the replays): the windows laid end to end, nearest
+representative first, into ``capacity`` slots per query, scored by explicit differences and
+merged with ``lax.top_k``: ties by arrival (representatives by r, then members by their
+group's rank, then position). A window cut by the capacity keeps the keys nearest ``eta_r``
+and flags ``overflow``."""
 from __future__ import annotations
 
 import functools
@@ -121,11 +109,8 @@ def gather_kernel(q, m, delta, *, k: int, capacity: int, slot_chunk: int):
 
 
 def smallest(v, extra, K: int):
-    """The K smallest values of each row of v [Bq, W] with the same columns of each array of
-    ``extra`` (each [Bq, W]), by K passes of plain reductions: (values [Bq, K], *extras).
-
-    Every value left out is >= the K-th returned one (ties: the first column first).
-    """
+    """The K smallest values of each row of v [Bq, W], with the same columns of each ``extra``
+    [Bq, W], by K passes of reductions (ties: the first column first)."""
     W = v.shape[1]
     col = jnp.arange(W, dtype=jnp.int32)[None]
     taken = jnp.zeros(v.shape, bool)
@@ -142,12 +127,8 @@ def smallest(v, extra, K: int):
 
 
 def first_k(vals, keys, ids, k: int):
-    """The first k entries of every row in the order (vals, *keys, column), by k selection
-    passes of plain reductions (on the CPU backend a sort or ``lax.top_k`` of the row costs
-    far more). vals [Bq, n] float, keys: int [Bq, n] each, ids [Bq, n].
-
-    Returns ids of the k entries [Bq, k] (in that order) and the k-th value [Bq].
-    """
+    """The first k entries of every row in the order (vals, *keys, column), by k passes of plain
+    reductions (cheaper than a sort on CPU): ids [Bq, k] and the k-th value [Bq]."""
     n = vals.shape[1]
     col = jnp.arange(n, dtype=jnp.int32)[None]
     taken = jnp.zeros(vals.shape, bool)
@@ -173,12 +154,8 @@ def bucket_init(Bq: int, W: int, dtype=jnp.float32):
 
 
 def bucket_update(state, d, ids):
-    """Fold d [Bq, S, W] (database indices ids [S, W]) into the buckets: per query and bucket w
-    the least value over every step so far, its index, and the second least value.
-
-    Only elementwise work and reductions over S: no top-k per step. Every value left out of
-    a bucket is >= that bucket's second value (what the certificates use).
-    """
+    """Fold d [Bq, S, W] (indices ids [S, W]) into the buckets: per query and bucket the least value
+    so far, its index and the second least (every value left out is >= it)."""
     v1, i1, v2 = state
     a1 = jnp.min(d, axis=1)  # [Bq, W]
     at = d == a1[:, None, :]
@@ -191,15 +168,9 @@ def bucket_update(state, d, ids):
 def slab_kernel(q, m, delta, *, k: int, K2: int, TF: int, CT: int, W: int):
     """Range search on contiguous slabs for q [Bq, D] (m: a ``Matcher``).
 
-    Returns idx, res [Bq, k] (``gather_kernel``'s), scored [Bq] (representatives + window
-    members), certified [Bq] bool (False: re-run through ``gather_kernel``) and the rows the
-    chunk's tiles covered (the work done, every query counted).
-
-    Per step the candidates of CT tiles are folded into W buckets per query (W a multiple of
-    TF dividing CT TF: column t of the step's rows modulo W; ``bucket_update``), so that two
-    good candidates rarely share a bucket; at the end the W bucket winners are re-scored by
-    explicit differences and ordered with the representatives by ``gather_kernel``'s rule.
-    """
+    Returns idx, res [Bq, k] (``gather_kernel``'s), scored [Bq], certified [Bq] (False: re-run
+    through ``gather_kernel``) and the rows covered. Each step folds CT tiles into W buckets per
+    query (``bucket_update``); the bucket winners are re-scored at the end."""
     s = m.slabs
     Bq = q.shape[0]
     R, G = m.group_res.shape

@@ -1,48 +1,16 @@
-"""Similarity ``Res(Q, A)`` between structures (section 3.1, after Lerner et al. 2007).
+"""Similarity ``Res(Q, A)`` between structures (section 3.1; docs/method.md for the reading).
 
-**Reading** (docs/method.md section 3): a weighted Euclidean distance between fixed-length
-descriptors, so that a batch of queries against the database is one matrix product.
-
-Descriptor of a structure (everything in its own agent frame; s = unit / sqrt(f - 1))::
+A weighted Euclidean distance between fixed-length descriptors, so that a batch of queries
+against the database is one matrix product. In the agent frame, with s = unit / sqrt(f - 1)::
 
     desc = [ s sqrt(w_c) (obs[t] - obs[f-1])                  for t = 0 .. f-2   # 2 (f-1)
            , s sqrt(w_n) Imp_j (x_j, y_j, tau vx_j, tau vy_j)  for j = 1 .. J ]   # 4 J
 
-* the central agent's observed history relative to its last position (the last point
-  is the origin and carries nothing, so it is dropped);
-* the ``J`` (default 4) most influential neighbours at the last observed step, sorted by
-  ``Imp`` (descending), so that the order in which the window lists neighbours does not
-  matter. ``(x_j, y_j)`` is the neighbour's position relative to the central agent,
-  ``(vx_j, vy_j)`` its velocity (m/s, last observed displacement / dt; zero if it was
-  not seen at the step before), ``tau`` = 1 s turns it into metres. ``Imp_j`` is eqs.
-  1-2 (``influence.neighbour_influence`` at the last observed step, central speed in
-  m/s). A missing neighbour is a zero block, which is also the limit of a far one
-  (Imp -> 0), so the descriptor is continuous in a neighbour walking away.
-
-Then::
-
-    Res(Q, A) = || desc(Q) - desc(A) ||_2
-              = unit * sqrt( ( w_c sum_t |q_t - a_t|^2
-                             + w_n sum_j |Imp q_j - Imp a_j|^2 ) / (f - 1) )
-
-with ``w_c = w_n = 1`` and ``unit = 10``: Res is the root-mean-square position
-difference per history point (the neighbour terms added into the same mean), in
-**decimetres**. So the paper's ``delta = 2`` is a window of 0.2 m RMS: two straight
-walkers whose speeds differ by dv m/s are ``0.4 dv sqrt(140 / 7)`` = 1.79 dv m RMS =
-17.9 dv Res apart, so delta = 2 is about 0.11 m/s of speed, or a 0.2 m lateral offset
-held over the history. Measured (``results/matching.md``): the best match of a test query
-is typically 2-6 Res away, and with delta = 2 and 28 representatives about a tenth to a
-fifth of the database is scored -- the paper's "about 10%". (In plain metres of the
-norm, delta = 2 scored two thirds of the database: not a meaningful window.)
-
-Because Res is a Euclidean norm it is a metric, which is what makes the representative
-trees sound: ``|Res(A, rep) - Res(Q, rep)| <= Res(Q, A)``, so every structure within
-``delta`` of the query lies in the searched window of its tree.
-
-Invariance: descriptors are computed in the agent frame, so Res does not change when a
-whole scene is rotated or translated (except for agents that never moved, whose heading
-falls back to the world axes -- see ``windows``).
-"""
+the history relative to the last position, then the J most influential neighbours at the
+last step sorted by ``Imp`` (eqs. 1-2; a missing one is a zero block, the limit of a far one),
+tau = 1 s. With ``unit = 10`` Res is the RMS position difference per history point in
+decimetres (the paper's delta = 2 is 0.2 m RMS; results/matching.md). Res is a metric, which
+makes the representative trees sound; it does not change when a scene is rotated."""
 from __future__ import annotations
 
 import dataclasses
@@ -122,10 +90,7 @@ def batch_descriptors(batch, cfg: DescriptorConfig = DescriptorConfig()):
 
 @jax.jit
 def sq_dist(q, a):
-    """Squared Res for all pairs, as a matrix product: q [B, D], a [N, D] -> [B, N].
-
-    ``|q|^2 + |a|^2 - 2 q.a``, clipped at 0 (float32 cancellation can go slightly below).
-    """
+    """Squared Res of all pairs, ``|q|^2 + |a|^2 - 2 q.a`` clipped at 0: q [B, D], a [N, D] -> [B, N]."""
     qq = jnp.sum(q * q, axis=-1)
     aa = jnp.sum(a * a, axis=-1)
     return jnp.maximum(qq[:, None] + aa[None, :] - 2.0 * (q @ a.T), 0.0)

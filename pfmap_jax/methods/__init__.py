@@ -1,16 +1,8 @@
 """Stage: the named prediction methods, as an explicit table name -> (factory, description).
 
-  ``base``       ``Context`` (what a method may read), ``Predictor`` and ``Forecast``
-  ``baselines``  ``cvm`` and ``linear``
-  ``sim``        ``sim1`` and ``simk`` (matching only)
-  ``pfmap``      ``pfmap`` (the paper's model)
-  ``plus``       ``pfmap_plus`` (the map decides where and when) and ``kinematic``
-                 (its speed model alone), with their leave-one-scene-out parameter tables
-  ``options``    every ``--set`` key of every method, declared once (``OPTIONS``)
-
-``make(name, ctx)`` builds one; ``available()`` lists them. Nothing registers itself on
-import: a new method is a row of ``METHODS``.
-"""
+base (``Context``, ``Predictor``, ``Forecast``), baselines (cvm, linear), sim (sim1, simk),
+pfmap, plus (pfmap_plus, kinematic and their tables), options (every ``--set`` key).
+``make(name, ctx)`` builds one; a new method is a row of ``METHODS``."""
 from __future__ import annotations
 
 from typing import Callable, NamedTuple

@@ -1,29 +1,20 @@
 """The predictor interface: what a method is built from (``Context``) and what it returns.
 
-A *method* is a factory ``make(ctx) -> Predictor``; the context says which database the
-method may use (the training split of the scene under test, or all the bundled training
-data for ``pfmap predict``) and never holds a test future. A ``Predictor`` is a function
-of a ``Batch``: ``predictor(batch)`` is the world-frame prediction ``[B, p, 2]`` (NumPy),
-``predictor.predict(batch)`` the same with the method's ``Diagnostics`` (``Forecast``).
+A method is a factory ``make(ctx) -> Predictor``; the context names the database it may use
+and never holds a test future. ``predictor(batch)`` is the world-frame prediction [B, p, 2];
+``predictor.predict(batch)`` adds the ``Diagnostics`` (``Forecast``).
 
-Sampling. ``predictor.predict(batch, samples=k, seed=s)`` also returns ``k`` futures per
-agent, ``Forecast.samples [B, k, p, 2]`` (world), in the same pass as the single
-prediction: sample 0 is the prediction itself and samples 1..k-1 the sampler's first k - 1
-draws (TrajNet++'s rule: prediction 0 is the primary one), so a best-of-k is never worse
-than the prediction; ``predictor.sample(batch, k, seed)`` returns the samples alone. A
-method samples when it is built with a ``SampleFn``::
+Sampling: ``predict(batch, samples=k, seed=s)`` also returns ``Forecast.samples [B, k, p, 2]``
+(world): sample 0 is the prediction, 1..k-1 the sampler's first draws (TrajNet++'s rule), so
+best-of-k never loses to the prediction. A sampler is a ``SampleFn``::
 
     sampler(batch, k, keys) -> (agent-frame prediction [B, p, 2], Diagnostics | None,
                                 agent-frame samples [B, k, p, 2])
 
-``keys`` [B] are typed JAX PRNG keys, one per row, from ``row_keys(batch, seed)``: a
-row's key depends only on the seed and on the row's (scene, start frame, agent id), so a
-row draws the same samples whatever batch, chunk or order it is predicted in. A sampler
-must not read ``batch.fut`` or ``batch.nbr_fut`` (tests/methods/test_leakage.py perturbs both).
-``predictor.sampler_note`` says in one line what the samples are. Methods without a
-sampler (``predictor.can_sample`` False) are deterministic: asking them for samples is a
-one-line ``DataError``; ``harness.evaluate`` scores them with k = 1.
-"""
+``keys`` [B] from ``row_keys(batch, seed)`` depend only on the seed and the row's (scene,
+start frame, agent), so a row draws the same samples in any batch. A sampler never reads
+``batch.fut`` or ``batch.nbr_fut`` (tests/methods/test_leakage.py). Methods without one are
+deterministic (samples asked: a one-line ``DataError``; ``evaluate`` scores them with k = 1)."""
 from __future__ import annotations
 
 import dataclasses
@@ -43,14 +34,10 @@ from pfmap_jax.types import Batch, to_world
 class Context:
     """What a method may read when it is built.
 
-    ``scene``: the leave-one-out test scene (its training split is the database), or None
-    for all bundled training data. ``params``: optional path of tuned weights (JSON).
-    ``options``: (key, value) pairs of method settings, declared in ``methods.options``.
-    ``exclude``: bundled sequence stems (``biwi_hotel``...) whose files leave the database,
-    the self-matching guard of ``pfmap predict`` (``data.overlap``).
-    ``memory``: the site's scene memory (``maps.memory.MemoryLayers``, world frame, built from
-    history tracks of the same site) or None; only ``pfmap_plus`` reads it.
-    """
+    scene: the leave-one-out test scene (its training split is the database), None for all
+    bundled training data; params: a tuned-weights JSON path; options: (key, value) pairs
+    (``methods.options``); exclude: sequence stems left out of the database (``data.overlap``);
+    memory: the site's ``maps.memory.MemoryLayers`` or None (read by ``pfmap_plus`` only)."""
 
     window: WindowConfig
     scene: str | None = None
@@ -106,13 +93,9 @@ def row_keys(batch: Batch, seed: int) -> jax.Array:
 
 
 class Predictor:
-    """A method bound to its context. Built from ``local(batch) -> (agent-frame predictions
-    [B, p, 2], Diagnostics | None)`` and optionally a ``SampleFn``; brings everything back
-    to the world frame.
-
-    ``context``: whether the method reads anything of a sample but its own observed track
-    (neighbours, history, obstacles); when False, a batch built with
-    ``windows.iter_windows(..., context=False)`` gives the same predictions, faster."""
+    """A method bound to its context, from ``local(batch) -> (agent-frame predictions [B, p, 2],
+    Diagnostics | None)`` and an optional ``SampleFn``; answers in the world frame. ``context``:
+    whether it reads more than the own track (False: ``iter_windows(context=False)`` suffices)."""
 
     __slots__ = ("_local", "_sampler", "sampler_note", "context")
 

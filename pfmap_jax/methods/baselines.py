@@ -1,10 +1,5 @@
-"""Constant-velocity and Linear baselines: the jitted, batched agent-frame kernels and
-their method factories (``cvm``, ``linear``).
-
-``cvm`` samples (``methods.noisy_cv``: heading and log-speed noise calibrated on the
-validation NLL). ``linear`` is deterministic and has no sampler: a least-squares line has
-no noise model of its own, and a second noisy straight-line baseline would only repeat
-``cvm``'s; ``evaluate --samples`` scores it with k = 1."""
+"""Constant-velocity and Linear baselines (``cvm``, ``linear``): jitted agent-frame kernels and
+their factories. ``cvm`` samples (``noisy_cv``); ``linear`` is deterministic."""
 from __future__ import annotations
 
 import jax.numpy as jnp

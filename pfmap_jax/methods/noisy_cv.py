@@ -1,23 +1,11 @@
 """The noisy constant-velocity sampler: the honest baseline of sampled metrics.
 
-Sample j of an agent starts at its last observed position with the last observed
-displacement ``v`` (speed ``|v|``, heading ``atan2 v``) and perturbs both:
-
-``constant``  one heading offset ``sigma_heading * e1`` (radians) and one log-speed
-              offset ``sigma_speed * e2`` per sample, held over the horizon: straight
-              lines fanning out, speeds log-normal around ``|v|`` (median ``|v|``);
-``walk``      the offsets are random walks: at step t they are ``sigma * (e_1 + .. + e_t)``
-              (standard deviation ``sigma * sqrt(t)``), so samples curve and change pace.
-
-``e`` are standard normals drawn from the row's key (``methods.base.row_keys``). With
-both sigmas 0 every sample is ``cvm``'s prediction. An agent that stands still in its
-last observed step (|v| = 0) gets k identical standing samples: the KDE then uses the
-jitter of ``harness.distribution.KDE_MIN_VAR``.
-
-The sigmas and the variant are chosen per leave-one-out scene on that scene's validation
-split, by the KDE NLL of 20 samples (never by min-ADE), and once on the union of every
-validation file for ``pfmap predict`` (``Context.scene`` None): ``CVM_NOISE`` below.
-"""
+Sample j starts at the last observed position with the last observed displacement ``v`` and
+perturbs its heading and log-speed: ``constant``, one offset each per sample (a fan of
+straight lines, speeds log-normal around ``|v|``); ``walk``, random walks (std ``sigma
+sqrt(t)``). Normals come from the row's key; zero sigmas give ``cvm``. ``CVM_NOISE``: chosen
+per scene on the validation KDE NLL of 20 samples (never min-ADE), and once on every
+validation file for ``pfmap predict``."""
 from __future__ import annotations
 
 import jax
@@ -44,11 +32,8 @@ CVM_NOISE = {
 
 @cached_jit(static_argnames=("k", "p", "walk"))
 def noisy_constant_velocity(obs, keys, sigma_heading, sigma_speed, *, k: int, p: int, walk: bool):
-    """k noisy constant-velocity futures per agent.
-
-    obs [B, f, 2] (f >= 2), keys [B] typed PRNG keys, sigma_heading [] radians,
-    sigma_speed [] (log-speed) -> [B, k, p, 2], in obs's frame.
-    """
+    """k noisy constant-velocity futures: obs [B, f, 2] (f >= 2), keys [B], sigma_heading []
+    radians, sigma_speed [] log-speed -> [B, k, p, 2] in obs's frame."""
 
     def one(o, key):
         v = o[-1] - o[-2]  # [2]

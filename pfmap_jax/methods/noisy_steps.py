@@ -1,32 +1,15 @@
 """A sampler for any deterministic trajectory model: noisy steps around its own prediction.
 
-The model's prediction ``mean`` [p, 2] (agent frame) is a sequence of steps
-``m_t = mean[t] - mean[t-1]`` from the last observed position ``mean[-1] := obs[-1]``.
-Sample j walks the same steps with the noisy-CV rule (``methods.noisy_cv``) applied to each
-of them instead of to the last observed velocity::
+The prediction's steps ``m_t = mean[t] - mean[t-1]`` (from ``obs[-1]``) are walked with the
+noisy-CV rule (``noisy_cv``) applied to each::
 
     step_t = exp(sigma_speed * b_t) * R(sigma_heading * a_t) m_t,   x_t = obs[-1] + step_1 + .. + step_t
 
-``constant``  one heading offset ``a`` and one log-speed offset ``b`` per sample (standard
-              normals), held over the horizon: the prediction turned and stretched as a whole;
-``walk``      ``a_t``, ``b_t`` are random walks (sums of t standard normals, std ``sqrt(t)``):
-              the samples curve away from the prediction and change pace along it.
-
-With both sigmas 0 every sample is the prediction; with a straight constant-velocity mean
-the samples are exactly ``noisy_cv``'s. A step of length 0 (the model stops the agent) stays
-0 in every sample: an agent predicted to stand still gets k equal samples, and the KDE uses
-its documented jitter (``harness.distribution``). The normals come from the row's key only
-(``methods.base.row_keys``), so a row draws the same samples in any batch.
-
-``step_sampler(local, noise)`` turns a ``LocalFn`` (``batch -> (agent-frame prediction
-[B, p, 2], diagnostics)``) into a ``SampleFn`` (``methods.base``): the prediction is
-``local``'s, untouched, and the samples are drawn around it. It reads only what ``local``
-returns and the observed track (never ``batch.fut`` or ``batch.nbr_fut``).
-
-``STEP_NOISE``: the (variant, sigma_heading, sigma_speed) chosen per method and leave-one-out
-scene on the validation KDE NLL of 20 samples at p = 12 (experiments/calibrate_samplers.py,
-results/calibration.csv; tests/methods/test_samplers.py checks the table against the csv).
-"""
+``constant``: one offset ``a``, ``b`` per sample; ``walk``: random walks (std ``sqrt(t)``).
+Zero sigmas give the prediction; a zero step stays zero (the KDE adds its jitter). Normals
+come from the row's key. ``step_sampler(local, noise)`` turns a ``LocalFn`` into a
+``SampleFn`` whose prediction is ``local``'s, untouched. ``STEP_NOISE``: chosen per scene on
+the validation KDE NLL (experiments/calibrate_samplers.py, results/calibration.csv)."""
 from __future__ import annotations
 
 import jax
@@ -56,12 +39,8 @@ STEP_NOISE = {
 
 @cached_jit(static_argnames=("k", "walk"))
 def noisy_steps(mean, start, keys, sigma_heading, sigma_speed, *, k: int, walk: bool):
-    """k noisy versions of each prediction, step by step.
-
-    mean [B, p, 2] the predicted positions, start [B, 2] the last observed positions (same
-    frame), keys [B] typed PRNG keys, sigma_heading [] radians, sigma_speed [] log-speed
-    -> [B, k, p, 2] in that frame.
-    """
+    """k noisy versions of each prediction: mean [B, p, 2], start [B, 2] (last observed position),
+    keys [B], sigma_heading [] radians, sigma_speed [] log-speed -> [B, k, p, 2], same frame."""
 
     def one(m, s, key):
         p = m.shape[0]
@@ -98,12 +77,8 @@ def step_noise(method: str, scene: str | None, options: dict) -> tuple[str, floa
 
 
 def step_sampler(local: LocalFn, noise: tuple[str, float, float]) -> SampleFn:
-    """A ``SampleFn`` drawing noisy steps around ``local``'s predictions.
-
-    local: ``batch -> (agent-frame prediction [B, p, 2], diagnostics or None)``; noise:
-    (variant ``constant`` | ``walk``, sigma_heading, sigma_speed), e.g. ``step_noise(...)``.
-    The sampler returns (``local``'s prediction, its diagnostics, samples [B, k, p, 2]).
-    """
+    """A ``SampleFn`` drawing noisy steps around ``local``'s predictions; noise: (variant
+    ``constant`` | ``walk``, sigma_heading, sigma_speed)."""
     variant, sh, ss = noise
     check_choice("noise", variant, VARIANTS)
     if not (0 <= sh < float("inf") and 0 <= ss < float("inf")):

@@ -1,19 +1,8 @@
 """The paper's full model as a method (factory ``pfmap``): options -> ``PFMap``.
 
-Options (``Context.options``, from ``--set KEY=VALUE``) are declared in ``methods.options``
-(``pfmap methods --options`` prints them): the map terms switched off, the number of
-candidates, the matching mode, eq. 14's weights and readings of the paper's ambiguous rules,
-the neighbour region (``neighbour_region``: all, or docs/method.md s.2's rectangle,
-``maps.region``), the measured deviations of ``PLUS_OPTIONS``, ``workers`` (the threads of the
-jitted chunks; results identical whatever it is) and the map sampler's settings (``tau``, ``noise``, ``sigma_heading``, ``sigma_speed``; unset:
-the calibrated ``MAP_SAMPLER`` of the scene).
-
-The sampling hook: a method is a ``Predictor(local, sampler)``; ``sampler(batch, k, keys)``
-returns (prediction, diagnostics, samples [B, k, p, 2]) in the agent frame
-(``methods.base``). ``pfmap`` plugs ``PFMap.sample_local`` in; any deterministic model can plug in
-``noisy_steps.step_sampler(local, noise)`` (noisy steps around its own prediction; ``pfmap_plus``
-mixes them with its matched candidates' futures, ``methods.mixture``).
-"""
+Options are declared in ``methods.options`` (``pfmap methods --options``); the map sampler's
+settings default to the scene's calibrated ``MAP_SAMPLER``. ``pfmap`` samples with
+``PFMap.sample_local``; any deterministic model can use ``noisy_steps.step_sampler``."""
 from __future__ import annotations
 
 import jax.numpy as jnp

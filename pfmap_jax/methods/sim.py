@@ -1,29 +1,11 @@
 """Matching-only baselines Sim-1 and Sim-k (method factories ``sim1``, ``simk``).
 
-The database of a method is ``build_database(ctx.scene, ctx.window)`` (the scene's
-training split; all training files when ``ctx.scene`` is None); the candidates come from
-``matching.candidates``, in each query's own frame.
-
-Options (``Context.options``; declared in ``methods.options``, checked when the method is
-made, before the database is built): ``match`` (``fast`` representative trees or ``exact``),
-``delta`` (range-search half-width in Res units), ``n_reps`` (representatives), and for Sim-k
-``k``, ``weights`` (``inverse`` w_i ~ 1 / (Res_i + eps), ``softmax`` w_i ~ exp(-Res_i /
-temperature), or ``uniform``), ``eps`` (default 1 Res = 0.1 m RMS: a perfect match gets a large
-but finite weight) and ``temperature`` (default 2 = delta).
-
-Samples: ``simk`` draws its modes, the top-k matched futures with k the number
-of samples asked for (best first; the seed is not used: the matches are deterministic).
-Where the database holds fewer than k matches within the search window, the valid
-matches are repeated in order (a query with none stands still, as its Sim-k mean does).
-``sim1`` is deterministic (its one match; the same modes would be ``simk``'s).
-
-``sim1`` reads its match off the top-``SHORTLIST`` match (``simk``'s default k, under the same
-matching options), so an evaluation of both matches each batch once (``candidates.matched``
-keeps it): its answer is the best by the explicitly re-scored Res among that shortlist. A
-k = 1 match returns the best by the matrix-product score instead; the two differ only where
-the product's rounding swaps a near-tie, and on all twenty bundled splits (five scenes,
-validation and test, p = 8 and 12) they pick the same structure for every query.
-"""
+The database is ``build_database(ctx.scene, ctx.window)``; options (``methods.options``):
+``match``, ``delta``, ``n_reps``, and for Sim-k ``k``, ``weights`` (``inverse`` 1 / (Res + eps),
+``softmax`` exp(-Res / temperature), ``uniform``), ``eps`` and ``temperature``. ``simk``
+samples its modes, the top-k matches (deterministic; missing ones repeat the valid ones in
+order). ``sim1`` takes the best of the top-``SHORTLIST`` match by re-scored Res, so both
+share one match per batch (the same structure as a k = 1 match on all bundled splits)."""
 from __future__ import annotations
 
 import numpy as np
