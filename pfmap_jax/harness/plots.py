@@ -1,7 +1,7 @@
 """Figures: the map panels of the paper's figure 5, a query's samples, and a figure-10 scene view.
 
-Host-side; matplotlib lives only here (the CLI imports it inside the drawing commands). The
-three figures share one colour table and their drawing helpers.
+Host-side; matplotlib lives only here (the CLI imports it inside the drawing commands).
+Over 400 lines: the three figures share one colour table and their drawing helpers.
 
 * ``plot_sample``: one query in its agent frame, a heat map per map term, the obstacle mask
   and the final map with the path, truth, track, neighbours, candidates, destination and
