@@ -30,8 +30,11 @@ from pfmap_jax.methods import available
 @click.option("--seed", default="0", show_default=True, help="seed of the samples (reproducible)")
 @click.option("--per-sample", "per_sample", is_flag=True, help="also write OUT/samples.csv, one row per scored agent")
 @click.option("--by-type", "by_type", is_flag=True, help="also a table per TrajNet++ type I-IV (OUT/metrics_by_type.csv)")
+@click.option("--memory", type=click.Choice(["auto", "none"]), default="none", show_default=True,
+              help="scene memory of pfmap_plus: auto = each test scene's same-site training files (named on stderr "
+                   "with their point counts), none = no memory")
 def command(scenes, horizon, methods_, protocol, params, out, settings, quiet, samples, nll_samples, seed,
-            per_sample, by_type):
+            per_sample, by_type, memory):
     """Score methods on the leave-one-out test sets; prints a method x scene table of ADE/FDE and
     writes the full table (success rates, collisions, best-of-K) to OUT/metrics.csv and metrics.md."""
     scene_list = split_list(scenes, SCENES, "scene")
@@ -40,7 +43,7 @@ def command(scenes, horizon, methods_, protocol, params, out, settings, quiet, s
     # evaluate checks the options, the parameter file and the counts before it reads anything
     ev = evaluate(method_list, scene_list, horizons, protocol=protocol, params=params,
                   options=parse_settings(settings), progress=not quiet, samples=samples, nll_samples=nll_samples,
-                  seed=seed, per_sample=per_sample, by_type=by_type)
+                  seed=seed, per_sample=per_sample, by_type=by_type, memory=memory)
     click.echo(ev.header())
     click.echo(compact_table(ev.table))
     paths = write(ev, Path(out))

@@ -36,11 +36,17 @@ from pfmap_jax.methods import check_name
               help="TrajNet++ scenes: also predict every other agent seen in each scene's observed frames")
 @click.option("--all-windows", is_flag=True,
               help="predict every window even when the file defines TrajNet++ scenes")
+@click.option("--memory", "memory", multiple=True, type=click.Path(dir_okay=False), metavar="FILE",
+              help="scene memory for pfmap_plus: history track files of the same site and coordinates (any input "
+                   "format; repeat --memory for several files)")
+@click.option("--memory-fps", "memory_fps", default=None, metavar="F",
+              help="samples per second of the memory files  [default: as the input's: the ndjson rows' fps, else "
+                   "--fps, else 2.5]")
 @click.option("--out", required=True, type=click.Path(dir_okay=False),
               help="predictions: CSV agent_id,start_frame,[sample,]frame,step,x,y, or TrajNet++ ndjson for a "
                    ".ndjson name")
 def command(input_, fmt, fps, frame_step, horizon, method, obstacles, params, settings, chunk, samples, seed,
-            neighbours, all_windows, out):
+            neighbours, all_windows, memory, memory_fps, out):
     """Predict every window of 8 observed frames of a track file; notes go to stderr.
 
     The file is resampled to the model's 0.4 s steps when its rate differs (linear
@@ -55,7 +61,7 @@ def command(input_, fmt, fps, frame_step, horizon, method, obstacles, params, se
     rep = predict_file(input_, out, horizon=horizon, method=method, fmt=fmt, fps=fps, frame_step=frame_step,
                        obstacles=obstacles, params=params, options=parse_settings(settings), chunk=chunk,
                        note=lambda line: click.echo(line, err=True), samples=samples or 0, seed=seed,
-                       neighbours=neighbours, all_windows=all_windows)
+                       neighbours=neighbours, all_windows=all_windows, memory=memory, memory_fps=memory_fps)
     t = rep.seconds
     method_s = t["build"] + t["predict"]
     click.echo(f"wrote predictions for {rep.windows} windows ({rep.rows} rows) to {out} in {t['total']:.1f} s: "

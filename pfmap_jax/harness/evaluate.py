@@ -21,6 +21,7 @@ from pfmap_jax.errors import DataError
 from pfmap_jax.harness.agent_scores import RULES, score_rows, world_future
 from pfmap_jax.harness.categories import TYPE_NAMES
 from pfmap_jax.harness.metrics import summarize
+from pfmap_jax.harness.memory import MEMORY_CHOICES, scene_memory
 from pfmap_jax.harness.noise import noisy_scene_batch
 from pfmap_jax.methods import Context, make as make_method
 from pfmap_jax.methods.base import check_count
@@ -117,6 +118,7 @@ def evaluate(
     by_type: bool = False,
     per_sample: bool = False,
     noise: float = 0.0,
+    memory: str = "none",
 ) -> Evaluation:
     """Score each method on each scene's test split at each horizon.
 
@@ -130,7 +132,9 @@ def evaluate(
     methods are scored with k = 1 and an empty ``nll_kde``. ``by_type``: a table per
     TrajNet++ type; ``per_sample``: one row per scored agent. ``noise`` (metres): Gaussian
     noise on every position of the files before windowing, scored against the clean futures
-    (``harness.noise``).
+    (``harness.noise``). ``memory``: ``none`` (default) or ``auto``: each scene's test windows get
+    the scene memory of its site's training files (``harness.memory.scene_memory``, named on
+    stderr; at ``noise`` the memory files are noisy too); test splits only.
     ``options``: (key, value) pairs; each method receives only the keys it reads, and a key
     that no method in ``methods`` reads is an error (``methods.options.split``).
     """
@@ -143,6 +147,12 @@ def evaluate(
     if nll_samples is not None and not k:
         raise DataError("--nll-samples needs --samples K")
     seed = check_count(seed, "--seed", least=0)
+    if memory not in MEMORY_CHOICES:
+        raise DataError(f"--memory {memory}: expected {' | '.join(MEMORY_CHOICES)}")
+    if memory != "none" and part != "test":
+        raise DataError("--memory auto scores the test splits only (a validation window's memory leaves its own "
+                        "recording out: experiments/select_memory.py)")
+    memories = {}
     rows, samples_n, prints, seconds, extra, notes = [], {}, {}, {}, {}, {}
     type_rows, per_rows, type_counts = [], [], {}
     jobs = [(h, sc, m) for h in horizons for sc in scenes for m in methods]
@@ -155,7 +165,9 @@ def evaluate(
             batch = batch.take(np.arange(0, batch.size, -(-batch.size // max_samples)))
         samples_n[(scene, h)] = batch.size
         prints[(scene, h)] = fingerprint(batch, window)
-        ctx = Context(window=window, scene=scene, params=params, options=per_method[method])
+        if scene not in memories:
+            memories[scene] = scene_memory(scene, memory, sigma=noise) if memory != "none" else None
+        ctx = Context(window=window, scene=scene, params=params, options=per_method[method], memory=memories[scene])
         predictor = make_method(method, ctx)
         sampled = bool(k) and predictor.can_sample
         t0 = time.perf_counter()

@@ -29,6 +29,12 @@ a file in the coordinates of a bundled sequence that has an obstacle map (its po
 the sequence's, ``data.overlap.bundled_frame``: a copy of ``biwi_hotel.txt`` or a part of it)
 gets that map, as ``evaluate`` gives it to the sequence's windows (a note says so);
 ``obstacles="none"`` reads no map.
+
+Scene memory (``memory``: history track files of the same site, ``pfmap_plus`` only): read and
+guarded by ``harness.memory.user_memory`` (each file at ``memory_fps``, default the input's
+``fps``; a file holding the input's own tracks leaves it with a note; another frame rate or
+no overlap with the input is an error); its weights are ``methods.plus.MEMORY_POOLED`` unless
+``--set memory_*`` says.
 """
 from __future__ import annotations
 
@@ -47,6 +53,7 @@ from pfmap_jax.data.scenes import plan_scenes, scene_windows, with_horizon
 from pfmap_jax.data.windows import WindowConfig, iter_windows
 from pfmap_jax.data.writers import PredictionWriter
 from pfmap_jax.errors import DataError
+from pfmap_jax.harness.memory import user_memory
 from pfmap_jax.methods import Context, check_name, make as make_method, uses_database
 from pfmap_jax.methods.base import check_count
 from pfmap_jax.methods.options import resolve as resolve_options
@@ -169,7 +176,7 @@ def _with_samples(forecast, k: int) -> np.ndarray:
 
 def predict_file(path, out, *, horizon=12, method="cvm", fmt=None, fps=None, frame_step=None, obstacles=None,
                  params=None, options=(), out_format=None, chunk: int = PREDICT_CHUNK, note=None, samples=0, seed=0,
-                 neighbours: bool = False, all_windows: bool = False) -> PredictReport:
+                 neighbours: bool = False, all_windows: bool = False, memory=(), memory_fps=None) -> PredictReport:
     """Predict every f-frame window of ``path``, or its TrajNet++ scenes (module docstring);
     write ``out`` (CSV, or ndjson by name or ``out_format``). ``note(line)`` is called with each
     note once every input is checked (the file, its scenes, the method and its options), and
@@ -194,6 +201,8 @@ def predict_file(path, out, *, horizon=12, method="cvm", fmt=None, fps=None, fra
         raise DataError(f"chunk must be a positive number of windows, got {chunk}")
     k = 0 if samples in (0, None) else check_count(samples, "--samples")
     seed = check_count(seed, "--seed", least=0)
+    if memory and method != "pfmap_plus":
+        raise DataError(f"--memory: only pfmap_plus reads a scene memory, not {method}")
     bundled = obstacles is None  # the bundled map of a file in a bundled sequence's coordinates
     obs = None if bundled or str(obstacles) == "none" else read_obstacles(obstacles)  # before any note
     tracks = read_tracks(path, fmt=fmt, fps=fps, frame_step=frame_step)
@@ -208,13 +217,18 @@ def predict_file(path, out, *, horizon=12, method="cvm", fmt=None, fps=None, fra
     window = WindowConfig(pred_len=horizon)
     plan = _plan(path, tracks.scenes, table, rate, horizon, window.obs_len) if by_scene else None
     excluded, guard = guard_notes(path, table, method)
+    layers = None
+    if memory:
+        layers, found = user_memory(memory, table, rate.table_step, fps=memory_fps if memory_fps is not None else fps,
+                                    frame_step=frame_step)
+        guard = guard + found
     t_read = time.perf_counter() - t0
 
     t = time.perf_counter()
 
     def build(win):
         return make_method(method, Context(window=win, scene=None, params=params, options=tuple(options),
-                                           exclude=excluded))
+                                           exclude=excluded, memory=layers))
 
     predictor = build(window)
     if k and not predictor.can_sample:

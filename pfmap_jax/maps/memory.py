@@ -78,12 +78,13 @@ def _splat(lo, cell, shape, xy, vals):
     return out
 
 
-def build_layers(frames, frame_step: int, cell: float = 0.5, min_speed: float = 0.05,
+def build_layers(frames, frame_step, cell: float = 0.5, min_speed: float = 0.05,
                  margin: float = 2.0) -> MemoryLayers:
     """The layers of a memory from track tables ``frames`` (DataFrames frame, agent_id, x, y,
-    all at the model's 0.4 s step, frame numbers ``frame_step`` apart). One-line
-    ``DataError`` when the tables hold no point."""
-    xy, step = zip(*(_steps(df, frame_step) for df in frames)) if frames else ((), ())
+    all at the model's 0.4 s step, frame numbers ``frame_step`` apart: one int for every
+    table, or one per table). One-line ``DataError`` when the tables hold no point."""
+    steps = [frame_step] * len(frames) if np.ndim(frame_step) == 0 else list(frame_step)
+    xy, step = zip(*(_steps(df, fs) for df, fs in zip(frames, steps))) if frames else ((), ())
     xy = np.concatenate(xy) if xy else np.zeros((0, 2))
     step = np.concatenate(step) if step else np.zeros((0, 2))
     if len(xy) == 0:

@@ -92,8 +92,8 @@ MEMORY_LOSO = {
     "eth": {"memory_w": 0.0, "memory_density_w": 0.0, "memory_goal_w": 0.0},
     "hotel": {"memory_w": 0.0, "memory_density_w": 0.0, "memory_goal_w": 0.0},
     "univ": {"memory_w": 0.0, "memory_density_w": 0.0, "memory_goal_w": 0.0},
-    "zara1": {"memory_w": 0.0, "memory_density_w": 0.0, "memory_goal_w": 0.0},
-    "zara2": {"memory_w": 0.0, "memory_density_w": 0.0, "memory_goal_w": 0.0},
+    "zara1": {"memory_w": 10.0, "memory_density_w": 10.0, "memory_goal_w": 0.3},
+    "zara2": {"memory_w": 0.0, "memory_density_w": 0.0, "memory_goal_w": 0.3},
 }
 MEMORY_POOLED = {"memory_w": 0.0, "memory_density_w": 0.0, "memory_goal_w": 0.0}
 # ---- end of the selected memory table

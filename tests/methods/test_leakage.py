@@ -208,3 +208,48 @@ def test_scoring_protocol_never_changes_the_database(monkeypatch):
     from pfmap_jax.data.windows import load_file
 
     assert load_file(f, single).size > load_file(f, sgan).size
+
+
+def _track_steps(df):
+    """{(frame, x, y, next x, next y) in cm} of every agent's consecutive rows."""
+    d = df.sort_values(["agent_id", "frame"], kind="stable")
+    q = np.rint(d[["x", "y"]].to_numpy() * 100).astype(int)
+    same = d.agent_id.to_numpy()[1:] == d.agent_id.to_numpy()[:-1]
+    f = d.frame.to_numpy()[:-1][same]
+    return set(zip(f, *q[:-1][same].T, *q[1:][same].T))
+
+
+@pytest.mark.parametrize("scene", SCENES)
+def test_scene_memory_holds_no_test_track(scene, monkeypatch):
+    """``evaluate --memory auto``'s memory reads training files only, none of a test sequence,
+    and no step of it (a frame and two consecutive positions of one agent, to 1 cm) is a step of
+    the scene's test files (one position alone does coincide by chance: zara02/zara03 share one)."""
+    from pfmap_jax.harness import memory as hmem
+
+    read, real = [], hmem.read_trajectories
+
+    def record(path):
+        read.append(Path(path))
+        return real(path)
+
+    monkeypatch.setattr(hmem, "read_trajectories", record)
+    mem = hmem.scene_memory(scene, "auto", note=lambda line: None)
+    test_stems = {file_stem(p) for p in split_files(scene, "test")}
+    assert (mem is None) == (not read)
+    assert not {file_stem(p) for p in read} & test_stems
+    assert {p.parent.name for p in read} <= {"train"}
+    key = _track_steps
+    test_rows = set().union(*(key(real(p)) for p in split_files(scene, "test")))
+    for p in read:
+        assert not key(real(p)) & test_rows, p
+
+
+def test_futures_are_never_read_with_a_memory():
+    from pfmap_jax.harness.memory import scene_memory
+
+    window = WindowConfig(pred_len=8)
+    batch = scene_batch("zara1", "test", window)
+    batch = batch.take(np.arange(0, batch.size, batch.size // 24)[:24])
+    ctx = methods.Context(window=window, scene="zara1", memory=scene_memory("zara1", note=lambda line: None),
+                          options=(("memory_goal_w", 0.25), ("memory_w", 10.0), ("memory_density_w", 10.0)))
+    _check_ignores_futures(methods.make("pfmap_plus", ctx), batch)
