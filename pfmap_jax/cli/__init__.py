@@ -1,12 +1,6 @@
-"""The ``pfmap`` command line: one module per subcommand. Every input problem exits with
-status 2 and one line.
-
-Start-up: the subcommands that draw or time (``show``, ``tune``, ``bench``) import
-matplotlib or SciPy inside the command, not here. Measured on the 2-core machine (best of
-5): ``pfmap --help`` takes 2.5 s with them lazy and 3.3 s with them imported here, and
-every other ``pfmap`` call would pay the same 0.8 s; the rest is importing the package
-(JAX).
-"""
+"""The ``pfmap`` command line: one module per subcommand; every input problem exits with status 2
+and one line. ``show``, ``tune`` and ``bench`` import matplotlib or SciPy inside the command
+(0.8 s off every other call)."""
 from __future__ import annotations
 
 import sys
@@ -44,13 +38,9 @@ def _one_line(text: str) -> str:
 
 
 def main(argv=None):
-    """Entry point: every input problem -> one line on stderr, exit status 2 (never a traceback);
-    bare ``pfmap`` prints the usage and help on stderr, status 2 (click's convention).
-
-    ``DataError`` (bad files, option values, names) and click's usage errors (an unknown flag,
-    a value of the wrong type, a missing option) print ``error: ...`` on one line; so does an
-    ``OSError`` from a path the user gave (an output folder that cannot be written).
-    """
+    """Entry point: every input problem (``DataError``, click's usage errors, an ``OSError`` of a
+    user's path) -> ``error: ...`` on one line of stderr, exit status 2, never a traceback; bare
+    ``pfmap`` prints the usage and help on stderr, status 2."""
     try:
         cli.main(args=argv, prog_name="pfmap", standalone_mode=False)
     except (click.exceptions.Abort, KeyboardInterrupt):

@@ -1,25 +1,11 @@
 """Warm start: compiled code kept in a user cache folder across processes, enabled by ``pfmap``.
 
-Where: ``$PFMAP_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/pfmap_jax``, else
-``~/.cache/pfmap_jax``. Two caches live there, both off with ``pfmap --no-cache`` or
-``PFMAP_NO_CACHE=1``:
-
-* ``jax/``: JAX's persistent compilation cache. JAX keys every entry by the program, the
-  compile options, the JAX version and the device, so a changed code path compiles afresh
-  and never reuses a stale entry. It saves XLA's compilation, not the tracing and lowering
-  that come before it.
-* ``aot/``: the compiled executables of the package's kernels (``pfmap_jax.executables``), keyed by
-  the package's source, the JAX build, the machine and the call's signature; a hit skips
-  tracing, lowering and compilation. ``PFMAP_NO_AOT=1`` keeps ``jax/`` alone (what
-  ``experiments/warm_start.py`` uses to measure what ``aot/`` saves).
-
-Measured on this CPU backend (JAX 0.10.2): a jitted function taking 35.6 s to compile cold is
-back in 2.6 s from the cache; entries are written for every compilation (thresholds 0: the
-many sub-second compilations of one evaluation add up). The folder is not capped: JAX's cap
-(``jax_compilation_cache_max_size``) needs the ``filelock`` package, which pfmap_jax does not
-depend on; delete the folder to reclaim it. ``experiments/warm_start.py`` measures
-the first and the second ``pfmap evaluate`` process (``results/bench.md``).
-"""
+The folder is ``$PFMAP_CACHE_DIR``, else ``$XDG_CACHE_HOME/pfmap_jax``, else
+``~/.cache/pfmap_jax``; ``pfmap --no-cache`` or ``PFMAP_NO_CACHE=1`` turns both caches off:
+``jax/``, JAX's persistent compilation cache (XLA's compile step), and ``aot/``, the package's
+compiled executables (``pfmap_jax.executables``: tracing and lowering too; ``PFMAP_NO_AOT=1``
+keeps ``jax/`` alone). The folder is not capped (JAX's cap needs ``filelock``); delete it to
+reclaim the space. Measured by ``experiments/warm_start.py`` (``results/bench.md``)."""
 from __future__ import annotations
 
 import os

@@ -101,44 +101,9 @@ def _summary(scores, idx, world, truth, k) -> dict:
     return r
 
 
-def evaluate(
-    methods: list[str],
-    scenes: list[str] = list(SCENES),
-    horizons: list[int] = [12],
-    *,
-    protocol: str = "sgan",
-    params: str | None = None,
-    options: tuple = (),
-    progress: bool = True,
-    part: str = "test",
-    max_samples: int | None = None,
-    samples: int = 0,
-    nll_samples: int | None = None,
-    seed: int = 0,
-    by_type: bool = False,
-    per_sample: bool = False,
-    noise: float = 0.0,
-    memory: str = "none",
-) -> Evaluation:
-    """Score each method on each scene's test split at each horizon.
-
-    ``part="val"`` scores the validation split instead (for choosing settings without
-    looking at the test set; the database is always the training split).
-    ``max_samples``: a scene with more samples is scored on an even-stride subsample
-    (the printed counts and fingerprints say which samples were scored).
-    ``samples = K >= 1``: K sampled futures per agent from every method that samples
-    (``seed``; best-of-K, collisions over the K), the KDE NLL over ``nll_samples`` (default
-    K; more than K draws that many and scores best-of-K on the first K); deterministic
-    methods are scored with k = 1 and an empty ``nll_kde``. ``by_type``: a table per
-    TrajNet++ type; ``per_sample``: one row per scored agent. ``noise`` (metres): Gaussian
-    noise on every position of the files before windowing, scored against the clean futures
-    (``harness.noise``). ``memory``: ``none`` (default) or ``auto``: each scene's test windows get
-    the scene memory of its site's training files (``harness.memory.scene_memory``, named on
-    stderr; at ``noise`` the memory files are noisy too); test splits only.
-    ``options``: (key, value) pairs; each method receives only the keys it reads, and a key
-    that no method in ``methods`` reads is an error (``methods.options.split``).
-    """
-    # every argument checked here, once, before anything is read or built: one line each
+def _checked(methods, options, params, samples, nll_samples, seed, memory, part):
+    """Every argument of ``evaluate`` checked once, before anything is read or built (one line
+    each): (options per method, k, s, seed)."""
     per_method = split_options(methods, options)
     if params is not None and not Path(params).is_file():
         raise DataError(f"{params}: no such parameter file")
@@ -152,6 +117,38 @@ def evaluate(
     if memory != "none" and part != "test":
         raise DataError("--memory auto scores the test splits only (a validation window's memory leaves its own "
                         "recording out: experiments/select_memory.py)")
+    return per_method, k, s, seed
+
+
+def _per_sample_rows(scene, h, method, batch, scores, kk, by_type) -> pd.DataFrame:
+    """``PER_SAMPLE_COLUMNS``: one row per scored agent of one (scene, method, horizon)."""
+    return pd.DataFrame({
+        "scene": scene, "horizon": h, "method": method, "frame": batch.start_frame,
+        "agent_id": batch.agent_id, "ade": scores.ade, "fde": scores.fde, "min_ade_k": scores.min_ade_k,
+        "min_fde_k": scores.min_fde_k, "col_gt": scores.col_gt, "sequence": batch.scene, "k": kk,
+        "col_pred": scores.col_pred, "nll_kde": scores.nll_kde, "type": scores.type if by_type else 0,
+    })[PER_SAMPLE_COLUMNS]
+
+
+def evaluate(methods: list[str], scenes: list[str] = list(SCENES), horizons: list[int] = [12], *,
+             protocol: str = "sgan", params: str | None = None, options: tuple = (), progress: bool = True,
+             part: str = "test", max_samples: int | None = None, samples: int = 0, nll_samples: int | None = None,
+             seed: int = 0, by_type: bool = False, per_sample: bool = False, noise: float = 0.0,
+             memory: str = "none") -> Evaluation:
+    """Score each method on each scene's test split at each horizon.
+
+    Args:
+      part: ``"val"`` scores the validation split (the database is always the training split).
+      max_samples: score a larger scene on an even-stride subsample (counts and fingerprints say
+        which).
+      samples: K >= 1 sampled futures per agent from every method that samples (best-of-K,
+        collisions over the K), the KDE NLL over ``nll_samples`` (default K); deterministic methods
+        are scored with k = 1.
+      by_type: a table per TrajNet++ type; per_sample: one row per scored agent.
+      noise: metres of Gaussian noise on every position before windowing (``harness.noise``).
+      memory: ``none`` or ``auto`` (the site's training files, ``harness.memory.scene_memory``).
+      options: (key, value) pairs, each method given the keys it reads (``methods.options.split``)."""
+    per_method, k, s, seed = _checked(methods, options, params, samples, nll_samples, seed, memory, part)
     memories = {}
     rows, samples_n, prints, seconds, extra, notes = [], {}, {}, {}, {}, {}
     type_rows, per_rows, type_counts = [], [], {}
@@ -190,12 +187,7 @@ def evaluate(
                 type_rows.append({"scene": scene, "method": method, "horizon": h, "type": t, "name": name,
                                   **_summary(scores, idx, forecast.world, truth, kk if k else 0)})
         if per_sample:
-            per_rows.append(pd.DataFrame({
-                "scene": scene, "horizon": h, "method": method, "frame": batch.start_frame,
-                "agent_id": batch.agent_id, "ade": scores.ade, "fde": scores.fde, "min_ade_k": scores.min_ade_k,
-                "min_fde_k": scores.min_fde_k, "col_gt": scores.col_gt, "sequence": batch.scene, "k": kk,
-                "col_pred": scores.col_pred, "nll_kde": scores.nll_kde, "type": scores.type if by_type else 0,
-            })[PER_SAMPLE_COLUMNS])
+            per_rows.append(_per_sample_rows(scene, h, method, batch, scores, kk, by_type))
         if forecast.diagnostics is not None:
             extra.setdefault(method, {})[(scene, h)] = forecast.diagnostics
     rows += average_rows(rows)

@@ -1,41 +1,19 @@
 """``pfmap predict``: predictions for a user's own track file, streamed. Host-side.
 
-The file is read in any format (``data.formats.read_tracks``), put on the model's 0.4 s grid
-(``data.rates.to_model_rate``), cut into windows of f observed frames in chunks
-(``data.windows.iter_windows``), predicted chunk by chunk and written as it goes
-(``data.writers.PredictionWriter``), so that memory is the table, its window index and one
-chunk, never every window of the file at once. A method that reads only the agent's own track
-(``Predictor.context`` False: cvm, linear) gets windows without neighbours and history, the
-same predictions several times faster.
+The file is read in any format, put on the 0.4 s grid (``data.rates.to_model_rate``), windowed,
+predicted and written chunk by chunk, so memory is the table, its index and one chunk. A
+method that reads only the own track (``Predictor.context`` False) gets bare windows, faster.
 
-TrajNet++ scenes: when the input has scene rows (``{"scene": {"id", "p", "s", "e"}}``), each
-scene's primary pedestrian (with ``neighbours``, every agent seen in its observed frames) is
-predicted over the scene's last ``horizon`` frames from its observed frames alone
-(``data.scenes``) and written keyed by the input's ``scene_id``, its scene rows copied, in the
-input's order (TrajNet++'s evaluator pairs scenes by position); ``all_windows`` predicts every
-window instead, as for a file without scenes.
-
-Samples (``samples = K``): prediction 0 is the method's own prediction, the one written without
-samples (TrajNet++ scores prediction 0 as the primary prediction); predictions 1..K-1 are the
-first K-1 draws of its sampler (``seed``).
-
-Self-matching guard: the database of data-driven methods is all the bundled training data,
-less every bundled sequence whose tracks the input holds (``data.overlap``, by content, on the
-resampled table): a user who predicts on a copy of ``students003.txt`` is not scored on the
-model's memory of the answer. A note on stderr names them.
-
-Obstacles: ``obstacles`` (an OpenTraj ``map.xml``) is read for every window; with none given,
-a file in the coordinates of a bundled sequence that has an obstacle map (its positions are
-the sequence's, ``data.overlap.bundled_frame``: a copy of ``biwi_hotel.txt`` or a part of it)
-gets that map, as ``evaluate`` gives it to the sequence's windows (a note says so);
-``obstacles="none"`` reads no map.
-
-Scene memory (``memory``: history track files of the same site, ``pfmap_plus`` only): read and
-guarded by ``harness.memory.user_memory`` (each file at ``memory_fps``, default the input's
-``fps``; a file holding the input's own tracks leaves it with a note; another frame rate or
-no overlap with the input is an error); its weights are ``methods.plus.MEMORY_POOLED`` unless
-``--set memory_*`` says.
-"""
+* TrajNet++ scenes (``data.scenes``): each scene's primary (with ``neighbours``, its others)
+  predicted over its last ``horizon`` frames from its observed frames alone, written keyed by
+  ``scene_id`` in the input's order; ``all_windows`` predicts every window instead.
+* Samples: prediction 0 is the method's own, 1..K-1 its sampler's draws (``seed``).
+* Self-matching guard: every bundled sequence whose tracks the input holds (``data.overlap``)
+  leaves the database of the data-driven methods, with a note.
+* Obstacles: ``obstacles`` (OpenTraj ``map.xml``); with none given, a file in the coordinates
+  of a bundled sequence with a map (``data.overlap.bundled_frame``) gets that map, as in
+  ``evaluate``, with a note; ``obstacles="none"`` reads none.
+* Scene memory (``pfmap_plus``): history files read and guarded by ``harness.memory.user_memory``."""
 from __future__ import annotations
 
 import dataclasses
@@ -177,15 +155,10 @@ def _with_samples(forecast, k: int) -> np.ndarray:
 def predict_file(path, out, *, horizon=12, method="cvm", fmt=None, fps=None, frame_step=None, obstacles=None,
                  params=None, options=(), out_format=None, chunk: int = PREDICT_CHUNK, note=None, samples=0, seed=0,
                  neighbours: bool = False, all_windows: bool = False, memory=(), memory_fps=None) -> PredictReport:
-    """Predict every f-frame window of ``path``, or its TrajNet++ scenes (module docstring);
-    write ``out`` (CSV, or ndjson by name or ``out_format``). ``note(line)`` is called with each
-    note once every input is checked (the file, its scenes, the method and its options), and
-    with the later ones as soon as they are known. ``samples = K``: K predictions per window
-    (module docstring).
-
-    Output frames are the file's own numbering: step j of a window is at its last observed
-    frame plus j model steps (``RateInfo.model_step`` file frames).
-    """
+    """Predict every f-frame window of ``path``, or its TrajNet++ scenes, and write ``out`` (CSV, or
+    ndjson by name or ``out_format``). ``note(line)`` gets each note once every input is checked,
+    later ones as they come. Output frames are the file's: step j at the last observed frame plus
+    j ``RateInfo.model_step``."""
     t0 = time.perf_counter()
     say = note or (lambda line: None)
     notes = []
@@ -242,6 +215,15 @@ def predict_file(path, out, *, horizon=12, method="cvm", fmt=None, fps=None, fra
     if plan is not None:
         return _predict_scenes(path, out, table, plan, window, method, predictor, build, k, seed, neighbours, obs,
                                chunk, emit, notes, excluded, t0, t_read, t_build)
+    return _predict_windows(path, out, out_format, table, rate, window, method, predictor, k, seed, obs, chunk,
+                            emit, notes, excluded, t0, t_read, t_build)
+
+
+def _predict_windows(path, out, out_format, table, rate, window, method, predictor, k, seed, obs, chunk, emit,
+                     notes, excluded, t0, t_read, t_build) -> PredictReport:
+    """``predict_file`` for every window of the file, a chunk at a time: the text of chunk i is built
+    and written on a second thread while chunk i + 1 is windowed and predicted (NumPy releases the
+    GIL in the formatting); one chunk in flight, so memory stays two chunks."""
     frames = np.unique(table["frame"].to_numpy())
     t_windows = t_predict = 0.0
     t_write = [0.0]  # busy time of the writer thread
@@ -252,9 +234,6 @@ def predict_file(path, out, *, horizon=12, method="cvm", fmt=None, fps=None, fra
         writer.write(*args)
         t_write[0] += time.perf_counter() - t
 
-    # The text of chunk i is built and written on a second thread while chunk i + 1 is windowed
-    # and predicted (NumPy releases the GIL in the formatting); one chunk in flight at a time,
-    # so memory stays two chunks.
     with PredictionWriter(out, fmt=out_format, k=max(k, 1), fps=1.0 / MODEL_DT) as writer, \
             ThreadPoolExecutor(1) as pool:
         pending = None
@@ -299,12 +278,9 @@ def predict_file(path, out, *, horizon=12, method="cvm", fmt=None, fps=None, fra
 
 def _predict_scenes(path, out, table, plan, window, method_name, predictor, build, k, seed, neighbours, obs, chunk,
                     emit, notes, excluded, t0, t_read, t_build) -> PredictReport:
-    """``predict_file`` for a file with TrajNet++ scenes (module docstring), a chunk of scenes at a time.
-
-    An other of a scene last seen ``g`` steps before its last observed frame is predicted at
-    horizon ``p + g_max`` (one more predictor, built when first needed) and its steps
-    ``g + 1 .. g + p`` written, those that fall on the scene's predicted frames (the longer
-    predictor's diagnostics are not counted in the summary line)."""
+    """``predict_file`` for a file with TrajNet++ scenes, a chunk of scenes at a time. An other last
+    seen ``g`` steps early is predicted at horizon ``p + g_max`` (a second predictor) and its steps
+    ``g + 1 .. g + p`` written."""
     p = window.pred_len
     per = chunk if not neighbours else max(1, chunk // 16)
     longer, t_windows, t_predict, n_short, n_gap, diag = {}, 0.0, 0.0, 0, 0, None

@@ -1,18 +1,10 @@
 """Every method option (``--set KEY=VALUE``, ``Context.options``), declared once.
 
-``OPTIONS`` is the one table: each row names the key, its type, its allowed range or choices,
-its default, a one-line help and the methods that read it. The methods take their settings
-only through ``resolve(method, pairs)``, which checks every pair against the table and returns
-typed values with the defaults filled in; ``split(methods, pairs)`` hands each of several
-methods only its own keys (``pfmap evaluate --methods a,b --set ...``). Every problem is a
-one-line ``DataError``: an unknown key (with the nearest known one), a value of the wrong type
-or out of range, or a key that the method (or, for ``split``, every chosen method) does not
-read. Later pairs win over earlier ones (``pfmap_plus`` puts its own defaults,
-``plus.PLUS_DEFAULTS``, first, so the user's win).
-
-Defaults are read from the configurations they feed (``MapConfig``, ``ModelConfig``, the
-matching constants), so the table cannot drift from them.
-"""
+``OPTIONS`` is the one table (key, type, range or choices, default, help, methods). Methods
+read their settings only through ``resolve(method, pairs)``, which checks every pair and fills
+the defaults; ``split(methods, pairs)`` hands each method its own keys. Every problem is a
+one-line ``DataError`` (unknown key with the nearest known one, bad value, a key no chosen
+method reads). Later pairs win. Defaults are read from the configurations they feed."""
 from __future__ import annotations
 
 import dataclasses

@@ -1,46 +1,12 @@
 """``pfmap_plus`` (the map decides where and when; ``models.plus``) and ``kinematic`` (its speed
-model alone, no map, no neighbours), with their leave-one-scene-out parameter tables.
+model alone), with their leave-one-scene-out parameter tables.
 
-Parameters. For a benchmark scene S (``Context.scene``) the continuous values are the row of
-S in ``PLUS_LOSO`` / ``KINEMATIC_LOSO``: chosen on S's validation split (other sequences
-only) with S's training database, by ``experiments/select_motion.py`` (written to
-``results/motion_selection.csv``; ``tests/methods/test_methods_plus.py`` checks these tables equal
-it). With no scene (``pfmap predict`` on a user's own site, the Grand Central check) the
-``POOLED`` row: chosen on every validation file together, which is fine for a new site but
-has seen every benchmark sequence's validation part, so it never scores the benchmark.
-The values are selected at p = 12 and used at both horizons.
-
-The paper's model with the measured deviations (any-angle path, constant-velocity
-destination, light residual candidates) is ``pfmap`` with ``PLUS_OPTIONS``::
-
-    pfmap evaluate --methods pfmap --set smoothing=shortcut --set dcs_rule=recent \\
-        --set dcs_steps=1 --set match=exact --set cand_scale=0.25 --set dest_scale=0 --set residual=1
-
-and its numbers stay in ``results/table2_before_motion.md`` / ``results/analysis.md``.
-
-Options of ``pfmap_plus`` (``--set KEY=VALUE``; the discrete choices of the design, so each
-alternative stays measurable, and overrides of the table's values):
-  ``terms_off``     comma list of map terms switched off (ablation); ``destination`` off makes
-                    stopping free everywhere (nothing pulls the agent: it stands)
-  ``goal``          ``region`` (default: the goal bowl) or ``pinned`` (a hard end pinned at D's cell)
-  ``extend``        past the path's end: ``stop`` (default), ``path`` or ``kinematic``
-  ``grid_scaling``  ``1`` (default: metres per cell scaled per agent so that D fits) or ``0``
-  ``group``         ``1`` (default: the co-moving neighbours' velocity blend) or ``0``
-  ``smoothing``     ``shortcut`` (default, any-angle) or ``none`` (cell centres)
-  ``neighbour_region``  ``centred`` (default: docs/method.md s.2's rectangle), ``all`` or ``ahead``
-  ``decel``, ``kappa``, ``social_w``, ``social_sx``, ``social_sv``, ``w_goal``  numbers
-                    replacing the table's (or the ``--params`` file's)
-  ``cand_scale``    weight of phi_c's residual candidates relative to the paper's 30/15/10
-                    (default 0: no database and no matching at all)
-  ``workers``       threads of the jitted chunks (results identical)
-  ``memory_w``, ``memory_density_w``, ``memory_goal_w``  the scene memory's term weights
-                    (``maps.memory``; read only when the context has a memory: ``--memory``;
-                    unset: the scene's row of ``MEMORY_LOSO``, ``MEMORY_POOLED`` without a scene)
-  ``mix``, ``noise``, ``sigma_heading``, ``sigma_speed``  the sampler (``evaluate --samples K``,
-                    ``methods.mixture``): the fraction of matched futures and the step noise
-                    (unset: the calibrated ``mixture.MIX`` / ``noisy_steps.STEP_NOISE`` of the scene)
-Options of ``kinematic``: ``decel``, ``kappa``.
-"""
+For a benchmark scene S the continuous values are S's row of ``PLUS_LOSO`` /
+``KINEMATIC_LOSO``, chosen on S's validation split by ``experiments/select_motion.py``
+(``results/motion_selection.csv``); with no scene (``pfmap predict``) the ``POOLED`` row, chosen
+on every validation file, which never scores the benchmark. Selected at p = 12, used at both
+horizons. The paper's model with the measured deviations is ``pfmap`` with ``PLUS_OPTIONS``.
+The options (``--set``) are declared in ``methods.options`` (``pfmap methods --options``)."""
 from __future__ import annotations
 
 import dataclasses

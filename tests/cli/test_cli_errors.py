@@ -16,6 +16,7 @@ def files(tmp_path_factory):
     (d / "good.txt").write_text(GOOD)
     (d / "empty.txt").write_text("")
     (d / "nan.txt").write_text("0 1 0.0 nan\n")
+    (d / "text.txt").write_text("0 1 2.0 3.0\n10 1 abc 3.0\n")
     (d / "three.txt").write_text("0 1 0.0\n")
     (d / "pred.csv").write_text("agent_id,start_frame,frame,step,x,y\n1,0,30,1,1.2,0.0\n")
     (d / "pred_bad.csv").write_text("agent_id,start_frame,frame,step,x,y\n1,0,30,1,abc,0.0\n")
@@ -53,6 +54,7 @@ def _cases(d):
         "predict_missing": (["predict", "--input", str(d / "none.txt"), "--out", str(out)], ('none.txt',)),
         "predict_empty": (["predict", "--input", str(empty), "--out", str(out)], ('empty.txt',)),
         "predict_nan": (["predict", "--input", str(d / "nan.txt"), "--out", str(out)], ('nan.txt:1', 'column y')),
+        "predict_text": (["predict", "--input", str(d / "text.txt"), "--out", str(out)], ('text.txt:2', "'abc'")),
         "predict_fields": (["predict", "--input", str(d / "three.txt"), "--out", str(out)], ('three.txt:1', 'got 3')),
         "predict_fps_text": (p + ["--fps", "fast"], ('--fps must', "'fast'")),
         "predict_fps_zero": (p + ["--fps", "0"], ('--fps must', "'0'")),

@@ -1,14 +1,8 @@
-"""Windowing, agent frames and validation of input files."""
-import subprocess
-import sys
-
+"""Windowing and agent frames (file validation: test_tracks.py, the CLI's: tests/cli)."""
 import numpy as np
 import pandas as pd
-import pytest
 
-from pfmap_jax.data.readers import read_trajectories
 from pfmap_jax.data.windows import WindowConfig, fingerprint, windows_from_frame
-from pfmap_jax.errors import DataError
 from pfmap_jax.types import to_local, to_world
 
 
@@ -102,41 +96,3 @@ def test_prediction_mode_keeps_every_agent():
     four = np.flatnonzero(b.agent_id == 4)
     assert len(four) == 1 and b.obs_steps[four[0]] == 1 and b.start_frame[four[0]] == 20
     assert not b.fut_known.any()
-
-
-@pytest.mark.parametrize(
-    "content, needle",
-    [
-        ("", "empty file"),
-        ("0 1 2.0\n", ":1: expected 4 fields"),
-        ("0 1 2.0 3.0\n10 1 abc 3.0\n", ":2: non-numeric value 'abc' in column x"),
-        ("0 1 2.0 3.0\n10 1 nan 3.0\n", ":2: NaN value"),
-        ("0 1 2.0 inf\n", ":1: infinite value"),
-        ("0 1 2.0 3.0\n0 1 2.5 3.0\n", ":2: duplicate row for frame 0 agent 1"),
-        ("0.5 1 2.0 3.0\n", "not an integer"),
-    ],
-)
-def test_malformed_files(tmp_path, content, needle):
-    path = tmp_path / "bad.txt"
-    path.write_text(content)
-    with pytest.raises(DataError) as err:
-        read_trajectories(path)
-    msg = str(err.value)
-    assert needle in msg and str(path) in msg and "\n" not in msg
-
-
-def test_missing_file(tmp_path):
-    with pytest.raises(DataError, match="no such file"):
-        read_trajectories(tmp_path / "nope.txt")
-
-
-def test_cli_exits_2_with_one_line(tmp_path):
-    path = tmp_path / "bad.txt"
-    path.write_text("0 1 2.0 3.0\n10 1 abc 3.0\n")
-    r = subprocess.run(
-        [sys.executable, "-c", "from pfmap_jax.cli import main; main()", "predict", "--input", str(path), "--out", str(tmp_path / "o.csv")],
-        capture_output=True, text=True,
-    )
-    assert r.returncode == 2
-    assert "Traceback" not in r.stderr
-    assert r.stderr.strip().count("\n") == 0 and "non-numeric" in r.stderr

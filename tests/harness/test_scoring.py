@@ -11,6 +11,7 @@ import pytest
 from pfmap_jax import methods
 from pfmap_jax.cli import main
 from pfmap_jax.data.others import track_index, window_of, window_others
+from pfmap_jax.data.parsing import COLUMNS
 from pfmap_jax.data.readers import file_stem, read_trajectories, split_files
 from pfmap_jax.data.windows import WindowConfig, scene_batch, scene_others, windows_from_frame
 from pfmap_jax.harness import agent_scores as scoring
@@ -20,7 +21,10 @@ from pfmap_jax.harness.distribution import kde_nll
 from pfmap_jax.harness.evaluate import PER_SAMPLE_COLUMNS, evaluate
 from pfmap_jax.types import to_world
 from test_distribution import ref_collision
-from test_windows import _table
+
+
+def _table(rows):
+    return pd.DataFrame(rows, columns=list(COLUMNS))
 
 
 def _rows(path, mask=None):
