@@ -16,11 +16,8 @@ from pfmap_jax.errors import DataError, check_choice
 from pfmap_jax.grid import GridConfig
 
 K_MAX = 5  # most candidates any configuration may use (Table 3 goes to 5)
-OBSTACLE_RULES = ("touch", "centre")
-LINEARITY_RULES = ("band", "cone")
-DMIN_REFERENCES = ("neighbours", "agent")
 DCS_RULES = ("symmetric", "recent")
-NEIGHBOUR_REGIONS = ("all", "centred", "ahead")  # maps.region
+NEIGHBOUR_REGIONS = ("all", "centred")  # maps.region
 
 TERM_NAMES = (
     "neighbours",  # phi_in (with Imp of eqs. 1-2)
@@ -79,17 +76,12 @@ class MapConfig:
       grid: cell geometry (35 x 18 cells of 0.2 m). horizon: p (sets ``D_cs`` and phi_v's
         radius). n_candidates: k of phi_c and eq. 14 (paper 3). terms: eq. 13's terms on.
       normalise_destination: eq. 14 divided by its weight sum (False: the literal sum).
-      dt: seconds per step (0.4). obstacle_rule: "touch" blocks every cell whose square (grown
-        by ``obstacle_margin``) meets an obstacle, "centre" those whose centre is within
-        ``cell/2 + obstacle_margin``.
-      linearity_rule: phi_l's deviation over ``L``, "band" (the paper's chord measure) or
-        "cone" (over the cell's own distance along the line).
-      dmin_reference: phi_d around the neighbours' last positions ("neighbours", figure 5f) or
-        the agent's ("agent").
+      dt: seconds per step (0.4). obstacle_margin: metres by which every cell's square is grown
+        before testing it against the obstacles (a cell is blocked when its square meets one).
       dcs_rule, dcs_steps: eq. 14's ``D_cs``, "symmetric" (the mean observed velocity
         continued) or "recent" (the last ``dcs_steps`` displacements continued).
       neighbour_region: which neighbours phi_in, phi_dmin and ``d`` use (``maps.region``):
-        "all", "centred" or "ahead" (docs/method.md s.2's rectangle)."""
+        "all" or "centred" (docs/method.md s.2's rectangle)."""
 
     grid: GridConfig = GridConfig()
     horizon: int = 12
@@ -97,10 +89,7 @@ class MapConfig:
     terms: frozenset = ALL_TERMS
     normalise_destination: bool = True
     dt: float = 0.4
-    obstacle_rule: str = "touch"
     obstacle_margin: float = 0.0
-    linearity_rule: str = "band"
-    dmin_reference: str = "neighbours"
     dcs_rule: str = "symmetric"
     dcs_steps: int = 2
     neighbour_region: str = "all"
@@ -115,9 +104,7 @@ class MapConfig:
             raise DataError(f"n_candidates must be in 1..{K_MAX}, got {self.n_candidates}")
         if self.horizon < 1:
             raise DataError(f"horizon must be >= 1, got {self.horizon}")
-        for name, allowed in (("obstacle_rule", OBSTACLE_RULES), ("linearity_rule", LINEARITY_RULES),
-                              ("dmin_reference", DMIN_REFERENCES), ("dcs_rule", DCS_RULES),
-                              ("neighbour_region", NEIGHBOUR_REGIONS)):
+        for name, allowed in (("dcs_rule", DCS_RULES), ("neighbour_region", NEIGHBOUR_REGIONS)):
             check_choice(name, getattr(self, name), allowed)
         if self.dcs_steps < 1:
             raise DataError(f"dcs_steps must be >= 1, got {self.dcs_steps}")

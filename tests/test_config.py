@@ -10,8 +10,7 @@ from pfmap_jax.errors import DataError
 from pfmap_jax.matching.index import MATCH_MODES
 from pfmap_jax.matching.similarity import DescriptorConfig
 from pfmap_jax.models.pfmap import PATH_SMOOTHINGS, ModelConfig
-from pfmap_jax.params import (ALL_TERMS, DCS_RULES, DMIN_REFERENCES, LINEARITY_RULES, NEIGHBOUR_REGIONS,
-                              OBSTACLE_RULES, MapConfig)
+from pfmap_jax.params import ALL_TERMS, DCS_RULES, NEIGHBOUR_REGIONS, MapConfig
 from pfmap_jax.tune import TuneConfig
 from pfmap_jax.tune.batches import EXCLUDE_RULES
 
@@ -19,9 +18,7 @@ BAD = [
     (ModelConfig, {"path_smoothing": "shortcutt"}, "path_smoothing"),
     (ModelConfig, {"match_mode": "exactt"}, "match_mode"),
     (ModelConfig, {"chunk": 0}, "chunk"),
-    (MapConfig, {"obstacle_rule": "touches"}, "obstacle_rule"),
-    (MapConfig, {"linearity_rule": "bands"}, "linearity_rule"),
-    (MapConfig, {"dmin_reference": "agents"}, "dmin_reference"),
+    (MapConfig, {"neighbour_region": "ahead"}, "neighbour_region"),
     (MapConfig, {"dcs_rule": "symetric"}, "dcs_rule"),
     (MapConfig, {"terms": {"speeed"}}, "speeed"),
     (MapConfig, {"n_candidates": 6}, "n_candidates"),
@@ -46,8 +43,7 @@ def test_defaults_and_every_allowed_value_are_accepted():
     (a check that silently swapped a value for another would fail here)."""
     choices = [
         (ModelConfig, "match_mode", MATCH_MODES), (ModelConfig, "path_smoothing", PATH_SMOOTHINGS),
-        (MapConfig, "obstacle_rule", OBSTACLE_RULES), (MapConfig, "linearity_rule", LINEARITY_RULES),
-        (MapConfig, "dmin_reference", DMIN_REFERENCES), (MapConfig, "dcs_rule", DCS_RULES),
+        (MapConfig, "dcs_rule", DCS_RULES),
         (MapConfig, "neighbour_region", NEIGHBOUR_REGIONS), (WindowConfig, "protocol", tuple(PROTOCOLS)),
         (TuneConfig, "exclude", EXCLUDE_RULES),
     ]

@@ -25,13 +25,14 @@ Cell rules (readings; see ``MapConfig`` for the options):
 * phi_in: ``-scale * decay^(f-t) * Imp(m, n, t)`` added to the cell holding neighbour
   n at observed step t (t = 1..f, so the current step has weight 1); steps outside the
   grid or masked add nothing. Contributions of several neighbours/steps add up.
-* phi_o: segments and circles, ``cfg.obstacle_rule`` ("touch": every cell the obstacle
-  meets; "centre": cell centre within half a cell of a segment / inside a circle).
+* phi_o: segments and circles: every cell whose square (grown by ``cfg.obstacle_margin``)
+  the obstacle meets, so that no diagonal step slips through a wall.
 * phi_c: ``cand_w[c] * (number of future steps of candidate c in the cell)``, for the
   first ``cfg.n_candidates`` candidates marked real.
 * phi_l: +mu on cells with ``Linearity(i, j) <= l`` against the line from the start
-  (``obs[-1]``) to ``dest`` (``cfg.linearity_rule``; none when ``dest`` is the start
-  or ``l < 0``).
+  (``obs[-1]``) to ``dest``: the distance of the cell's nearest point from the line over the
+  line's length, in percent, on cells overlapping the segment (none when ``dest`` is the
+  start or ``l < 0``).
 * phi_v: +nu on cells whose centre is within ``v * p`` (metres; v in m/step) of the start
   (METHOD reading: a radius, not the squared distance the formula literally writes).
 * phi_dmin: eta (once, not per neighbour) on cells whose centre is within ``d`` of some
@@ -198,10 +199,7 @@ def linearity_cells(cfg: MapConfig, start, dest, l):
     ext = 0.5 * g.cell * (jnp.abs(u[0]) + jnp.abs(u[1]))  # half-width of a cell on either axis
     dev_cell = jnp.maximum(dev - ext, 0.0)  # nearest point of the cell to the line
     overlaps = (along + ext >= 0.0) & (along - ext <= length)
-    if cfg.linearity_rule == "band":
-        lin = dev_cell / jnp.where(ok, length, 1.0) * 100.0
-    else:  # cone
-        lin = dev_cell / jnp.maximum(along + ext, 1e-6) * 100.0
+    lin = dev_cell / jnp.where(ok, length, 1.0) * 100.0
     return ok & overlaps & (lin <= l)
 
 
@@ -219,22 +217,15 @@ def _segment_hit(cfg: MapConfig, s, c):
     g = cfg.grid
     cx, cy = c[..., 0], c[..., 1]
     ax, ay, bx, by = s[0], s[1], s[2], s[3]
-    m = cfg.obstacle_margin
-    if cfg.obstacle_rule == "touch":
-        # Obstacles lying exactly on a cell border block both sides: 10 um of slack keeps
-        # float32 rounding from dropping them from both.
-        h = 0.5 * g.cell + m + 1e-5
-        # Separating axes of a segment and a square: x, y and the segment's normal.
-        over_x = (jnp.minimum(ax, bx) <= cx + h) & (jnp.maximum(ax, bx) >= cx - h)
-        over_y = (jnp.minimum(ay, by) <= cy + h) & (jnp.maximum(ay, by) >= cy - h)
-        nx, ny = -(by - ay), bx - ax
-        over_n = jnp.abs(nx * (cx - ax) + ny * (cy - ay)) <= h * (jnp.abs(nx) + jnp.abs(ny))
-        return over_x & over_y & over_n
-    dx, dy = bx - ax, by - ay
-    len2 = dx * dx + dy * dy
-    t = jnp.clip(((cx - ax) * dx + (cy - ay) * dy) / jnp.where(len2 > 0, len2, 1.0), 0.0, 1.0)
-    ex, ey = cx - (ax + t * dx), cy - (ay + t * dy)
-    return ex * ex + ey * ey <= (0.5 * g.cell + m) ** 2
+    # Obstacles lying exactly on a cell border block both sides: 10 um of slack keeps
+    # float32 rounding from dropping them from both.
+    h = 0.5 * g.cell + cfg.obstacle_margin + 1e-5
+    # Separating axes of a segment and a square: x, y and the segment's normal.
+    over_x = (jnp.minimum(ax, bx) <= cx + h) & (jnp.maximum(ax, bx) >= cx - h)
+    over_y = (jnp.minimum(ay, by) <= cy + h) & (jnp.maximum(ay, by) >= cy - h)
+    nx, ny = -(by - ay), bx - ax
+    over_n = jnp.abs(nx * (cx - ax) + ny * (cy - ay)) <= h * (jnp.abs(nx) + jnp.abs(ny))
+    return over_x & over_y & over_n
 
 
 def _circle_hit(cfg: MapConfig, o, c):
@@ -242,13 +233,10 @@ def _circle_hit(cfg: MapConfig, o, c):
     g = cfg.grid
     cx, cy = c[..., 0], c[..., 1]
     px, py, r = o[0], o[1], o[2]
-    m = cfg.obstacle_margin
-    if cfg.obstacle_rule == "touch":
-        h = 0.5 * g.cell + m + 1e-5
-        qx = jnp.clip(px, cx - h, cx + h)  # nearest point of the square to the circle centre
-        qy = jnp.clip(py, cy - h, cy + h)
-        return (qx - px) ** 2 + (qy - py) ** 2 <= r**2
-    return (cx - px) ** 2 + (cy - py) ** 2 <= (r + m) ** 2
+    h = 0.5 * g.cell + cfg.obstacle_margin + 1e-5
+    qx = jnp.clip(px, cx - h, cx + h)  # nearest point of the square to the circle centre
+    qy = jnp.clip(py, cy - h, cy + h)
+    return (qx - px) ** 2 + (qy - py) ** 2 <= r**2
 
 
 def blocked_cells(cfg: MapConfig, seg, seg_mask, circ, circ_mask):
@@ -334,13 +322,10 @@ def build_map(params: MapParams, cfg: MapConfig, obs, nbr, nbr_mask, person, seg
     else:
         phi_v = zeros
     if cfg.on("min_distance"):
-        if cfg.dmin_reference == "neighbours":
-            def one(nb, nm, di):
-                pos, seen = last_seen(nb, nm)
-                return within_cells(g, pos, jnp.where(seen, sqrt_threshold(di), -1.0), dtype)
-            near = jax.vmap(one)(nbr, nbr_mask, d)
-        else:
-            near = jax.vmap(lambda s, di: within_cells(g, s[None], sqrt_threshold(di)[None], dtype))(start, d)
+        def one(nb, nm, di):
+            pos, seen = last_seen(nb, nm)
+            return within_cells(g, pos, jnp.where(seen, sqrt_threshold(di), -1.0), dtype)
+        near = jax.vmap(one)(nbr, nbr_mask, d)
         phi_dm = jnp.where(near & (d > 0)[:, None, None], params.eta, 0.0)
     else:
         phi_dm = zeros

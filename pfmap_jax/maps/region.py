@@ -6,7 +6,6 @@ The windowing keeps the K agents nearest at the last observed step, anywhere in 
 
 ``all``      (default, today's rule; Table 2) every one of the K nearest
 ``centred``  the rectangle centred on the agent: ``|x| <= w`` along its heading, ``|y| <= w/2``
-``ahead``    the map's own rectangle ahead of it: ``0 <= x <= 2w``, ``|y| <= w/2``
 
 A neighbour belongs to the region when its last seen observed position, relative to the
 agent's current position and in the agent frame (x along the heading), lies in the
@@ -41,9 +40,7 @@ def in_region(rel, region: str, *, length: float = REGION_LENGTH, width: float =
     across = jnp.abs(y) <= 0.5 * width
     if region == "all":
         return jnp.ones(x.shape, bool)
-    if region == "centred":
-        return across & (jnp.abs(x) <= 0.5 * length)
-    return across & (x >= 0.0) & (x <= length)
+    return across & (jnp.abs(x) <= 0.5 * length)  # centred
 
 
 def _last_seen(nbr, nbr_mask):

@@ -19,8 +19,7 @@ from pfmap_jax.models.pfmap import PATH_SMOOTHINGS, ModelConfig
 from pfmap_jax.motion.goal import GOAL_MODES
 from pfmap_jax.motion.pace import EXTEND_RULES
 from pfmap_jax.motion.velocity import VELOCITY_RULES
-from pfmap_jax.params import (DCS_RULES, DMIN_REFERENCES, K_MAX, LINEARITY_RULES, NEIGHBOUR_REGIONS, OBSTACLE_RULES,
-                              TERM_NAMES, MapConfig)
+from pfmap_jax.params import DCS_RULES, K_MAX, NEIGHBOUR_REGIONS, TERM_NAMES, MapConfig
 
 KINDS = ("int", "float", "bool", "choice", "terms", "floats")
 _TRUE, _FALSE = ("1", "true", "yes", "on"), ("0", "false", "no", "off")
@@ -125,7 +124,7 @@ OPTIONS: tuple[Option, ...] = (
     Option("terms_off", "terms", frozenset(), "map terms switched off (ablation)", MAPS, choices=TERM_NAMES),
     Option("neighbour_region", "choice", _MAP.neighbour_region,
            "the map's neighbours and personal distance d: the K nearest anywhere (all) or docs/method.md s.2's "
-           "rectangle (centred, ahead)", MAPS, choices=NEIGHBOUR_REGIONS),
+           "rectangle (centred)", MAPS, choices=NEIGHBOUR_REGIONS),
     Option("n_candidates", "int", _MAP.n_candidates, "candidates used by the map and eq. 14 (paper 3)", PFMAP,
            lo=1, hi=K_MAX),
     Option("match", "choice", _MODEL.match_mode,
@@ -135,12 +134,6 @@ OPTIONS: tuple[Option, ...] = (
            PFMAP, lo=2, hi=K_MAX + 1),
     Option("normalise_destination", "bool", _MAP.normalise_destination,
            "eq. 14 divided by the sum of its weights (0: the literal weighted sum)", PFMAP),
-    Option("linearity_rule", "choice", _MAP.linearity_rule, "how phi_l measures linearity (see MapConfig)", PFMAP,
-           choices=LINEARITY_RULES),
-    Option("dmin_reference", "choice", _MAP.dmin_reference, "whose positions phi_dmin is measured from", PFMAP,
-           choices=DMIN_REFERENCES),
-    Option("obstacle_rule", "choice", _MAP.obstacle_rule, "which cells an obstacle blocks", PFMAP,
-           choices=OBSTACLE_RULES),
     Option("dcs_rule", "choice", _MAP.dcs_rule, "eq. 14's D_cs: the paper's symmetric point or recent velocity",
            PFMAP, choices=DCS_RULES),
     Option("dcs_steps", "int", _MAP.dcs_steps, "observed displacements averaged by dcs_rule=recent (and speed_match)",

@@ -240,13 +240,10 @@ def test_obstacles_touch_rule_matches_sampled_reference():
             assert set(a) & set(b)
 
 
-def test_obstacles_centre_rule_and_switch_off():
+def test_obstacles_switch_off():
     circ = np.array([[3.0, 0.0, 0.35], [0, 0, 0]], np.float32)
     kw = dict(circ=circ, circ_mask=np.array([True, False]))
-    fm = run(cfg=MapConfig(horizon=P, terms={"obstacles"}, obstacle_rule="centre"), **kw)
-    c = np.asarray(G.centres())
-    np.testing.assert_array_equal(~fm.passable, np.linalg.norm(c - [3.0, 0.0], axis=-1) <= 0.35)
-    assert (~fm.passable).sum() == 12  # centres at (2.9|3.1, +-0.1), (2.7|3.3, +-0.1), (2.9|3.1, +-0.3)
+    assert not run(cfg=MapConfig(horizon=P, terms={"obstacles"}), **kw).passable.all()
     assert run(cfg=MapConfig(horizon=P, terms=set()), **kw).passable.all()
 
 
@@ -267,11 +264,6 @@ def test_linearity_band_hand_case():
     np.testing.assert_array_equal(wide.terms.linearity[:15, 6:12] > 0, True)  # 0.58 m half-width
     same = run(cfg=cfg, dest=np.zeros(2, np.float32), person=(np.float32(20), np.float32(0), np.float32(0)))
     assert not same.terms.linearity.any()
-    cone = run(cfg=cfg.replace(linearity_rule="cone"), dest=np.array([6.0, 0.0], np.float32),
-               person=(np.float32(10.0), np.float32(0), np.float32(0)))
-    # wedge of half-angle atan(0.1): wider far from the start than near it
-    width = (cone.terms.linearity > 0).sum(axis=1)
-    assert width[29] > width[2] >= 2
 
 
 def test_speed_radius():

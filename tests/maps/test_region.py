@@ -20,7 +20,7 @@ def _rect_np(x, y, region):
         return True
     if abs(y) > 1.75:
         return False
-    return -3.5 <= x <= 3.5 if region == "centred" else 0.0 <= x <= 7.0
+    return -3.5 <= x <= 3.5  # centred
 
 
 @pytest.mark.parametrize("region", rg.NEIGHBOUR_REGIONS)
@@ -42,9 +42,7 @@ def test_mask_keeps_whole_tracks_by_the_last_seen_position():
     nbr = nbr.at[3].set(jnp.stack([jnp.full(8, 5.0), jnp.zeros(8)], -1))  # 5 m ahead
     mask = jnp.ones((4, 8), bool).at[2, 4:].set(False)
     cen = np.asarray(rg.region_mask(obs, nbr, mask, "centred"))
-    ahead = np.asarray(rg.region_mask(obs, nbr, mask, "ahead"))
     assert cen[0].all() and not cen[1].any() and cen[2].sum() == 4 and not cen[3].any()
-    assert ahead[0].all() and not ahead[1].any() and ahead[2].sum() == 4 and ahead[3].all()
     np.testing.assert_array_equal(np.asarray(rg.region_mask(obs, nbr, mask, "all")), np.asarray(mask))
 
 
@@ -91,5 +89,5 @@ def test_paper_default_is_all_and_the_option_changes_the_map():
     assert float(base.person.d) == pytest.approx(2.0) and float(cen.person.d) != float(base.person.d)
     with jax.debug_nans(True):
         far = q._replace(nbr_mask=jnp.zeros_like(q.nbr_mask))
-        out = query_map(params, MapConfig(neighbour_region="ahead"), far, cand, cmask)
+        out = query_map(params, MapConfig(neighbour_region="centred"), far, cand, cmask)
         assert float(out.person.d) == 0.0 and np.isfinite(np.asarray(out.fmap.weights)).all()

@@ -18,8 +18,7 @@ from pfmap_jax.params import MapConfig
 # the settings of the configurations the options feed, written out here (not read from the table)
 CONFIG_DEFAULTS = {
     "n_candidates": MapConfig().n_candidates, "normalise_destination": MapConfig().normalise_destination,
-    "linearity_rule": MapConfig().linearity_rule, "dmin_reference": MapConfig().dmin_reference,
-    "obstacle_rule": MapConfig().obstacle_rule, "dcs_rule": MapConfig().dcs_rule, "dcs_steps": MapConfig().dcs_steps,
+    "dcs_rule": MapConfig().dcs_rule, "dcs_steps": MapConfig().dcs_steps,
     "match": ModelConfig().match_mode, "speed_match": ModelConfig().cand_speed_match,
     "smoothing": ModelConfig().path_smoothing, "residual": ModelConfig().cand_residual,
     "cost_temperature": ModelConfig().cost_temperature,
