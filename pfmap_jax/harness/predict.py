@@ -34,7 +34,6 @@ from pfmap_jax.errors import DataError
 from pfmap_jax.harness.memory import user_memory
 from pfmap_jax.methods import Context, check_name, make as make_method, uses_database
 from pfmap_jax.methods.base import check_count
-from pfmap_jax.methods.options import resolve as resolve_options
 
 PREDICT_CHUNK = 8192  # windows per predicted and written chunk
 
@@ -169,7 +168,6 @@ def predict_file(path, out, *, horizon=12, method="cvm", fmt=None, fps=None, fra
             say(line)
 
     check_name(method)
-    resolve_options(method, options)  # every option checked before the file is read
     if chunk < 1:
         raise DataError(f"chunk must be a positive number of windows, got {chunk}")
     k = 0 if samples in (0, None) else check_count(samples, "--samples")

@@ -67,6 +67,7 @@ from jax import lax
 
 from pfmap_jax.grid import GridConfig, materialise
 from pfmap_jax.maps.influence import neighbour_influence
+from pfmap_jax.maps.region import last_seen
 from pfmap_jax.params import MapConfig, MapParams
 
 
@@ -201,15 +202,6 @@ def linearity_cells(cfg: MapConfig, start, dest, l):
     overlaps = (along + ext >= 0.0) & (along - ext <= length)
     lin = dev_cell / jnp.where(ok, length, 1.0) * 100.0
     return ok & overlaps & (lin <= l)
-
-
-def last_seen(nbr, nbr_mask):
-    """Last seen position [K, 2] of every neighbour and whether it was seen at all [K].
-    nbr [K, f, 2], nbr_mask [K, f]."""
-    f = nbr.shape[1]
-    last = f - 1 - jnp.argmax(nbr_mask[:, ::-1], axis=1)  # [K]
-    pos = jnp.take_along_axis(nbr, last[:, None, None], axis=1)[:, 0]  # [K, 2]
-    return pos, jnp.any(nbr_mask, axis=1)
 
 
 def _segment_hit(cfg: MapConfig, s, c):

@@ -4,7 +4,7 @@ The windowing keeps the K agents nearest at the last observed step, anywhere in 
 (``data.windows``). METHOD.md s.2 names a region instead: the neighbours *inside the
 2w x w = 7 m x 3.5 m rectangle* of the structure. ``MapConfig.neighbour_region`` picks it:
 
-``all``      (default, today's rule; Table 2) every one of the K nearest
+``all``      (default of ``pfmap``; Table 2) every one of the K nearest
 ``centred``  the rectangle centred on the agent: ``|x| <= w`` along its heading, ``|y| <= w/2``
 
 A neighbour belongs to the region when its last seen observed position, relative to the
@@ -43,8 +43,9 @@ def in_region(rel, region: str, *, length: float = REGION_LENGTH, width: float =
     return across & (jnp.abs(x) <= 0.5 * length)  # centred
 
 
-def _last_seen(nbr, nbr_mask):
-    """Last seen position [K, 2] of every neighbour and whether it was seen at all [K]."""
+def last_seen(nbr, nbr_mask):
+    """Last seen position [K, 2] of every neighbour and whether it was seen at all [K].
+    nbr [K, f, 2], nbr_mask [K, f]."""
     f = nbr.shape[1]
     last = f - 1 - jnp.argmax(nbr_mask[:, ::-1], axis=1)  # [K]
     pos = jnp.take_along_axis(nbr, last[:, None, None], axis=1)[:, 0]
@@ -56,7 +57,7 @@ def region_mask(obs, nbr, nbr_mask, region: str):
     -> [K, f] bool (a neighbour outside the region loses every step)."""
     if region == "all":
         return nbr_mask
-    pos, seen = _last_seen(nbr, nbr_mask)
+    pos, seen = last_seen(nbr, nbr_mask)
     keep = seen & in_region(pos - obs[-1], region)  # [K]
     return nbr_mask & keep[:, None]
 

@@ -3,7 +3,7 @@
 Relaxation (``predict_one_soft``)
 ---------------------------------
 The same stages as ``models.pfmap.predict_batch`` for one query -- personality, eq. 14 destination,
-``build_map`` (one definition: ``maps.query.query_map``) -- with ``path.soft.soft_path_predict``
+the map (``maps.query.query_map``, a batch of one) -- with ``path.soft.soft_path_predict``
 (soft Bellman-Ford + expected Boltzmann walk, temperature ``tau``) in place of the hard
 shortest path. The destination is smooth in ``dest_w``; the map is linear in ``w0``,
 ``cand_w``, ``nbr_scale``, ``mu``, ``nu``, ``eta`` and smooth in ``nbr_decay``; the path is
