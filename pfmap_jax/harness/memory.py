@@ -15,6 +15,15 @@ evaluate --memory auto``), with their guards. Host-side; every failure is a one-
   that names ``--memory-fps``.
 * A memory whose density covers none of the input's positions (another site, other
   coordinates) is an error.
+
+Weights on a user's site (``self_check``): no validation split exists there, so the memory
+checks itself. Each memory table is cut in time: the memory of its first ``1 - HOLD`` of
+frames predicts the windows of its last ``HOLD`` (the future of the site, as the input is),
+with each candidate row of weights: all 0 and every non-zero row chosen on the bundled
+validation (``methods.plus.MEMORY_LOSO``). The row with the least ADE + FDE there wins; a
+non-zero row must gain ``SELF_MARGIN`` metres over all 0, on at least ``SELF_MIN`` held-out
+windows (at most ``SELF_MAX``, by even stride), or the weights stay 0 (``MEMORY_POOLED``, the pooled validation's choice). The full
+memory is then used with the winning row. ``--set memory_*`` skips the check.
 """
 from __future__ import annotations
 
@@ -31,6 +40,7 @@ from pfmap_jax.errors import DataError
 from pfmap_jax.harness.noise import file_seed, noisy_frame
 from pfmap_jax.maps.memory import MemoryLayers, build_layers, check_covers
 
+HOLD, SELF_MARGIN, SELF_MIN, SELF_MAX = 0.2, 0.002, 50, 2000
 RATE_RATIO = 2.0  # median walking steps further apart than this: another frame rate
 OWN_TRACKS = 0.5  # share of the input's positions a memory file must hold to be the input's own tracks
 MEMORY_CHOICES = ("auto", "none")
@@ -61,8 +71,9 @@ def _own_share(table, input_table) -> float:
 
 
 def user_memory(paths, input_table, input_step: int, *, fps=None, frame_step=None, fmt=None):
-    """(MemoryLayers or None, notes) of a user's memory files for the model-rate ``input_table``
-    (frame numbers ``input_step`` apart). None when every file held the input's own tracks."""
+    """(MemoryLayers or None, notes, (tables, steps)) of a user's memory files for the
+    model-rate ``input_table`` (frame numbers ``input_step`` apart). None when every file held
+    the input's own tracks."""
     tables, steps, notes = [], [], []
     for path in paths:
         tracks = read_tracks(path, fmt=fmt, fps=fps, frame_step=frame_step)
@@ -77,7 +88,7 @@ def user_memory(paths, input_table, input_step: int, *, fps=None, frame_step=Non
         notes.append(f"note: memory file {path}: {len(table)} points, {table['agent_id'].nunique()} agents "
                      f"(at 0.4 s steps)")
     if not tables:
-        return None, notes + ["note: no memory left: the model runs without scene memory"]
+        return None, notes + ["note: no memory left: the model runs without scene memory"], ((), ())
     v_in = _median(_walking_steps(input_table, input_step))
     v_m = _median(np.concatenate([_walking_steps(t, s) for t, s in zip(tables, steps)]))
     if np.isfinite(v_in) and np.isfinite(v_m) and max(v_in / v_m, v_m / v_in) > RATE_RATIO:
@@ -87,7 +98,7 @@ def user_memory(paths, input_table, input_step: int, *, fps=None, frame_step=Non
     share = check_covers(mem, input_table[["x", "y"]].to_numpy(np.float64))
     notes.append(f"note: scene memory of {sum(len(t) for t in tables)} points covers {share:.0%} of the input's "
                  f"positions")
-    return mem, notes
+    return mem, notes, (tables, steps)
 
 
 def noisy_memory(paths, sigma: float = 0.0, seed: int = 0) -> list:
@@ -118,3 +129,57 @@ def scene_memory(scene: str, memory: str = "auto", note=None, sigma: float = 0.0
     tables = noisy_memory(files, sigma, seed)
     say(f"note: {scene}: scene memory from " + ", ".join(f"{p.name} ({len(t)} points)" for p, t in zip(files, tables)))
     return build_layers(tables, BUNDLED_STEP)
+
+
+def split_in_time(table, hold: float = HOLD):
+    """(first part, last ``hold`` of the frames) of a track table."""
+    f = table["frame"].to_numpy()
+    cut = np.quantile(f, 1.0 - hold)
+    return table[f < cut], table[f >= cut]
+
+
+def candidate_rows() -> list[dict]:
+    """All-zero and every distinct non-zero row of ``MEMORY_LOSO`` (chosen on bundled validation)."""
+    from pfmap_jax.methods.plus import MEMORY_KEYS, MEMORY_LOSO
+
+    rows = [{k: 0.0 for k in MEMORY_KEYS}]
+    for r in MEMORY_LOSO.values():
+        r = {k: float(r[k]) for k in MEMORY_KEYS}
+        if any(r.values()) and r not in rows:
+            rows.append(r)
+    return rows
+
+
+def self_check(tables, steps, window, options=(), params=None):
+    """(option pairs of the winning row, note line): the module docstring's self-check of a
+    user's memory tables (model-rate, frame numbers ``steps`` apart) at ``window``."""
+    from pfmap_jax import methods
+    from pfmap_jax.data.windows import concat, windows_from_frame
+    from pfmap_jax.harness.agent_scores import world_future
+
+    firsts, lasts = zip(*(split_in_time(t) for t in tables))
+    keep = [i for i, f in enumerate(firsts) if len(f)]
+    zero = candidate_rows()[0]
+    if not keep:
+        return tuple(zero.items()), "note: memory self-check: too short to hold out a part; memory weights 0"
+    mem = build_layers([firsts[i] for i in keep], [steps[i] for i in keep])
+    batch = concat([windows_from_frame(lasts[i], window, name="memory") for i in keep])
+    if batch.size < SELF_MIN:
+        return tuple(zero.items()), (f"note: memory self-check: {batch.size} held-out windows (< {SELF_MIN}); "
+                                     f"memory weights 0, the model without memory")
+    if batch.size > SELF_MAX:  # an even-stride subsample bounds the check's time
+        batch = batch.take(np.arange(0, batch.size, -(-batch.size // SELF_MAX)))
+    truth = world_future(batch)
+    scores = []
+    for row in candidate_rows():
+        ctx = methods.Context(window=window, params=params, memory=mem, options=tuple(options) + tuple(row.items()))
+        e = np.linalg.norm(np.asarray(methods.make("pfmap_plus", ctx)(batch)) - truth, axis=-1)
+        scores.append((e.mean() + e[:, -1].mean(), e.mean(), e[:, -1].mean(), row))
+    best = min(scores, key=lambda x: x[0])
+    if scores[0][0] - best[0] < SELF_MARGIN:
+        best = scores[0]
+    what = ", ".join(f"{k}={v:g}" for k, v in best[3].items())
+    return tuple(best[3].items()), (
+        f"note: memory self-check on {batch.size} windows of the memory's last {HOLD:.0%} of frames (memory of the "
+        f"rest): {what} (ADE/FDE {best[1]:.3f}/{best[2]:.3f} against {scores[0][1]:.3f}/{scores[0][2]:.3f} "
+        f"without memory)")

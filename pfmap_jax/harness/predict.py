@@ -33,8 +33,9 @@ gets that map, as ``evaluate`` gives it to the sequence's windows (a note says s
 Scene memory (``memory``: history track files of the same site, ``pfmap_plus`` only): read and
 guarded by ``harness.memory.user_memory`` (each file at ``memory_fps``, default the input's
 ``fps``; a file holding the input's own tracks leaves it with a note; another frame rate or
-no overlap with the input is an error); its weights are ``methods.plus.MEMORY_POOLED`` unless
-``--set memory_*`` says.
+no overlap with the input is an error); its weights are ``--set memory_*``'s, else the
+memory's self-check (``harness.memory.self_check``: its last 20% of frames predicted from the
+rest, with each row chosen on bundled validation; said on stderr).
 """
 from __future__ import annotations
 
@@ -53,7 +54,7 @@ from pfmap_jax.data.scenes import plan_scenes, scene_windows, with_horizon
 from pfmap_jax.data.windows import WindowConfig, iter_windows
 from pfmap_jax.data.writers import PredictionWriter
 from pfmap_jax.errors import DataError
-from pfmap_jax.harness.memory import user_memory
+from pfmap_jax.harness.memory import self_check, user_memory
 from pfmap_jax.methods import Context, check_name, make as make_method, uses_database
 from pfmap_jax.methods.base import check_count
 from pfmap_jax.methods.options import resolve as resolve_options
@@ -219,9 +220,13 @@ def predict_file(path, out, *, horizon=12, method="cvm", fmt=None, fps=None, fra
     excluded, guard = guard_notes(path, table, method)
     layers = None
     if memory:
-        layers, found = user_memory(memory, table, rate.table_step, fps=memory_fps if memory_fps is not None else fps,
-                                    frame_step=frame_step)
+        layers, found, (m_tables, m_steps) = user_memory(memory, table, rate.table_step, frame_step=frame_step,
+                                                         fps=memory_fps if memory_fps is not None else fps)
         guard = guard + found
+        if layers is not None and not any(key.startswith("memory_") for key, _ in options):
+            pairs, line = self_check(m_tables, m_steps, window, options, params)
+            options = tuple(options) + pairs
+            guard = guard + [line]
     t_read = time.perf_counter() - t0
 
     t = time.perf_counter()

@@ -66,6 +66,16 @@ def test_memory_moves_pfmap_plus_and_the_input_itself_is_left_out(files, capsys)
     assert (slow[["x", "y"]] - plain[["x", "y"]]).abs().to_numpy().max() > 0.05
 
 
+def test_without_weights_the_memory_checks_itself(files, capsys):
+    """No --set memory_*: the memory's last 20% is predicted from the rest with each validated
+    row; the winner is said on stderr and used (zara03's memory helps zara02: not all 0)."""
+    plain, _ = predict(files, "plain0", [], capsys)
+    checked, err = predict(files, "checked", ["--memory", str(files / "memory.txt")], capsys)
+    line = next(ln for ln in err.splitlines() if "self-check" in ln)
+    assert "windows of the memory's last 20%" in line and "memory_goal_w=0.3" in line, line
+    assert (checked[["x", "y"]] - plain[["x", "y"]]).abs().to_numpy().max() > 0.05
+
+
 @pytest.mark.parametrize("case,extra,named", [
     ("missing", ["--memory", "{d}/none.txt"], ("none.txt",)),
     ("empty", ["--memory", "{d}/empty.txt"], ("empty.txt",)),
