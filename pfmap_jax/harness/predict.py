@@ -13,7 +13,8 @@ method that reads only the own track (``Predictor.context`` False) gets bare win
 * Obstacles: ``obstacles`` (OpenTraj ``map.xml``); with none given, a file in the coordinates
   of a bundled sequence with a map (``data.overlap.bundled_frame``) gets that map, as in
   ``evaluate``, with a note; ``obstacles="none"`` reads none.
-* Scene memory (``pfmap_plus``): history files read and guarded by ``harness.memory.user_memory``."""
+* Scene memory (``pfmap_plus``): history files read and guarded by ``harness.memory.user_memory``;
+  weights from ``--set memory_*`` or the memory's own ``harness.memory.self_check``."""
 from __future__ import annotations
 
 import dataclasses
@@ -31,7 +32,7 @@ from pfmap_jax.data.scenes import plan_scenes, scene_windows, with_horizon
 from pfmap_jax.data.windows import WindowConfig, iter_windows
 from pfmap_jax.data.writers import PredictionWriter
 from pfmap_jax.errors import DataError
-from pfmap_jax.harness.memory import user_memory
+from pfmap_jax.harness.memory import self_check, user_memory
 from pfmap_jax.methods import Context, check_name, make as make_method, uses_database
 from pfmap_jax.methods.base import check_count
 
@@ -190,9 +191,13 @@ def predict_file(path, out, *, horizon=12, method="cvm", fmt=None, fps=None, fra
     excluded, guard = guard_notes(path, table, method)
     layers = None
     if memory:
-        layers, found = user_memory(memory, table, rate.table_step, fps=memory_fps if memory_fps is not None else fps,
-                                    frame_step=frame_step)
+        layers, found, (m_tables, m_steps) = user_memory(memory, table, rate.table_step, frame_step=frame_step,
+                                                         fps=memory_fps if memory_fps is not None else fps)
         guard = guard + found
+        if layers is not None and not any(key.startswith("memory_") for key, _ in options):
+            pairs, line = self_check(m_tables, m_steps, window, options, params)
+            options = tuple(options) + pairs
+            guard = guard + [line]
     t_read = time.perf_counter() - t0
 
     t = time.perf_counter()
