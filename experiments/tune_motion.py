@@ -1,18 +1,25 @@
-"""Fit pfmap_plus's continuous parameters with optax through the soft path, and ask whether
-the fit beats the grid's choice (results/motion_tuning.md, motion_tuning.csv).
+"""Learn pfmap_plus's weights by gradient, per leave-one-out scene, and compare them with the
+hand weights on validation, clean and with tracker noise (results/motion_tuning.md,
+motion_tuning.csv, motion_tuning_steps.csv, tuning/motion_<scene>.json).
 
-For each benchmark scene S given (default: zara1): fit on S's TRAINING split (the other
-sequences' training files; a fixed-stride subsample of ``N_TRAIN`` windows, minibatches of
-``BATCH``), loss = mean ADE + FDE of ``tune.motion.soft_predict_one`` (tau 0.01), adam with
-lr ``LR`` and gradient clipping, ``STEPS`` steps, starting from S's grid choice
-(``methods.plus.PLUS_LOSO``). Every ``EVAL_EVERY`` steps the HARD model is scored on S's
-validation split (every 2nd window, the samples ``select_motion.py`` chose on); the
-checkpoint with the best validation ADE + FDE is the fit's result. Tuned leaves:
-``tune.motion.TUNED`` and ``MAP_TUNED`` (speed model, group term, goal weight, map weights).
-Test splits are never read. The fitted values are written to
-``results/tuning/motion_<scene>.json`` (``pfmap evaluate --methods pfmap_plus --params ...``).
+For each benchmark scene S: the model is today's ``pfmap_plus`` for S (``methods.plus``:
+``plus_config`` with S's velocity row, the hand weights ``PLUS_LOSO[S]`` and the paper's map
+weights as the start). Training windows: S's TRAINING split (``scene_batch(S, "train")``: the
+training files of the other four scenes' sequences), ``N_TRAIN`` windows drawn per noise level
+(disjoint draws) from the split with Gaussian noise of sigma = 0, 0.05, 0.1 m on every
+position (``harness.noise``, noise seed ``TRAIN_SEED``; scored against the clean futures).
+Fit: ``tune.motion_fit.fit_motion`` (soft loss, adam, ``FIT``). Early stopping: the hard model
+on S's whole VALIDATION split at the same three noise levels (noise seed 0, as
+``pfmap evaluate --noise``), criterion ``"worst"``: the largest change of ADE + FDE against
+the hand weights over the three levels, so a checkpoint is taken only when it is better at
+every level; step 0 is the hand weights, so "learned" is the hand weights unless a checkpoint
+beat them so. The reported
+validation numbers are those checkpoints' (the split that chose the checkpoint: an
+optimistic figure for "learned"; ``--params`` on the test splits is the honest one). Test
+splits are never read.
 
-Run: ``nice python experiments/tune_motion.py [scene ...]``.
+Run: ``nice python experiments/tune_motion.py [scene ...]`` (default: the five; ~3 min a scene
+on the shared 2-core CPU).
 """
 from __future__ import annotations
 
@@ -20,97 +27,132 @@ import sys
 import time
 from pathlib import Path
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
-from pfmap_jax.models import plus as mm
-from pfmap_jax.data.windows import WindowConfig, scene_batch
-from pfmap_jax.harness.metrics import summarize
+from pfmap_jax.data.readers import SCENES
+from pfmap_jax.data.windows import WindowConfig, concat
+from pfmap_jax.harness.noise import noisy_scene_batch
 from pfmap_jax.methods import Context
-from pfmap_jax.methods.plus import PLUS_LOSO, plus_config
-from pfmap_jax.tune import motion as tm
-from pfmap_jax.types import query_arrays
+from pfmap_jax.methods.plus import PLUS_LOSO, plus_config, plus_options
+from pfmap_jax.models import plus as mm
+from pfmap_jax.tune.motion import MAP_TUNED, TUNED
+from pfmap_jax.tune.motion_fit import MotionFitConfig, fit_motion
 
 OUT = Path(__file__).resolve().parents[1] / "results"
-P, N_TRAIN, BATCH, LR, STEPS, EVAL_EVERY, STRIDE, SEED = 12, 2048, 64, 0.03, 40, 10, 2, 0
+P, N_TRAIN, TRAIN_SEED, SEED = 12, 1024, 1, 0
+SIGMAS = (0.0, 0.05, 0.1)
+FIT = MotionFitConfig(steps=300, batch_size=128, lr=0.02, eval_every=20, patience=5, criterion="worst", seed=SEED)
+LEAVES = list(TUNED) + ["map." + k for k in MAP_TUNED]
 
 
-def val_score(model: mm.MotionModel, batch) -> tuple[float, float]:
-    """Hard ADE/FDE (agent frame on both sides: distances do not change)."""
-    m = summarize(model.forecast_local(batch).traj, batch.fut)
-    return m["ade"], m["fde"]
+def training_windows(scene: str, window: WindowConfig):
+    """``N_TRAIN`` windows of S's training split per noise level, disjoint draws."""
+    parts, rng = [], np.random.default_rng(SEED)
+    for i, s in enumerate(SIGMAS):
+        b, _ = noisy_scene_batch(scene, "train", window, s, TRAIN_SEED)
+        if i == 0:
+            order = rng.permutation(b.size)
+        parts.append(b.take(np.sort(order[i * N_TRAIN:(i + 1) * N_TRAIN])))
+    return concat(parts)
 
 
-def fit_scene(scene: str) -> tuple[list[dict], dict]:
+def fit_scene(scene: str):
     window = WindowConfig(pred_len=P)
-    cfg = plus_config(Context(window=window, scene=scene), {})
+    ctx = Context(window=window, scene=scene)
+    cfg = plus_config(ctx, plus_options(ctx))
     base = mm.motion_params(**PLUS_LOSO[scene])
-    train = scene_batch(scene, "train", window)
-    train = train.take(np.arange(0, train.size, max(1, train.size // N_TRAIN))[:N_TRAIN])
-    val = scene_batch(scene, "val", window)
-    val = val.take(np.arange(0, val.size, STRIDE))
-    q_all, fut_all = query_arrays(train), jnp.asarray(train.fut, jnp.float32)
-    opt, step = tm.make_motion_step(cfg, LR)
-    raw = tm.unconstrain(base)
-    state = opt.init(raw)
-    rng = np.random.default_rng(SEED)
-    hist, t0, loss = [], time.perf_counter(), float("nan")
-    for it in range(STEPS + 1):
-        if it % EVAL_EVERY == 0:
-            params = tm.constrain(raw, base)
-            ade, fde = val_score(mm.MotionModel(params, cfg), val)
-            hist.append({"scene": scene, "step": it, "train_soft_loss": loss, "val_ade": ade, "val_fde": fde,
-                         **{k: float(getattr(params, k)) for k in tm.TUNED},
-                         **{"map." + k: float(getattr(params.map, k)) for k in tm.MAP_TUNED},
-                         "seconds": time.perf_counter() - t0})
-            print(hist[-1], flush=True)
-            if ade + fde <= min(h["val_ade"] + h["val_fde"] for h in hist):
-                best = params
-        if it == STEPS:
-            break
-        idx = rng.choice(train.size, BATCH, replace=False)
-        q = jax.tree_util.tree_map(lambda x: x[idx], q_all)
-        raw, state, l, finite = step(raw, state, base, q, fut_all[idx], jnp.asarray(tm.SOFT_TAU))
-        loss = float(l)
-        if not bool(finite):
-            print(f"{scene} step {it}: non-finite gradient, update skipped", flush=True)
+    train = training_windows(scene, window)
+    vals = [noisy_scene_batch(scene, "val", window, s)[0] for s in SIGMAS]
+    print(f"{scene}: {train.size} training windows, validation {vals[0].size} x {len(SIGMAS)} noise levels",
+          flush=True)
+    fit = fit_motion(base, cfg, train, vals, FIT,
+                     log=lambda r: print(scene, {k: round(v, 4) for k, v in r.items()}, flush=True))
+    noisy_scene_batch.cache_clear()
     (OUT / "tuning").mkdir(parents=True, exist_ok=True)
-    mm.params_to_json(best, OUT / "tuning" / f"motion_{scene}.json")
-    return hist, best
+    mm.params_to_json(fit.params, OUT / "tuning" / f"motion_{scene}.json")
+    return fit, vals[0].size
+
+
+def rows_of(scene: str, fit, n_val: int) -> list[dict]:
+    hand, best = fit.history[0], next(h for h in fit.history if h["step"] == fit.best_step)
+    out = []
+    for name, h in (("hand", hand), ("learned", best)):
+        row = {"scene": scene, "weights": name, "step": h["step"], "n_val": n_val}
+        for i, s in enumerate(SIGMAS):
+            row[f"ade_{s:g}"], row[f"fde_{s:g}"] = h[f"val_ade_{i}"], h[f"val_fde_{i}"]
+        row["criterion"] = h["criterion"]
+        out.append({**row, **{k: h[k] for k in LEAVES}})
+    return out
+
+
+def report(df: pd.DataFrame, steps: pd.DataFrame, seconds: float) -> list[str]:
+    md = ["# pfmap_plus's weights learned by gradient (issue 24, item 3)", "",
+          "Written by `experiments/tune_motion.py` (module docstring: the protocol). Per leave-one-out scene S: "
+          f"fit on {N_TRAIN} windows per noise level (sigma = {', '.join(f'{s:g}' for s in SIGMAS)} m on every "
+          "position) of S's training split (the other four scenes' training files), loss mean ADE + FDE of "
+          f"the soft path (tau {FIT.tau}), adam lr {FIT.lr} on log-scale leaves, minibatches of {FIT.batch_size}, "
+          f"at most {FIT.steps} steps; every {FIT.eval_every} steps the hard model on S's whole validation "
+          f"split at the same noise levels (scored against the clean positions), criterion ADE + FDE "
+          f"over the levels, '{FIT.criterion}' (a checkpoint must beat the hand weights at every level), "
+          f"stop after {FIT.patience} checkpoints without a better one. 'hand' = the "
+          "shipped weights (`methods.plus.PLUS_LOSO[S]`, the paper's map weights); 'learned' = the best "
+          "checkpoint (= hand when none beat it). p = 12, today's pfmap_plus defaults (adaptive velocity). "
+          "Test splits never read. The validation split also chose the checkpoint, so 'learned' is "
+          "optimistic here.", "",
+          "## Validation ADE / FDE, hand against learned", "",
+          "| scene | step | " + " | ".join(f"hand sigma={s:g}" for s in SIGMAS) + " | "
+          + " | ".join(f"learned sigma={s:g}" for s in SIGMAS) + " |", "|---" * (2 + 2 * len(SIGMAS)) + "|"]
+    for s in df.scene.unique():
+        h, l_ = df[(df.scene == s) & (df.weights == "hand")].iloc[0], df[(df.scene == s) & (df.weights == "learned")].iloc[0]
+        cell = lambda r, g: f"{r[f'ade_{g:g}']:.4f}/{r[f'fde_{g:g}']:.4f}"  # noqa: E731
+        md.append(f"| {s} | {int(l_.step)} | " + " | ".join(cell(h, g) for g in SIGMAS) + " | "
+                  + " | ".join(cell(l_, g) for g in SIGMAS) + " |")
+    avg = df.groupby("weights")[[f"{m}_{g:g}" for g in SIGMAS for m in ("ade", "fde")]].mean()
+    md.append("| average | | " + " | ".join(f"{avg.loc['hand', f'ade_{g:g}']:.4f}/{avg.loc['hand', f'fde_{g:g}']:.4f}"
+                                              for g in SIGMAS) + " | "
+              + " | ".join(f"{avg.loc['learned', f'ade_{g:g}']:.4f}/{avg.loc['learned', f'fde_{g:g}']:.4f}"
+                           for g in SIGMAS) + " |")
+    md += ["", "Learned minus hand (negative: learned better), ADE / FDE, and scenes where learned is worse "
+           "(ADE + FDE higher by more than 1e-4):", "", "| sigma | average ADE | average FDE | scenes worse |",
+           "|---|---|---|---|"]
+    verdict = []
+    for g in SIGMAS:
+        h = df[df.weights == "hand"].set_index("scene")
+        l_ = df[df.weights == "learned"].set_index("scene")
+        d_ade, d_fde = l_[f"ade_{g:g}"] - h[f"ade_{g:g}"], l_[f"fde_{g:g}"] - h[f"fde_{g:g}"]
+        worse = [s for s in h.index if d_ade[s] + d_fde[s] > 1e-4]
+        better_avg = d_ade.mean() + d_fde.mean() < -1e-4
+        verdict.append(better_avg and len(worse) <= len(h) // 2)
+        md.append(f"| {g:g} | {d_ade.mean():+.4f} | {d_fde.mean():+.4f} | {len(worse)} of {len(h)}"
+                  f"{' (' + ', '.join(worse) + ')' if worse else ''} |")
+    wins = all(verdict)
+    md += ["", f"Learned weights win on validation (better average ADE + FDE at every noise level, and worse on "
+           f"at most half the scenes): **{'yes' if wins else 'no'}**.", "",
+           "## Fitted weights per leave-one-out scene (hand -> learned)", "",
+           "| scene | " + " | ".join(LEAVES) + " |", "|---" * (1 + len(LEAVES)) + "|"]
+    for s in df.scene.unique():
+        h, l_ = df[(df.scene == s) & (df.weights == "hand")].iloc[0], df[(df.scene == s) & (df.weights == "learned")].iloc[0]
+        md.append(f"| {s} | " + " | ".join(f"{h[k]:.4g} -> {l_[k]:.4g}" for k in LEAVES) + " |")
+    md += ["", "The fit's trajectory (every checkpoint, soft training loss, validation per noise level, leaves) is "
+           "`motion_tuning_steps.csv`; the learned weights are `tuning/motion_<scene>.json` (`pfmap evaluate "
+           "--methods pfmap_plus --params FILE` for that scene only: the file was fitted without that scene).", "",
+           f"Generated in {seconds:.0f} s (wall, shared 2-core CPU)."]
+    return md
 
 
 def main():
-    scenes = sys.argv[1:] or ["zara1"]
+    scenes = sys.argv[1:] or list(SCENES)
     t0 = time.perf_counter()
-    rows = []
-    md = ["# Fitting pfmap_plus with optax through the soft path (issue 11, item 3)", "",
-          f"Written by `experiments/tune_motion.py`. Fit on the scene's training split ({N_TRAIN} windows by "
-          f"stride, minibatches of {BATCH}, adam lr {LR}, gradient norm clipped at 1, {STEPS} steps, soft "
-          f"tau {tm.SOFT_TAU}), from the grid's choice; hard model scored on the validation split (every "
-          f"{STRIDE}nd window) every {EVAL_EVERY} steps. Tuned: {', '.join(tm.TUNED)}, map "
-          f"{', '.join(tm.MAP_TUNED)}. Test splits never read.", "",
-          "| scene | grid choice val ADE/FDE | best fitted val ADE/FDE (step) | beats the grid? |", "|---|---|---|---|"]
+    rows, steps = [], []
     for s in scenes:
-        hist, _ = fit_scene(s)
-        rows += hist
-        g = hist[0]
-        b = min(hist, key=lambda h: h["val_ade"] + h["val_fde"])
-        beats = b["val_ade"] + b["val_fde"] < g["val_ade"] + g["val_fde"] - 1e-4
-        md.append(f"| {s} | {g['val_ade']:.4f}/{g['val_fde']:.4f} | {b['val_ade']:.4f}/{b['val_fde']:.4f} "
-                  f"(step {b['step']}) | {'yes' if beats else 'no'} |")
-    df = pd.DataFrame(rows)
+        fit, n_val = fit_scene(s)
+        rows += rows_of(s, fit, n_val)
+        steps += [{"scene": s, **h} for h in fit.history]
+    df, st = pd.DataFrame(rows), pd.DataFrame(steps)
     df.to_csv(OUT / "motion_tuning.csv", index=False, float_format="%.5f")
-    md += ["", "Trajectory of the fit (validation every " f"{EVAL_EVERY} steps; values after the step):", "",
-           "| scene | step | soft train loss | val ADE/FDE | " + " | ".join(tm.TUNED) + " | "
-           + " | ".join(tm.MAP_TUNED) + " |", "|---" * (4 + len(tm.TUNED) + len(tm.MAP_TUNED)) + "|"]
-    for h in rows:
-        md.append(f"| {h['scene']} | {h['step']} | {h['train_soft_loss']:.4f} | {h['val_ade']:.4f}/{h['val_fde']:.4f} | "
-                  + " | ".join(f"{h[k]:.4g}" for k in tm.TUNED) + " | "
-                  + " | ".join(f"{h['map.' + k]:.4g}" for k in tm.MAP_TUNED) + " |")
-    md += ["", f"Generated in {time.perf_counter() - t0:.0f} s (wall, shared 2-core CPU). The shipped values stay "
-           "the grid's (`results/motion_selection.md`) unless a fit beats them on validation."]
+    st.to_csv(OUT / "motion_tuning_steps.csv", index=False, float_format="%.5f")
+    md = report(df, st, time.perf_counter() - t0)
     (OUT / "motion_tuning.md").write_text("\n".join(md) + "\n")
     print("\n".join(md))
 

@@ -1,19 +1,24 @@
 """Gradient tuning of ``pfmap_plus`` (``models.plus``) through the soft path, with optax.
 
-``soft_predict_one`` keeps the model's speed model (and group blend), docs/method.md's neighbour
-region, the scaled map and the goal bowl, and replaces the hard path by
-``path.soft``'s ``soft_relax_from``: a soft relaxation with the goal bowl as a stop action (temperature
-``tau``), the expected positions of the Boltzmann walk, walked at ``s(t)`` by the same
-``walk_at_profile``. The grid scale only sizes the grid (``stop_gradient``). Impassable
-cells cost ``path.soft.BLOCKED_COST`` per metre and cannot be stopped in (``UNREACHED``),
-so everything is finite. As ``tau -> 0`` it tends to the hard ``models.plus.predict_batch``
+``soft_predict_one`` keeps the model's speed model (``models.plus.speed_model`` under the
+config's velocity fields, so the adaptive least-squares velocity of today's defaults, and the
+group blend), docs/method.md's neighbour region, the scaled map and the goal bowl, and
+replaces the hard path by ``path.soft``'s ``soft_relax_from``: a soft relaxation with the goal
+bowl as a stop action (temperature ``tau``), the expected positions of the Boltzmann walk,
+walked at ``s(t)`` by the same ``walk_at_profile``. The grid scale only sizes the grid
+(``stop_gradient``). Impassable cells cost ``path.soft.BLOCKED_COST`` per metre and cannot be
+stopped in (``UNREACHED``), so everything is finite. As ``tau -> 0`` the Boltzmann walk
+becomes the average of the tied cell descents, which lies close to the hard model's
+any-angle (shortcut) path: with ``methods.plus.plus_config``'s defaults the soft and hard
+``predict_batch`` agree to a few centimetres on average, clean and with tracker noise
 (``tests/tune/test_motion_tune.py``). No candidates (phi_c has weight 0 in ``pfmap_plus``).
 
 Tuned leaves (``TUNED``), every continuous parameter with a gradient: the speed model
 (``decel``, ``kappa``), the group term (``social_w``, ``social_sx``, ``social_sv``), the
 goal weight ``w_goal`` (its spread ``sigma_goal`` is a gauge freedom: only
-``w_goal / sigma^2`` enters, so it stays fixed) and the map weights ``w0`` (signed),
-``nbr_scale``, ``mu``, ``nu``, ``cost_scale``. Positive leaves are ``POS_FLOOR + softplus(raw)``.
+``w_goal / sigma^2`` enters, so it stays fixed) and the map weights ``w0`` (signed, raw
+``w0 / SIGNED_UNIT``), ``nbr_scale``, ``mu``, ``nu``, ``cost_scale``. Positive leaves are
+``POS_FLOOR + exp(raw)``, so an adam step moves every leaf by about the same fraction.
 ``eta`` stays at its value (0 in ``pfmap_plus``: phi_dmin off), ``cand_w`` too.
 
 Factories (STYLE habit 7): ``make_motion_step`` returns a pure jitted optax step.
@@ -41,31 +46,34 @@ from pfmap_jax.types import Query
 TUNED = ("decel", "kappa", "social_w", "social_sx", "social_sv", "w_goal")
 MAP_TUNED = ("w0", "nbr_scale", "mu", "nu", "cost_scale")
 SIGNED = ("w0",)
+SIGNED_UNIT = 5.0  # raw = w0 / 5: the paper's 5 is raw 1, so adam moves it ~lr relative like the others
 POS_FLOOR = 1e-4
 SOFT_TAU = 0.01
 N_SOFT = 64  # soft sweeps and walk steps (the 35-row grid's longest useful path)
 
 
-def _softplus_inv(x):
-    x = np.maximum(np.asarray(x, np.float64) - POS_FLOOR, 1e-6)
-    return jnp.asarray(x + np.log(-np.expm1(-x)), jnp.float32)
+def _pos_inv(x):
+    return jnp.asarray(np.log(np.maximum(np.asarray(x, np.float64) - POS_FLOOR, 1e-12)), jnp.float32)
+
+
+def _pos(r):
+    return POS_FLOOR + jnp.exp(r)
 
 
 def unconstrain(params: MotionParams) -> dict:
     """The tuned leaves of ``params`` as unconstrained reals (``{name: []}``; map ones as
     ``map.<name>``)."""
-    raw = {k: _softplus_inv(getattr(params, k)) for k in TUNED}
+    raw = {k: _pos_inv(getattr(params, k)) for k in TUNED}
     for k in MAP_TUNED:
         v = getattr(params.map, k)
-        raw["map." + k] = jnp.asarray(v, jnp.float32) if k in SIGNED else _softplus_inv(v)
+        raw["map." + k] = jnp.asarray(v / SIGNED_UNIT, jnp.float32) if k in SIGNED else _pos_inv(v)
     return raw
 
 
 def constrain(raw: dict, base: MotionParams) -> MotionParams:
     """``base`` with the tuned leaves from ``raw`` (positives > ``POS_FLOOR``)."""
-    pos = lambda r: POS_FLOOR + jax.nn.softplus(r)  # noqa: E731
-    top = {k: pos(raw[k]) for k in TUNED}
-    mp = {k: (raw["map." + k] if k in SIGNED else pos(raw["map." + k])) for k in MAP_TUNED}
+    top = {k: _pos(raw[k]) for k in TUNED}
+    mp = {k: (SIGNED_UNIT * raw["map." + k] if k in SIGNED else _pos(raw["map." + k])) for k in MAP_TUNED}
     return base._replace(**top, map=base.map._replace(**mp))
 
 

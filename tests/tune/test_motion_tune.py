@@ -1,8 +1,11 @@
 """The soft path with a stop action (path/soft.py) and pfmap_plus's optax tuning
-(tune/motion.py): the soft cost-to-go tends to the hard one (path.relax.relax_from) as
-tau -> 0, the Boltzmann walk ends in the bowl's cell, the reparametrisation round-trips;
-under -m slow, on real queries: soft close to hard, finite gradients for every tuned leaf,
-and optax steps that lower the loss."""
+(tune/motion.py, tune/motion_fit.py): the soft cost-to-go tends to the hard one
+(path.relax.relax_from) as tau -> 0, the Boltzmann walk ends in the bowl's cell, the
+reparametrisation round-trips; on real queries under today's pfmap_plus defaults: the
+soft predictor stays close to the hard model, clean and with tracker noise (it must follow
+the hard model's velocity rule); fit_motion returns the best checkpoint's weights, never a
+checkpoint worse than the start on any validation batch under "worst"; under -m slow:
+finite gradients for every tuned leaf and optax steps that lower the loss."""
 from __future__ import annotations
 
 import jax
@@ -62,33 +65,70 @@ def test_reparametrisation_round_trips_and_keeps_positives_positive():
         np.testing.assert_allclose(float(getattr(back.map, k)), float(getattr(p.map, k)), rtol=1e-4)
     low = tm.constrain({k: jnp.asarray(-50.0) for k in tm.unconstrain(p)}, p)
     assert all(float(getattr(low, k)) > 0 for k in tm.TUNED)
-    assert float(low.map.w0) == -50.0  # signed
+    assert float(low.map.w0) == -50.0 * tm.SIGNED_UNIT  # signed
 
 
 @pytest.fixture(scope="module")
 def real():
-    from pfmap_jax.data.windows import WindowConfig, scene_batch
+    """hotel validation windows (every 200th), clean and with 0.1 m of tracker noise, and
+    pfmap_plus's config for hotel with today's defaults (its velocity row)."""
+    from pfmap_jax.data.windows import WindowConfig
+    from pfmap_jax.harness.noise import noisy_scene_batch
+    from pfmap_jax.methods import Context
+    from pfmap_jax.methods.plus import plus_config, plus_options
     from pfmap_jax.types import query_arrays
 
-    b = scene_batch("hotel", "val", WindowConfig(pred_len=12))
-    b = b.take(np.arange(0, b.size, 400))
-    cfg = mm.MotionConfig(map=mm.motion_map_config(12))
-    return b, query_arrays(b), cfg
+    window = WindowConfig(pred_len=12)
+    clean, noisy = (noisy_scene_batch("hotel", "val", window, s)[0] for s in (0.0, 0.1))
+    idx = np.arange(0, clean.size, 200)
+    clean, noisy = clean.take(idx), noisy.take(idx)
+    ctx = Context(window=window, scene="hotel")
+    cfg = plus_config(ctx, plus_options(ctx))
+    assert cfg.velocity == "adaptive"
+    return clean, query_arrays(clean), cfg, noisy
 
 
-@pytest.mark.slow
-def test_soft_predictions_are_close_to_the_hard_model(real):
-    b, q, cfg = real
+@pytest.mark.parametrize("noisy", [False, True])
+def test_soft_predictions_follow_the_hard_model(real, noisy):
+    """Soft (tau 0.01) against hard pfmap_plus with today's defaults; with 0.1 m of noise the
+    velocity rule dominates the gap, so a soft predictor with another rule fails here."""
+    from pfmap_jax.types import query_arrays
+
+    b, q, cfg, nb = real
+    if noisy:
+        b, q = nb, query_arrays(nb)
     p = mm.motion_params()
     soft = np.asarray(tm.soft_predict_chunk(p, cfg, q))
     hard = mm.MotionModel(p, cfg).forecast_local(b).traj
     gap = np.linalg.norm(soft - hard, axis=-1)
-    assert np.isfinite(soft).all() and gap.mean() < 0.1 and np.median(gap[:, -1]) < 0.15, gap.mean()
+    assert np.isfinite(soft).all() and gap.mean() < 0.06 and np.median(gap[:, -1]) < 0.1, (gap.mean(),
+                                                                                          np.median(gap[:, -1]))
+
+
+def test_fit_returns_the_best_checkpoint_and_never_a_worse_one(real):
+    """A deliberately wild fit (lr 0.5): the result is the checkpoint the history says is best
+    (its hard scores recomputed), under "worst" no worse than the start on either batch."""
+    from pfmap_jax.tune.motion_fit import MotionFitConfig, fit_motion, hard_scores
+
+    b, _, cfg, nb = real
+    base = mm.motion_params()
+    fc = MotionFitConfig(steps=12, batch_size=8, lr=0.5, eval_every=3, patience=10, criterion="worst")
+    fit = fit_motion(base, cfg, b, [b, nb], fc)
+    h = {r["step"]: r for r in fit.history}
+    assert [r["step"] for r in fit.history] == [0, 3, 6, 9, 12]
+    assert fit.history[0]["criterion"] == 0.0
+    best = h[fit.best_step]
+    assert best["criterion"] == min(r["criterion"] for r in fit.history)
+    got = hard_scores(fit.params, cfg, [b, nb])
+    for i, (a, f) in enumerate(got):
+        np.testing.assert_allclose([a, f], [best[f"val_ade_{i}"], best[f"val_fde_{i}"]], rtol=1e-6)
+        assert a + f <= fit.history[0][f"val_ade_{i}"] + fit.history[0][f"val_fde_{i}"] + 1e-9
+    assert len({round(r["criterion"], 6) for r in fit.history}) > 1  # the fit moved the weights
 
 
 @pytest.mark.slow
 def test_gradients_reach_the_tuned_leaves_and_steps_lower_the_loss(real):
-    b, q, cfg = real
+    b, q, cfg, _ = real
     p = mm.motion_params(decel=0.003, kappa=0.3, social_w=0.3)
     raw = tm.unconstrain(p)
     fut = jnp.asarray(b.fut, jnp.float32)
