@@ -5,7 +5,8 @@ reparametrisation round-trips; on real queries under today's pfmap_plus defaults
 soft predictor stays close to the hard model, clean and with tracker noise (it must follow
 the hard model's velocity rule); fit_motion returns the best checkpoint's weights, never a
 checkpoint worse than the start on any validation batch under "worst"; under -m slow:
-finite gradients for every tuned leaf and optax steps that lower the loss."""
+finite gradients for every tuned leaf and optax steps that lower the loss, and with a scene
+memory (zara) the soft predictor close to the hard one and a gradient for each memory weight."""
 from __future__ import annotations
 
 import jax
@@ -141,3 +142,49 @@ def test_gradients_reach_the_tuned_leaves_and_steps_lower_the_loss(real):
         raw, state, loss, finite = step(raw, state, p, q, fut, jnp.asarray(tm.SOFT_TAU))
         assert bool(finite)
     assert float(tm.soft_loss(raw, p, cfg, q, fut)) < first
+
+
+@pytest.fixture(scope="module")
+def zara_memory():
+    """zara1's validation windows of crowds_zara02 (every 10th of the first 300) and the memory
+    of crowds_zara03's training file (the leave-one-file-out rule of data.sites)."""
+    from pfmap_jax.data.readers import bundled_obstacles, read_trajectories, split_files
+    from pfmap_jax.data.windows import WindowConfig, windows_from_frame
+    from pfmap_jax.maps.memory import build_layers
+    from pfmap_jax.methods import Context
+    from pfmap_jax.methods.plus import plus_config, plus_options
+
+    window = WindowConfig(pred_len=12)
+    path = next(p for p in split_files("zara1", "val") if "zara02" in p.name)
+    b = windows_from_frame(read_trajectories(path), window, name="crowds_zara02",
+                           obstacles=bundled_obstacles("crowds_zara02"))
+    b = b.take(np.arange(0, min(300, b.size), 10))
+    layers = build_layers([read_trajectories(p) for p in split_files("zara1", "train") if "zara03" in p.name], 10)
+    ctx = Context(window=window, scene="zara1")
+    return b, layers, plus_config(ctx, plus_options(ctx))
+
+
+@pytest.mark.slow
+def test_soft_memory_terms_follow_the_hard_model_and_carry_gradients(zara_memory):
+    """With a memory the soft predictor stays close to the hard one (goal along the flow, lane
+    costs), and every memory weight gets a gradient, also from 0 (the memory off)."""
+    from pfmap_jax.maps.memory import MemoryInput, device_layers, memory_params
+    from pfmap_jax.types import query_arrays
+
+    b, layers, cfg = zara_memory
+    p, q, fut = mm.motion_params(**{"social_w": 0.5}), query_arrays(b), jnp.asarray(b.fut, jnp.float32)
+    origin, rot = jnp.asarray(b.origin, jnp.float32), jnp.asarray(b.rotation, jnp.float32)
+    dev = device_layers(layers)
+    mp = memory_params(path_w=2.0, density_w=1.0, goal_w=0.5)
+    hard = mm.MotionModel(p, cfg, memory=(layers, mp)).forecast_local(b).traj
+    plain = mm.MotionModel(p, cfg).forecast_local(b).traj
+    assert np.abs(hard - plain).max() > 0.05  # the memory moves these windows
+    soft = np.asarray(tm.soft_predict_chunk(p, cfg, q, mem=MemoryInput(dev, mp, origin, rot)))
+    gap = np.linalg.norm(soft - hard, axis=-1)
+    assert gap.mean() < 0.06 and np.median(gap[:, -1]) < 0.1, (gap.mean(), np.median(gap[:, -1]))
+    for start in (mp, memory_params()):
+        raw = tm.unconstrain(p, start)
+        grads = jax.grad(tm.soft_loss)(raw, p, cfg, q, fut, tm.SOFT_TAU, tm.N_SOFT, MemoryInput(dev, start, origin, rot))
+        for k in tm.MEMORY_TUNED:
+            g = float(grads["memory." + k])
+            assert np.isfinite(g) and abs(g) > 0, (k, g)
