@@ -32,7 +32,7 @@ from pfmap_jax import memo
 from pfmap_jax.data.windows import WindowConfig, scene_batch
 from pfmap_jax.grid import GridConfig
 from pfmap_jax.harness.evaluate import evaluate
-from pfmap_jax.maps.batch import batch_query_maps
+from pfmap_jax.maps.query import query_maps
 from pfmap_jax.methods import Context
 from pfmap_jax.methods.pfmap import model_from_context
 from pfmap_jax.path import reference
@@ -155,7 +155,7 @@ def bench_batch(model, batch: Batch, cfg: BenchConfig) -> dict:
 
     # map construction (personality, destination, eq. 13)
     args = (params, query_arrays(batch), jnp.asarray(cand, jnp.float32), jnp.asarray(cand_mask))
-    tm = time_jitted(lambda prm, q, c, m: batch_query_maps(prm, mcfg, q, c, m), args, cfg.repeats)
+    tm = time_jitted(lambda prm, q, c, m: query_maps(prm, mcfg, q, c, m), args, cfg.repeats)
     fm, dest, _person = tm["out"]
     row["map"] = _stage(tm, B)
 
