@@ -1,4 +1,4 @@
-"""Geometry of the feature-map grid (static configuration), and ``safe_norm``.
+"""Geometry of the feature-map grid (static configuration), ``safe_norm`` and ``materialise``.
 
 The 7 m x 3.5 m rectangle ahead of the agent in 0.2 m cells: row ``i`` spans ``x in
 [x_min + i cell, x_min + (i + 1) cell)``, column ``j`` likewise in y; 35 rows (x 0..7 m) by 18
@@ -20,9 +20,9 @@ def safe_norm(x, axis: int = -1):
 
 def materialise(x):
     """``x`` itself as its own kernel (a product reduction with 1 over a new leading axis:
-    exact, and a fusion root on XLA:CPU), so that no consumer fuses, and FMA-contracts, its
-    producers. (``lax.optimization_barrier`` does not survive XLA:CPU's pipeline as a fusion
-    boundary.)"""
+    exact, and a fusion root on XLA:CPU), so that no consumer fuses its producers: none
+    FMA-contracts them or recomputes them per element. (``lax.optimization_barrier`` does not
+    survive XLA:CPU's pipeline as a fusion boundary.)"""
     return jnp.prod(jnp.stack([x, jnp.ones_like(x)]), axis=0)
 
 

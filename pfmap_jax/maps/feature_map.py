@@ -38,7 +38,8 @@ Cell rules (readings; see ``MapConfig`` for the options):
 * phi_dmin: eta (once, not per neighbour) on cells whose centre is within ``d`` of some
   neighbour's last seen position (figure 5f), only when ``d > 0``.
 
-Layout (XLA:CPU, batch 4096: about 3x the time of the per-agent kernels vmapped):
+Layout (XLA:CPU, 4096 univ queries: 40 ms for the map stage, against 130-180 ms for the
+per-agent kernels vmapped):
 
 * phi_v / phi_dmin: the squared offsets of the cell centres are separable (``dx^2`` depends
   on the row, ``dy^2`` on the column), so only ``[K, H]`` and ``[K, W]`` are computed, and
@@ -127,8 +128,9 @@ def sqrt_threshold(d):
 
 
 def _squares(x):
-    """``x * x`` rounded on its own and materialised. x [...] -> [...]."""
-    return materialise(x * x)
+    """``x * x`` rounded on its own and materialised (as ``grid.materialise``, reduced over a
+    trailing axis: the layout the separable disc test vectorises best). x [...] -> [...]."""
+    return jnp.prod(jnp.stack([x * x, jnp.ones_like(x)], axis=-1), axis=-1)
 
 
 def _norm(x):
@@ -148,7 +150,7 @@ def scatter_cells(grid: GridConfig, xy, vals):
     hw = grid.rows * grid.cols
     i, j, inside = grid.cell_of(xy)  # [B, N]
     v = jnp.where(inside, vals, 0.0)
-    idx = (jnp.arange(B, dtype=jnp.int32)[:, None] * hw + i * grid.cols + j).reshape(-1)
+    idx = (jnp.arange(B, dtype=jnp.int32)[:, None] * hw + (i * grid.cols + j)).reshape(-1)
     out = jnp.zeros(B * hw, vals.dtype).at[idx].add(v.reshape(-1), mode="promise_in_bounds")
     return out.reshape((B,) + grid.shape)
 
@@ -309,7 +311,8 @@ def build_map(params: MapParams, cfg: MapConfig, obs, nbr, nbr_mask, person, seg
     else:
         phi_l = zeros
     if cfg.on("speed"):
-        near = jax.vmap(lambda s, r: within_cells(g, s[None], sqrt_threshold(r)[None], dtype))(start, v * cfg.horizon)
+        near = jax.vmap(lambda s, r: within_cells(g, s[None], sqrt_threshold(r)[None], dtype))(
+            start, v * cfg.horizon)
         phi_v = jnp.where(near, params.nu, 0.0)
     else:
         phi_v = zeros

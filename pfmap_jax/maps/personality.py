@@ -33,7 +33,7 @@ import jax
 import jax.numpy as jnp
 
 from pfmap_jax.grid import safe_norm
-from pfmap_jax.types import first, one_batch
+from pfmap_jax.types import first
 
 
 class Personality(NamedTuple):
@@ -134,19 +134,24 @@ def _mean_distance(hist_mask, hist_nn, d_alone: float):
     return d.astype(hist_nn.dtype)
 
 
-def personalities(hist, hist_mask, hist_nn, *, f: int = 8, min_points: int = 3, still_eps: float = 1e-4,
-                  d_alone: float = 0.0) -> Personality:
-    """(l, v, d) of a batch. hist [B, L, 2], hist_mask [B, L] bool, hist_nn [B, L] -> Personality, [B] each.
-
-    ``hist_nn`` is the distance to the nearest other agent at each step (inf if alone).
-    Static keywords: ``f`` segment length, ``min_points`` smallest short segment that
-    counts, ``still_eps`` metres under which a chord is zero, ``d_alone`` fallback of d.
-    Inside a jitted caller XLA drops a feature no output reads.
-    """
+def _keywords(*, f: int = 8, min_points: int = 3, still_eps: float = 1e-4, d_alone: float = 0.0):
+    """The static keywords of ``personalities``, checked."""
     if f < 2:
         raise ValueError(f"segment length f must be >= 2, got {f}")
     if min_points < 2:
         raise ValueError(f"min_points must be >= 2, got {min_points}")
+    return f, min_points, still_eps, d_alone
+
+
+def personalities(hist, hist_mask, hist_nn, **kw) -> Personality:
+    """(l, v, d) of a batch. hist [B, L, 2], hist_mask [B, L] bool, hist_nn [B, L] -> Personality, [B] each.
+
+    ``hist_nn`` is the distance to the nearest other agent at each step (inf if alone).
+    Static keywords: ``f`` segment length (8), ``min_points`` smallest short segment that
+    counts (3), ``still_eps`` metres under which a chord is zero (1e-4), ``d_alone`` fallback of d (0).
+    Inside a jitted caller XLA drops a feature no output reads.
+    """
+    f, min_points, still_eps, d_alone = _keywords(**kw)
     hist = jnp.asarray(hist)
     hist_mask = jnp.asarray(hist_mask, bool)
     hist_nn = jnp.asarray(hist_nn, hist.dtype)
@@ -158,5 +163,13 @@ def personalities(hist, hist_mask, hist_nn, *, f: int = 8, min_points: int = 3, 
 
 
 def personality(hist, hist_mask, hist_nn, **kw) -> Personality:
-    """``personalities`` of one agent: hist [L, 2], hist_mask [L], hist_nn [L] -> Personality, [] each."""
-    return first(personalities(*one_batch((hist, hist_mask, hist_nn)), **kw))
+    """``personalities`` of one agent: hist [L, 2], hist_mask [L], hist_nn [L] -> Personality, [] each.
+    The history is packed as a batch of one; the per-agent features are the ones ``personalities``
+    vmaps, so that ``jax.vmap(personality)`` computes what ``personalities`` does."""
+    f, min_points, still_eps, d_alone = _keywords(**kw)
+    hist = jnp.asarray(hist)
+    hist_mask = jnp.asarray(hist_mask, bool)
+    hist_nn = jnp.asarray(hist_nn, hist.dtype)
+    pts, msk = first(pack_history(hist[None], hist_mask[None]))
+    return Personality(_linearity(pts, msk, f, min_points, still_eps), _mean_step(hist, hist_mask),
+                       _mean_distance(hist_mask, hist_nn, d_alone))

@@ -24,7 +24,7 @@ import jax.numpy as jnp
 
 from pfmap_jax.maps.destination import predict_destination
 from pfmap_jax.maps.feature_map import FeatureMap, build_map
-from pfmap_jax.maps.personality import Personality, personalities
+from pfmap_jax.maps.personality import Personality, personalities, personality
 from pfmap_jax.maps.region import region_distance, region_mask
 from pfmap_jax.params import MapConfig, MapParams
 from pfmap_jax.types import Batch, Query, first, one_batch, query_arrays
@@ -38,13 +38,15 @@ class QueryMap(NamedTuple):
     person: Personality  # l, v, d: each [B]
 
 
-def batch_query_map(params: MapParams, cfg: MapConfig, q: Query, cand, cand_mask) -> QueryMap:
+def batch_query_map(params: MapParams, cfg: MapConfig, q: Query, cand, cand_mask, person=None) -> QueryMap:
     """Personality, destination and feature map of a batch. Jittable with ``cfg`` static.
 
     q: ``Query`` fields [B, ...]; cand [B, k, p, 2] candidate futures in each query's frame;
-    cand_mask [B, k]. Returns ``QueryMap`` [B, ...].
+    cand_mask [B, k]; person: the ``personalities`` of q when already known. Returns
+    ``QueryMap`` [B, ...].
     """
-    person = personalities(q.hist, q.hist_mask, q.hist_nn, f=q.obs.shape[1])
+    if person is None:
+        person = personalities(q.hist, q.hist_mask, q.hist_nn, f=q.obs.shape[1])
     if cfg.neighbour_region != "all":  # METHOD.md s.2's rectangle (maps.region)
         region = cfg.neighbour_region
         person = person._replace(d=jax.vmap(lambda o, n, m: region_distance(o, n, m, region))(q.obs, q.nbr, q.nbr_mask))
@@ -59,8 +61,10 @@ def batch_query_map(params: MapParams, cfg: MapConfig, q: Query, cand, cand_mask
 
 def query_map(params: MapParams, cfg: MapConfig, q: Query, cand, cand_mask) -> QueryMap:
     """``batch_query_map`` of one query: q fields without the leading B, cand [k, p, 2],
-    cand_mask [k]."""
-    return first(batch_query_map(params, cfg, *one_batch((q, cand, cand_mask))))
+    cand_mask [k]. (The personality is ``personality``'s, so that ``jax.vmap(query_map)``
+    computes the batch's values: vmapped, a packed batch of one fuses differently.)"""
+    person = personality(q.hist, q.hist_mask, q.hist_nn, f=q.obs.shape[0])
+    return first(batch_query_map(params, cfg, *one_batch((q, cand, cand_mask, person))))
 
 
 @functools.partial(jax.jit, static_argnames=("cfg",))

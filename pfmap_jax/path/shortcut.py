@@ -26,7 +26,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from pfmap_jax.grid import GridConfig
+from pfmap_jax.grid import GridConfig, materialise
 from pfmap_jax.path.walk import T_CELLS, cell_vertices, descend_points, resample, walk_cells
 
 N_MAX = 96  # vertices a shortcut path may have (a longer one keeps its cell-centre polyline)
@@ -34,14 +34,6 @@ N_MAX = 96  # vertices a shortcut path may have (a longer one keeps its cell-cen
 # collinear runs price within float rounding of their chord, and a tighter bound lets a
 # 10 um change of the input decide between two polylines decimetres apart
 SHORTCUT_RTOL = 1e-3
-
-
-def _materialise(x):
-    """``x`` itself, as its own kernel (a product reduction with 1: exact), so that XLA does
-    not recompute its producers inside every consumer element (here: the vertex selects
-    inside each of the samples of every segment). Reduced over a leading axis of 2, so
-    the kernel vectorises along x's own layout."""
-    return jnp.prod(jnp.stack([x, jnp.ones_like(x)], axis=0), axis=0)
 
 
 def sample_taps(a, b, grid: GridConfig, samples: int):
@@ -142,7 +134,7 @@ def shortcut_pass(verts, n, cost, grid: GridConfig, window: int = 24, samples: i
     """
     B, V, _ = verts.shape
     hw = grid.rows * grid.cols
-    verts = _materialise(verts)
+    verts = materialise(verts)
     live = jnp.any(n > 0)  # always (n >= 2), unknown to XLA
     # the cost map as a buffer of its own: XLA otherwise fuses its producers (the map, softplus,
     # selects) into the edge gathers below and recomputes them at every sample point
@@ -151,7 +143,7 @@ def shortcut_pass(verts, n, cost, grid: GridConfig, window: int = 24, samples: i
 
     def lookup_for(b0):
         # the flat indices as their own (vectorised) kernel, the gather a plain indexed load
-        return lambda flat: flat_cost.at[_materialise(b0 + flat)].get(mode="promise_in_bounds")
+        return lambda flat: flat_cost.at[materialise(b0 + flat)].get(mode="promise_in_bounds")
 
     prefix = jax.vmap(lambda v, nn, b0: _edge_prefix(v, nn, lookup_for(b0), grid, samples))(verts, n, base)
 

@@ -9,7 +9,7 @@ import pytest
 
 from pfmap_jax.grid import GridConfig
 from pfmap_jax.maps.destination import constant_speed_point, predict_destination, predict_destinations
-from pfmap_jax.maps.feature_map import FeatureMap, MapTerms, build_map, sqrt_threshold, with_infinities
+from pfmap_jax.maps.feature_map import MapTerms, build_map, sqrt_threshold, with_infinities
 from pfmap_jax.maps.influence import central_motion, imp, neighbour_influence
 from pfmap_jax.params import ALL_TERMS, K_MAX, MapConfig, MapParams, default_params
 from pfmap_jax.types import first, one_batch
