@@ -37,6 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from pfmap_jax.errors import DataError
+from pfmap_jax.grid import safe_norm
 
 N_BINS = 8
 BIN_DIRS = np.stack([np.cos(np.arange(N_BINS) * 2 * np.pi / N_BINS),
@@ -135,7 +136,7 @@ def flow_heading(mem: MemoryLayers, xy, heading, n0=2.0):
     w = h * agree
     v = w @ dirs
     n = jnp.sum(w)
-    norm = jnp.sqrt(jnp.sum(v * v))
+    norm = safe_norm(v)
     d = jnp.where(norm > 1e-9, v / jnp.maximum(norm, 1e-9), heading)
     return d, n / (n + n0)
 
@@ -151,7 +152,7 @@ def flow_rollout(mem: MemoryLayers, x0, heading, s, w):
         x, h = carry
         d, c = flow_heading(mem, x, h)
         g = h + w * c * d
-        n = jnp.sqrt(jnp.sum(g * g))
+        n = safe_norm(g)
         h2 = jnp.where(n > 1e-9, g / jnp.maximum(n, 1e-9), h)
         x2 = x + uj * h2
         return (x2, h2), x2

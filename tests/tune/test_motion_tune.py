@@ -188,3 +188,21 @@ def test_soft_memory_terms_follow_the_hard_model_and_carry_gradients(zara_memory
         for k in tm.MEMORY_TUNED:
             g = float(grads["memory." + k])
             assert np.isfinite(g) and abs(g) > 0, (k, g)
+
+
+def test_memory_goal_has_finite_gradients_where_the_memory_holds_nothing():
+    """Where no memory point agrees (an empty memory: the flow vector is 0) the goal walks
+    straight, and its gradient in every input stays finite (the tuner skips a non-finite step)."""
+    from pfmap_jax.maps.memory import MemoryLayers, memory_goal, memory_params
+
+    z = np.zeros((6, 6), np.float32)
+    layers = MemoryLayers(np.zeros(2, np.float32), np.float32(0.5), np.zeros((6, 6, 8), np.float32), z, z)
+    s = jnp.cumsum(jnp.full(12, 0.4))
+
+    def goal(w, u):
+        return jnp.sum(memory_goal(layers, memory_params(goal_w=w), jnp.ones(2), jnp.eye(2), jnp.ones(2),
+                                   jnp.array([1.0, 0.0]), s * u))
+
+    np.testing.assert_allclose(float(goal(0.3, 1.0)), 2.0 + s[-1], rtol=1e-6)
+    grads = jax.grad(goal, argnums=(0, 1))(0.3, 1.0)
+    assert all(np.isfinite(float(g)) for g in grads), grads
