@@ -31,6 +31,7 @@ the three with memory; ~5 min a scene on the shared 2-core CPU).
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 import time
@@ -54,6 +55,7 @@ OUT = Path(__file__).resolve().parents[1] / "results"
 P, N_TRAIN, TRAIN_SEED, SEED = 12, 1024, 1, 0
 SIGMAS = (0.0, 0.05, 0.1)
 FIT = MotionFitConfig(steps=300, batch_size=128, lr=0.02, eval_every=20, patience=5, criterion="worst", seed=SEED)
+MEMORY_FIT = dataclasses.replace(FIT, steps=160, patience=4)  # the memory's fit: a shorter budget (2-core CPU)
 LEAVES = list(TUNED) + ["map." + k for k in MAP_TUNED]
 MEMORY_SCENES, FRAME_STEP = ("univ", "zara1", "zara2"), 10
 MEMORY_LEAVES = ["memory." + k for k in MEMORY_TUNED]
@@ -109,7 +111,7 @@ def fit_scene(scene: str, memory: bool = False):
         base_mem = memory_params(*(MEMORY_LOSO[scene][k] for k in ("memory_w", "memory_density_w", "memory_goal_w")))
     n_val = sum(w.batch.size for w in vals[0]) if memory else vals[0].size
     print(f"{scene}: validation {n_val} x {len(SIGMAS)} noise levels, memory {memory}", flush=True)
-    fit = fit_motion(base, cfg, train, vals, FIT, base_mem=base_mem,
+    fit = fit_motion(base, cfg, train, vals, MEMORY_FIT if memory else FIT, base_mem=base_mem,
                      log=lambda r: print(scene, {k: round(v, 4) for k, v in r.items()}, flush=True))
     noisy_scene_batch.cache_clear()
     (OUT / "tuning").mkdir(parents=True, exist_ok=True)
@@ -137,16 +139,17 @@ def rows_of(scene: str, fit, n_val: int, leaves: list) -> list[dict]:
 
 def report(df: pd.DataFrame, seconds: float, memory: bool) -> list[str]:
     leaves = LEAVES + (MEMORY_LEAVES if memory else [])
+    fc = MEMORY_FIT if memory else FIT
     md = ["# pfmap_plus's weights learned by gradient" + (" with the scene memory's weights" if memory else "")
           + " (issue 24, item 3)", "",
           "Written by `experiments/tune_motion.py` (module docstring: the protocol). Per leave-one-out scene S: "
           f"fit on {N_TRAIN} windows per noise level (sigma = {', '.join(f'{s:g}' for s in SIGMAS)} m on every "
           "position) of S's training split (the other four scenes' training files), loss mean ADE + FDE of "
-          f"the soft path (tau {FIT.tau}), adam lr {FIT.lr} on log-scale leaves, minibatches of {FIT.batch_size}, "
-          f"at most {FIT.steps} steps; every {FIT.eval_every} steps the hard model on S's whole validation "
+          f"the soft path (tau {fc.tau}), adam lr {fc.lr} on log-scale leaves, minibatches of {fc.batch_size}, "
+          f"at most {fc.steps} steps; every {fc.eval_every} steps the hard model on S's whole validation "
           f"split at the same noise levels (scored against the clean positions), criterion ADE + FDE "
-          f"over the levels, '{FIT.criterion}' (a checkpoint must beat the hand weights at every level), "
-          f"stop after {FIT.patience} checkpoints without a better one. 'hand' = the "
+          f"over the levels, '{fc.criterion}' (a checkpoint must beat the hand weights at every level), "
+          f"stop after {fc.patience} checkpoints without a better one. 'hand' = the "
           "shipped weights (`methods.plus.PLUS_LOSO[S]`, the paper's map weights); 'learned' = the best "
           "checkpoint (= hand when none beat it). p = 12, today's pfmap_plus defaults (adaptive velocity). "
           "Test splits never read. The validation split also chose the checkpoint, so 'learned' is "
