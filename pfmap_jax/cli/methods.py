@@ -14,7 +14,8 @@ from pfmap_jax.methods.noisy_steps import STEP_NOISE
 from pfmap_jax.methods.options import describe
 from pfmap_jax.methods.velocity_table import VELOCITY_KEYS, VELOCITY_LOSO, VELOCITY_POOLED
 from pfmap_jax.methods.pfmap import MAP_SAMPLER
-from pfmap_jax.methods.plus import CONTINUOUS, KINEMATIC_LOSO, KINEMATIC_POOLED, PLUS_DEFAULTS, PLUS_LOSO, PLUS_POOLED
+from pfmap_jax.methods.plus import (CONTINUOUS, KINEMATIC_LOSO, KINEMATIC_POOLED, MEMORY_KEYS, MEMORY_LOSO, PLUS_DEFAULTS,
+                                    PLUS_LOSO, PLUS_POOLED)
 
 SCENE_TABLES = "per test scene (`pfmap evaluate`), else the row chosen on every validation file (`pfmap predict`)"
 
@@ -57,6 +58,11 @@ def unset_defaults() -> dict:
         rows = {**{s: r[key] for s, r in VELOCITY_LOSO.items()}, None: VELOCITY_POOLED[key]}
         out[key] = (f"the velocity table (methods/velocity_table.py, results/tracker_noise.md), {SCENE_TABLES}: "
                     f"{by_scene({s: (int(v) if isinstance(v, bool) else v) for s, v in rows.items()})}")
+    for key in MEMORY_KEYS:
+        rows = {s: r[key] for s, r in MEMORY_LOSO.items()}
+        out[key] = ("read only with a memory: the memory table (methods/plus.py, results/memory_selection.md) "
+                    f"per test scene with `pfmap evaluate --memory auto`: {by_scene(rows)}; "
+                    "with `pfmap predict --memory`, the row that wins the memory's self-check")
     out["workers"] = "every CPU"
     out["dest_w"] = "the paper's 0.30, 0.15, 0.10 then wcs 0.80"
     return out

@@ -31,14 +31,18 @@ import sys
 
 import numpy as np
 
+from pfmap_jax import methods
 from pfmap_jax.data.formats import read_tracks
 from pfmap_jax.data.overlap import _position_keys
 from pfmap_jax.data.rates import to_model_rate
 from pfmap_jax.data.readers import file_stem, read_trajectories, split_files
 from pfmap_jax.data.sites import memory_files
+from pfmap_jax.data.windows import concat, windows_from_frame
 from pfmap_jax.errors import DataError
+from pfmap_jax.harness.agent_scores import world_future
 from pfmap_jax.harness.noise import file_seed, noisy_frame
 from pfmap_jax.maps.memory import MemoryLayers, build_layers, check_covers
+from pfmap_jax.methods.plus import MEMORY_KEYS, MEMORY_LOSO
 
 HOLD, SELF_MARGIN, SELF_MIN, SELF_MAX = 0.2, 0.002, 50, 2000
 RATE_RATIO = 2.0  # median walking steps further apart than this: another frame rate
@@ -140,8 +144,6 @@ def split_in_time(table, hold: float = HOLD):
 
 def candidate_rows() -> list[dict]:
     """All-zero and every distinct non-zero row of ``MEMORY_LOSO`` (chosen on bundled validation)."""
-    from pfmap_jax.methods.plus import MEMORY_KEYS, MEMORY_LOSO
-
     rows = [{k: 0.0 for k in MEMORY_KEYS}]
     for r in MEMORY_LOSO.values():
         r = {k: float(r[k]) for k in MEMORY_KEYS}
@@ -153,10 +155,6 @@ def candidate_rows() -> list[dict]:
 def self_check(tables, steps, window, options=(), params=None):
     """(option pairs of the winning row, note line): the module docstring's self-check of a
     user's memory tables (model-rate, frame numbers ``steps`` apart) at ``window``."""
-    from pfmap_jax import methods
-    from pfmap_jax.data.windows import concat, windows_from_frame
-    from pfmap_jax.harness.agent_scores import world_future
-
     firsts, lasts = zip(*(split_in_time(t) for t in tables))
     keep = [i for i, f in enumerate(firsts) if len(f)]
     zero = candidate_rows()[0]

@@ -1,5 +1,8 @@
 """``pfmap_plus``: the map decides where the agent goes, a speed model when.
 
+Over 400 lines: the model, its kinematic baseline and its sampler share the speed model, the
+config and the params in one module.
+
 Per query (one agent, agent frame), every piece a named kernel of a lower stage:
 
 1. **Neighbours** from docs/method.md s.2's rectangle (``maps.region``;
@@ -26,7 +29,7 @@ Per query (one agent, agent frame), every piece a named kernel of a lower stage:
 frame, ``MemoryInput``): D walks ``s(p)`` along the memory's agreeing flow instead of the
 straight line (``memory_goal``), and every cell's cost is divided by the memory's lane and
 density confidence there (``cell_factor``). Without a memory (``mem=None``) none of it is
-traced: the model is the same program as before memory existed.
+traced: the model is the program without the memory terms.
 
 ``predict_batch`` is the model for B queries, laid out for the batch (``batch_motion_field``,
 ``path.shortcut``); one query is a batch of one. It returns the ``Prediction``, the
