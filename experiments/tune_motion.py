@@ -23,11 +23,15 @@ with the scene memory's three weights tuned too (``tune.motion.MEMORY_TUNED``, f
 ``methods.plus.MEMORY_LOSO`` row), every window reading the memory of its site built from
 S's training files less its own recording (leave one file out, ``data.sites``'s rule for
 validation, applied to the training windows too; clean tracks, ``FRAME_STEP``); the start is
-the hand weights with the memory off. Writes results/motion_tuning_memory.md/.csv and
+the hand weights with ``MEMORY_LOSO[S]``'s memory weights (applied to every window with a
+site memory, of any site). Writes results/motion_tuning_memory.md/.csv and
 tuning/motion_memory_<scene>.json (with the memory weights under ``memory``).
 
+``--compare`` appends to motion_tuning_memory.md the memory fit against the two fits without
+memory (read from the CSVs).
+
 Run: ``nice python experiments/tune_motion.py [--memory] [scene ...]`` (default: the five, or
-the three with memory; ~5 min a scene on the shared 2-core CPU).
+the three with memory; ~5 min a scene on the shared 2-core CPU), then ``--compare``.
 """
 from __future__ import annotations
 
@@ -154,8 +158,8 @@ def report(df: pd.DataFrame, seconds: float, memory: bool) -> list[str]:
           "checkpoint (= hand when none beat it). p = 12, today's pfmap_plus defaults (adaptive velocity). "
           "Test splits never read. The validation split also chose the checkpoint, so 'learned' is "
           "optimistic here." + (" Memory: every window reads its site's memory built from S's training files "
-                                "less its own recording (clean tracks); 'hand' has the memory off (weights 0, "
-                                "`MEMORY_LOSO`)." if memory else ""), "",
+                                "less its own recording (clean tracks); 'hand' has `MEMORY_LOSO[S]`'s memory weights." if memory
+                                else ""), "",
           "## Validation ADE / FDE, hand against learned", "",
           "| scene | step | " + " | ".join(f"hand sigma={s:g}" for s in SIGMAS) + " | "
           + " | ".join(f"learned sigma={s:g}" for s in SIGMAS) + " |", "|---" * (2 + 2 * len(SIGMAS)) + "|"]
@@ -200,8 +204,32 @@ def report(df: pd.DataFrame, seconds: float, memory: bool) -> list[str]:
     return md
 
 
+def compare() -> list[str]:
+    """The memory fit against the fits without memory, from the two CSVs (``--compare``)."""
+    plain, mem = pd.read_csv(OUT / "motion_tuning.csv"), pd.read_csv(OUT / "motion_tuning_memory.csv")
+    md = ["", "## Against the model without memory (`--compare`: from motion_tuning.csv and this file's csv)", "",
+          "Validation ADE/FDE per noise level. 'memory hand' is `MEMORY_LOSO`'s row applied to every validation file "
+          "that has a site memory (its selection scored only the scene's own-site files, with noisy memories), so "
+          "it is not the selection's own figure.", "",
+          "| scene | sigma | no memory, hand | no memory, learned | memory, hand | memory, learned |",
+          "|---|---|---|---|---|---|"]
+    for s in mem.scene.unique():
+        rows = [plain[(plain.scene == s) & (plain.weights == "hand")], plain[(plain.scene == s) & (plain.weights == "learned")],
+                mem[(mem.scene == s) & (mem.weights == "hand")], mem[(mem.scene == s) & (mem.weights == "learned")]]
+        for g in SIGMAS:
+            md.append(f"| {s} | {g:g} | " + " | ".join(
+                f"{r.iloc[0][f'ade_{g:g}']:.4f}/{r.iloc[0][f'fde_{g:g}']:.4f}" if len(r) else "-" for r in rows) + " |")
+    return md
+
+
 def main():
     args = sys.argv[1:]
+    if args == ["--compare"]:
+        path = OUT / "motion_tuning_memory.md"
+        text = path.read_text().split("\n## Against the model without memory")[0].rstrip("\n")
+        path.write_text(text + "\n" + "\n".join(compare()) + "\n")
+        print("\n".join(compare()))
+        return
     memory = "--memory" in args
     scenes = [a for a in args if a != "--memory"] or list(MEMORY_SCENES if memory else SCENES)
     t0 = time.perf_counter()
