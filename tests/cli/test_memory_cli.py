@@ -94,6 +94,7 @@ def test_bad_memory_is_one_line_and_status_2(files, capsys, case, extra, named):
         assert word in lines[0], (word, lines[0])
 
 
+@pytest.mark.slow
 def test_evaluate_memory_auto_names_its_files_and_none_is_the_default(tmp_path, capsys):
     base = ["evaluate", "--scenes", "zara1", "--methods", "pfmap_plus", "--quiet"] + GOAL
     code, err = run(base + ["--out", str(tmp_path / "none")], capsys)

@@ -36,6 +36,7 @@ def _check_best_of_k(scenes):
     assert (rows.min_fde_k <= rows.fde + 1e-9).all(), rows[cols]
 
 
+@pytest.mark.slow
 def test_best_of_k_is_never_above_the_prediction_on_zara1():
     _check_best_of_k(["zara1"])  # where pfmap's samples missed its prediction
 

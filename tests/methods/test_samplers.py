@@ -63,7 +63,7 @@ def made():
     return get
 
 
-@pytest.mark.parametrize("name", SAMPLING)
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow) if n == "pfmap" else n for n in SAMPLING])
 def test_samples_shapes_seed_and_batch_independence(name, made):
     window, batch = _hotel()
     pr = made(name)

@@ -141,6 +141,7 @@ def test_table_is_the_selection_file():
     assert velocity_defaults(None) == velocity_defaults("not a scene")
 
 
+@pytest.mark.slow
 def test_velocity_last_option_gives_the_last_displacement_model():
     """``--set velocity=last`` (with the table's other keys at their neutral values) is the
     speed model of the last displacement, whatever the table says."""

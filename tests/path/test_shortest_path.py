@@ -197,6 +197,7 @@ def test_walk_zero_length_and_single_cell():
     np.testing.assert_allclose(one, np.outer(np.arange(1, 5) / 4, [0.1, 0.1]), atol=1e-7)
 
 
+@pytest.mark.slow
 def test_same_without_jit():
     small = GridConfig(length=2.0, width=1.2)  # 10 x 6
     rng = np.random.default_rng(5)

@@ -89,7 +89,7 @@ def real():
     return clean, query_arrays(clean), cfg, noisy
 
 
-@pytest.mark.parametrize("noisy", [False, True])
+@pytest.mark.parametrize("noisy", [pytest.param(False, marks=pytest.mark.slow), True])
 def test_soft_predictions_follow_the_hard_model(real, noisy):
     """Soft (tau 0.01) against hard pfmap_plus with today's defaults; with 0.1 m of noise the
     velocity rule dominates the gap, so a soft predictor with another rule fails here."""
