@@ -49,8 +49,9 @@ class RateInfo:
 
 
 
-def check_fps(fps) -> float:
-    """A user's ``--fps`` value as a float, or a one-line ``DataError`` saying what to pass."""
+def check_fps(fps, option: str = "--fps") -> float:
+    """A user's ``--fps`` value (or that of ``option``) as a float, or a one-line ``DataError``
+    naming the option and saying what to pass."""
     bad = isinstance(fps, bool)
     try:
         val = float(fps)
@@ -58,8 +59,8 @@ def check_fps(fps) -> float:
         bad = True
     if bad or not math.isfinite(val) or val <= 0:
         raise DataError(
-            f"--fps must be a positive number of samples per second (e.g. --fps 2.5 for ETH/UCY, "
-            f"--fps 10 for a 10 Hz file), got {fps!r}"
+            f"{option} must be a positive number of samples per second (e.g. {option} 2.5 for ETH/UCY, "
+            f"{option} 10 for a 10 Hz file), got {fps!r}"
         )
     return val
 

@@ -26,7 +26,7 @@ import numpy as np
 
 from pfmap_jax.data.formats import read_tracks
 from pfmap_jax.data.overlap import bundled_frame, overlap_counts
-from pfmap_jax.data.rates import MODEL_DT, to_model_rate
+from pfmap_jax.data.rates import MODEL_DT, check_fps, to_model_rate
 from pfmap_jax.data.readers import bundled_map, read_obstacles
 from pfmap_jax.data.scenes import plan_scenes, scene_windows, with_horizon
 from pfmap_jax.data.windows import WindowConfig, iter_windows
@@ -191,6 +191,8 @@ def predict_file(path, out, *, horizon=12, method="cvm", fmt=None, fps=None, fra
     excluded, guard = guard_notes(path, table, method)
     layers = None
     if memory:
+        if memory_fps is not None:
+            memory_fps = check_fps(memory_fps, "--memory-fps")
         layers, found, (m_tables, m_steps) = user_memory(memory, table, rate.table_step, frame_step=frame_step,
                                                          fps=memory_fps if memory_fps is not None else fps)
         guard = guard + found

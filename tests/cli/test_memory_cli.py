@@ -82,7 +82,8 @@ def test_without_weights_the_memory_checks_itself(files, capsys):
     ("far", ["--memory", "{d}/far.txt"], ("covers none",)),
     ("rate", ["--memory", "{d}/slow_rate.txt"], ("--memory-fps",)),
     ("method", ["--memory", "{d}/memory.txt", "--method", "cvm"], ("only pfmap_plus",)),
-    ("fps", ["--memory", "{d}/memory.txt", "--memory-fps", "-1"], ("--fps must",)),
+    ("fps", ["--memory", "{d}/memory.txt", "--memory-fps", "-1"], ("--memory-fps must",)),
+    ("fps_text", ["--memory", "{d}/memory.txt", "--memory-fps", "abc"], ("--memory-fps must", "'abc'")),
 ])
 def test_bad_memory_is_one_line_and_status_2(files, capsys, case, extra, named):
     argv = ["predict", "--input", str(files / "input.txt"), "--method", "pfmap_plus", "--out", str(files / "x.csv")]
