@@ -37,6 +37,7 @@ def _numpy_top_k(q, db, k):
     return idx, np.take_along_axis(d, idx, axis=1)
 
 
+@pytest.mark.slow
 def test_matching_bench_times_every_mode_on_the_same_queries():
     rng = np.random.default_rng(0)
     db = rng.normal(0, 2, (500, 6)).astype(np.float32)

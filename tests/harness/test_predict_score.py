@@ -191,6 +191,7 @@ def test_10hz_file_predicts_like_its_2p5hz_track(tmp_path):
     assert np.abs(a[["x", "y"]].to_numpy() - b[["x", "y"]].to_numpy()).max() <= 1e-6
 
 
+@pytest.mark.slow
 def test_self_matching_guard_on_a_relabelled_shifted_copy(tmp_path, capsys):
     """A part of a bundled sequence with new ids and shifted frames, under an innocent name:
     its sequence leaves the database (stderr says so), and the predictions are those of a

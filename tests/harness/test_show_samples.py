@@ -32,6 +32,7 @@ def test_kde_density_is_the_mean_of_scipys_per_step_kdes():
     assert np.isfinite(np.asarray(kde_density(standing, x))).all()
 
 
+@pytest.mark.slow
 def test_plot_samples_draws_the_samples_and_their_density(tmp_path):
     batch = scene_batch("eth", "test", WINDOW)
     db = from_batch(scene_batch("hotel", "test", WINDOW))  # a small real database builds fast
